@@ -1,0 +1,157 @@
+//! Exposure of a point to a detector moving along a straight segment at constant speed
+//! (DESIGN.md "Detector and exposure", seed eqs. 2-3).
+//!
+//! `E = ∫_0^T dt / (|q - p(t)|^2 + standoff^2)`, with `p(t) = p0 + (p1 - p0) t / T`. Along the
+//! segment, with `l0` the projection of `q` and `b^2 = h^2 + standoff^2` (`h` the distance to
+//! the segment's line), `E = T / (L b) * [atan((L - l0)/b) + atan(l0/b)]`, written as one
+//! `atan2` so that it tends smoothly to the stationary value `T / (|q - p0|^2 + standoff^2)`.
+
+use crate::Point;
+
+/// Exposure (seconds per square metre) of point `q` to a detector that moved from `p0` to `p1`
+/// in `duration` seconds at `standoff` metres above the ground. A zero-length segment is a
+/// detector at rest (turning in place).
+#[inline]
+pub fn segment_exposure(q: Point, p0: Point, p1: Point, duration: f64, standoff: f64) -> f64 {
+    let d = p1 - p0;
+    let w = q - p0;
+    let len2 = d.norm_squared();
+    let s2 = standoff * standoff;
+    if len2 == 0.0 {
+        return duration / (w.norm_squared() + s2);
+    }
+    let len = len2.sqrt();
+    let l0 = w.dot(&d) / len;
+    let h = (d.x * w.y - d.y * w.x) / len;
+    let b2 = h * h + s2;
+    if b2 == 0.0 {
+        // On the segment with no standoff: the integral diverges (or is finite if q is off
+        // the segment's extent, handled by the closed form of 1/x^2).
+        let (x0, x1) = (-l0, len - l0);
+        return if x0 < 0.0 && x1 > 0.0 || x0 == 0.0 || x1 == 0.0 {
+            f64::INFINITY
+        } else {
+            duration / len * (1.0 / x0 - 1.0 / x1)
+        };
+    }
+    let b = b2.sqrt();
+    let x = (len - l0) / b;
+    let y = -l0 / b;
+    // atan(x) - atan(y) for x > y, without catastrophic loss when the segment is short.
+    let angle = f64::atan2(len / b, 1.0 + x * y);
+    duration / (len * b) * angle
+}
+
+/// Distance from `q` to the segment `[p0, p1]`.
+#[inline]
+pub fn distance_to_segment(q: Point, p0: Point, p1: Point) -> f64 {
+    let d = p1 - p0;
+    let len2 = d.norm_squared();
+    if len2 == 0.0 {
+        return (q - p0).norm();
+    }
+    let t = ((q - p0).dot(&d) / len2).clamp(0.0, 1.0);
+    (q - (p0 + d * t)).norm()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    /// Composite Simpson's rule on the time integral, independent of the closed form.
+    fn numeric(q: Point, p0: Point, p1: Point, t: f64, s: f64) -> f64 {
+        let n = 200_000;
+        let hstep = t / f64::from(n);
+        let g = |tt: f64| {
+            let p = p0 + (p1 - p0) * (tt / t);
+            1.0 / ((q - p).norm_squared() + s * s)
+        };
+        let mut acc = g(0.0) + g(t);
+        for i in 1..n {
+            let w = if i % 2 == 1 { 4.0 } else { 2.0 };
+            acc += w * g(hstep * f64::from(i));
+        }
+        acc * hstep / 3.0
+    }
+
+    #[test]
+    fn matches_numerical_integration() {
+        let cases = [
+            (
+                Point::new(3.0, 4.0),
+                Point::new(0.0, 0.0),
+                Point::new(10.0, 0.0),
+                10.0,
+                0.5,
+            ),
+            (
+                Point::new(5.0, 0.0),
+                Point::new(0.0, 0.0),
+                Point::new(10.0, 0.0),
+                10.0,
+                0.5,
+            ),
+            (
+                Point::new(-7.0, 2.0),
+                Point::new(0.0, 0.0),
+                Point::new(1.0, 1.0),
+                1.0,
+                0.3,
+            ),
+            (
+                Point::new(0.0, 0.0),
+                Point::new(-2.0, -3.0),
+                Point::new(2.0, 3.0),
+                4.0,
+                1.0,
+            ),
+            (
+                Point::new(50.0, 50.0),
+                Point::new(0.0, 0.0),
+                Point::new(0.5, 0.0),
+                1.0,
+                0.5,
+            ),
+        ];
+        for (q, p0, p1, t, s) in cases {
+            assert_relative_eq!(
+                segment_exposure(q, p0, p1, t, s),
+                numeric(q, p0, p1, t, s),
+                max_relative = 1e-9
+            );
+        }
+    }
+
+    #[test]
+    fn stationary_limit_is_continuous() {
+        let q = Point::new(2.0, 1.0);
+        let p0 = Point::new(0.0, 0.0);
+        let at_rest = segment_exposure(q, p0, p0, 2.0, 0.5);
+        assert_relative_eq!(at_rest, 2.0 / (5.0 + 0.25), max_relative = 1e-15);
+        for eps in [1e-3, 1e-6, 1e-9, 1e-12] {
+            let moving = segment_exposure(q, p0, Point::new(eps, eps), 2.0, 0.5);
+            assert_relative_eq!(moving, at_rest, max_relative = 2.0 * eps);
+        }
+    }
+
+    #[test]
+    fn symmetric_in_direction() {
+        let q = Point::new(1.0, 2.0);
+        let (a, b) = (Point::new(-3.0, 0.0), Point::new(4.0, 1.0));
+        assert_relative_eq!(
+            segment_exposure(q, a, b, 3.0, 0.5),
+            segment_exposure(q, b, a, 3.0, 0.5),
+            max_relative = 1e-14
+        );
+    }
+
+    #[test]
+    fn distance_to_segment_cases() {
+        let (a, b) = (Point::new(0.0, 0.0), Point::new(10.0, 0.0));
+        assert_relative_eq!(distance_to_segment(Point::new(5.0, 3.0), a, b), 3.0);
+        assert_relative_eq!(distance_to_segment(Point::new(-3.0, 4.0), a, b), 5.0);
+        assert_relative_eq!(distance_to_segment(Point::new(13.0, 4.0), a, b), 5.0);
+        assert_relative_eq!(distance_to_segment(Point::new(1.0, 1.0), a, a), 2f64.sqrt());
+    }
+}

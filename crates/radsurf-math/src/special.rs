@@ -1,0 +1,140 @@
+//! Special functions needed by the posterior: log-gamma and digamma for positive arguments,
+//! and the non-cancelling large-shape form of the Gamma entropy.
+//!
+//! Both use the Stirling asymptotic series after shifting the argument above [`SHIFT`] with the
+//! recurrences `ln Γ(a) = ln Γ(a+1) - ln a` and `ψ(a) = ψ(a+1) - 1/a`. With terms up to
+//! `a^-12` the truncation error at `a >= 10` is about 1e-15 absolute.
+
+/// Arguments below this are shifted up before the asymptotic series is used.
+const SHIFT: f64 = 10.0;
+
+/// `0.5 * ln(2π)`.
+const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
+
+/// `ln Γ(a) - [(a - 1/2) ln a - a + ln(2π)/2]` for `a >= SHIFT`: the Stirling remainder.
+#[inline]
+fn stirling_remainder(a: f64) -> f64 {
+    let r = 1.0 / a;
+    let r2 = r * r;
+    // B_2k / (2k (2k-1) a^(2k-1)), k = 1..6
+    r * (1.0 / 12.0
+        + r2 * (-1.0 / 360.0
+            + r2 * (1.0 / 1260.0
+                + r2 * (-1.0 / 1680.0 + r2 * (1.0 / 1188.0 + r2 * (-691.0 / 360_360.0))))))
+}
+
+/// `ln a - 1/(2a) - ψ(a)` for `a >= SHIFT`.
+#[inline]
+fn digamma_remainder(a: f64) -> f64 {
+    let r2 = 1.0 / (a * a);
+    // B_2k / (2k a^(2k)), k = 1..6
+    r2 * (1.0 / 12.0
+        + r2 * (-1.0 / 120.0
+            + r2 * (1.0 / 252.0
+                + r2 * (-1.0 / 240.0 + r2 * (1.0 / 132.0 + r2 * (-691.0 / 32_760.0))))))
+}
+
+/// Natural logarithm of the Gamma function for `a > 0`.
+pub fn ln_gamma(a: f64) -> f64 {
+    debug_assert!(a > 0.0);
+    let mut shift = 0.0;
+    let mut x = a;
+    // Product of the shifted arguments, kept as a product and logged once.
+    let mut prod = 1.0;
+    while x < SHIFT {
+        prod *= x;
+        x += 1.0;
+    }
+    if prod != 1.0 {
+        shift = prod.ln();
+    }
+    (x - 0.5) * x.ln() - x + HALF_LN_2PI + stirling_remainder(x) - shift
+}
+
+/// The digamma function `ψ(a) = d/da ln Γ(a)` for `a > 0`.
+pub fn digamma(a: f64) -> f64 {
+    debug_assert!(a > 0.0);
+    let mut x = a;
+    let mut acc = 0.0;
+    while x < SHIFT {
+        acc += 1.0 / x;
+        x += 1.0;
+    }
+    x.ln() - 0.5 / x - digamma_remainder(x) - acc
+}
+
+/// Differential entropy in nats of Gamma(shape `a`, rate 1): `ln Γ(a) - (a-1) ψ(a) + a`,
+/// evaluated without the cancellation of its two large terms.
+pub fn gamma_entropy_unit_rate(a: f64) -> f64 {
+    debug_assert!(a > 0.0);
+    if a >= SHIFT {
+        // Substituting the two Stirling series: every term below is small or O(ln a).
+        HALF_LN_2PI + 0.5 * a.ln() + 0.5 - 0.5 / a
+            + stirling_remainder(a)
+            + (a - 1.0) * digamma_remainder(a)
+    } else {
+        ln_gamma(a) - (a - 1.0) * digamma(a) + a
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn ln_gamma_at_integers_matches_log_factorial() {
+        // ln((n-1)!) summed directly in f64 is exact to a few ulps for these n.
+        let mut lf = 0.0f64;
+        for n in 1..60u32 {
+            if n > 1 {
+                lf += f64::from(n - 1).ln();
+            }
+            assert_relative_eq!(
+                ln_gamma(f64::from(n)),
+                lf,
+                epsilon = 1e-13,
+                max_relative = 1e-14
+            );
+        }
+    }
+
+    #[test]
+    fn ln_gamma_half() {
+        // Γ(1/2) = √π
+        assert_relative_eq!(
+            ln_gamma(0.5),
+            0.5 * std::f64::consts::PI.ln(),
+            epsilon = 4e-15
+        );
+    }
+
+    #[test]
+    fn digamma_known_values() {
+        // ψ(1) = -γ, ψ(1/2) = -γ - 2 ln 2, ψ(n+1) = ψ(n) + 1/n
+        let euler = 0.577_215_664_901_532_9;
+        assert_relative_eq!(digamma(1.0), -euler, epsilon = 4e-15);
+        assert_relative_eq!(digamma(0.5), -euler - 2.0 * 2f64.ln(), epsilon = 1e-14);
+        let mut psi = -euler;
+        for n in 1..40 {
+            psi += 1.0 / f64::from(n);
+            assert_relative_eq!(digamma(f64::from(n + 1)), psi, epsilon = 1e-14);
+        }
+    }
+
+    #[test]
+    fn gamma_entropy_branches_agree_at_the_seam() {
+        // Just above and below the shift the two formulas must agree.
+        for a in [9.5, 9.999, 10.0, 10.001, 12.0] {
+            let direct = ln_gamma(a) - (a - 1.0) * digamma(a) + a;
+            assert_relative_eq!(gamma_entropy_unit_rate(a), direct, epsilon = 1e-13);
+        }
+        // Exponential distribution: entropy 1 nat.
+        assert_relative_eq!(gamma_entropy_unit_rate(1.0), 1.0, epsilon = 1e-14);
+        // Large a: 0.5 ln(2πe a) - 1/(3a) to leading order.
+        let a = 1e7;
+        let approx =
+            0.5 * (2.0 * std::f64::consts::PI * std::f64::consts::E * a).ln() - 1.0 / (3.0 * a);
+        assert_relative_eq!(gamma_entropy_unit_rate(a), approx, epsilon = 1e-12);
+    }
+}
