@@ -17,3 +17,6 @@ pub mod voronoi;
 pub type Point = nalgebra::Point2<f64>;
 /// A displacement or velocity in the world frame.
 pub type Vector = nalgebra::Vector2<f64>;
+pub mod control;
+pub mod grid;
+pub mod partition;
