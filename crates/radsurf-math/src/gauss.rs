@@ -131,3 +131,7 @@ mod tests {
         assert_relative_eq!(q, 1f64.exp() - (-1f64).exp(), epsilon = 1e-14);
     }
 }
+cached_rule!(gl4, 4);
+cached_rule!(gl6, 6);
+cached_rule!(gl10, 10);
+cached_rule!(gl20, 20);

@@ -9,6 +9,7 @@ pub mod special;
 
 pub use posterior::{PosteriorError, Prior, Summary};
 pub mod exposure;
+pub mod fastmath;
 pub mod polygon;
 pub mod sensor;
 pub mod voronoi;

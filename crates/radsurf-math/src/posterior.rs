@@ -24,11 +24,31 @@
 //!   the node count follows the drop in nats across each panel. A posterior piled against a
 //!   bound is thereby resolved however narrow the spike, which a fixed window cannot do.
 
-use crate::gauss;
+use crate::fastmath as fm;
+use crate::gauss::{self, FixedRule};
 use thiserror::Error;
 
-/// Nats below the peak at which the window ends; the mass beyond is below ~1e-13.
-pub const WINDOW_NATS: f64 = 30.0;
+/// Nats below the peak at which the quadrature window ends. The mass left out is about
+/// `e^-22 / (2 sqrt(22 π)) < 2e-11` of the total, which moves the entropy by less than
+/// `5e-10` nats: three orders of magnitude inside the 1e-6 bit target.
+pub const WINDOW_NATS: f64 = 22.0;
+
+/// The untruncated closed form is used when both prior bounds lie at least this many nats
+/// below the peak: the truncated mass is then below ~1e-9, which changes the entropy by less
+/// than `mass * (nats + 1) < 3e-8` nats (the `tails_far_below_the_peak_are_negligible` test
+/// checks it against the quadrature).
+pub const CLOSED_FORM_NATS: f64 = 18.0;
+
+/// Node counts by the drop in nats across a panel, from the `node_error_by_drop` tuning
+/// run (errors relative to the panel's mass, worst of 200 000 random posteriors): each tier
+/// stays below 2e-9, which even multiplied by the ~23 nats of `E[delta]` is a factor of 15
+/// inside the 1e-6 bit target. Beyond the last tier (up to the window's 23 nats) 20 nodes
+/// give 5e-11.
+const TIERS: [(f64, usize); 5] = [(0.5, 6), (1.0, 8), (2.0, 10), (4.0, 12), (14.0, 16)];
+
+/// Panels narrower than this in `s` evaluate `expm1(s) - s` by its series, so that a
+/// posterior with `c` up to 1e11 keeps full precision near its peak.
+const SERIES_HALF_WIDTH: f64 = 0.35;
 
 /// Invalid inputs to the posterior.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
@@ -149,12 +169,14 @@ impl Prior {
         if lambda <= 0.0 {
             return self.power_law_entropy(c);
         }
-        let v_star = a.ln() - lambda.ln();
+        let ln_a = fm::ln(a);
+        let ln_lambda = fm::ln(lambda);
+        let v_star = ln_a - ln_lambda;
         let Some(w) = self.window(a, lambda, v_star) else {
-            return crate::special::gamma_entropy_unit_rate(a) - lambda.ln();
+            return crate::special::gamma_entropy_unit_rate_ln(a, ln_a) - ln_lambda;
         };
         let m = w.entropy_moments();
-        (m.s0 * w.scale).ln() - m.sd / m.s0 + w.v0 + m.ss / m.s0
+        fm::ln(m.s0) - m.sd / m.s0 + w.v0 + m.ss / m.s0
     }
 
     /// Closed-form entropy of `p ∝ alpha^c` on the prior (exposure zero).
@@ -174,9 +196,7 @@ impl Prior {
         let s2 = self.ln_max - v_star;
         let (v0, b) = if s1 < 0.0 && s2 > 0.0 {
             // Peak inside: are both bounds far enough below it?
-            let d1 = a * (s1 - s1.exp_m1());
-            let d2 = a * (s2 - s2.exp_m1());
-            if d1 < -WINDOW_NATS && d2 < -WINDOW_NATS {
+            if far_below_peak(a, s1) && far_below_peak(a, s2) {
                 return None;
             }
             (v_star, a)
@@ -246,6 +266,18 @@ impl Prior {
     }
 }
 
+/// Whether `delta(s) = a (s - expm1(s)) < -CLOSED_FORM_NATS` for an interior peak. The
+/// cubic bound `s - expm1(s) <= -s^2/2 - s^3/6` (valid for all `s`, positive for `s > -3`)
+/// decides most cases without an exponential.
+#[inline(always)]
+fn far_below_peak(a: f64, s: f64) -> bool {
+    let cubic = s * s * (0.5 + s * (1.0 / 6.0));
+    if s > -3.0 && a * cubic > CLOSED_FORM_NATS {
+        return true;
+    }
+    a * (s - (fm::exp(s) - 1.0)) < -CLOSED_FORM_NATS
+}
+
 fn check(c: f64, lambda: f64) -> Result<(), PosteriorError> {
     if !(c.is_finite() && c >= 0.0) {
         return Err(PosteriorError::InvalidCounts(c));
@@ -269,17 +301,23 @@ struct Window {
     lo: f64,
     /// Right end of the window, relative to `v0`.
     hi: f64,
-    /// Jacobian of the map from `[-1, 1]` per panel; carried so `∫ e^delta` has its scale.
-    scale: f64,
 }
 
-/// Weighted sums over the window: `∫ e^delta`, `∫ e^delta delta`, `∫ e^delta s`, without the
-/// common Jacobian factor (in `scale`).
+/// Weighted sums over the window: `∫ e^delta`, `∫ e^delta delta`, `∫ e^delta s`.
 #[derive(Debug, Clone, Copy, Default)]
 struct Moments {
     s0: f64,
     sd: f64,
     ss: f64,
+}
+
+impl Moments {
+    #[inline(always)]
+    fn add(&mut self, o: Moments) {
+        self.s0 += o.s0;
+        self.sd += o.sd;
+        self.ss += o.ss;
+    }
 }
 
 impl Window {
@@ -300,13 +338,16 @@ impl Window {
             v0,
             lo,
             hi,
-            scale: 1.0,
         }
     }
 
     #[inline]
     fn delta(a: f64, b: f64, s: f64) -> f64 {
-        a * s - b * s.exp_m1()
+        if s.abs() < SERIES_HALF_WIDTH {
+            (a - b) * s - b * fm::expm1_minus_x_small(s)
+        } else {
+            a * s - b * (fm::exp(s) - 1.0)
+        }
     }
 
     /// The point on side `dir` where `delta = -WINDOW_NATS`, or `bound` if the density is
@@ -333,7 +374,7 @@ impl Window {
             if d > -1.0 {
                 break;
             }
-            let slope = a - b * s.exp();
+            let slope = a - b * fm::exp(s);
             s -= d / slope;
         }
         s
@@ -348,40 +389,76 @@ impl Window {
         }
     }
 
-    /// Entropy sums with the node count chosen per panel by the drop in nats across it.
+    /// Entropy sums over the window, panel by panel (see [`TIERS`]).
+    #[inline]
     fn entropy_moments(&self) -> Moments {
         let (panels, n) = self.panels();
         let mut m = Moments::default();
         for &(l, r) in &panels[..n] {
             let drop = -Self::delta(self.a, self.b, l).min(Self::delta(self.a, self.b, r));
-            let half = 0.5 * (r - l);
-            let mid = 0.5 * (r + l);
-            let p = if drop < 0.5 {
-                self.sums(&gauss::gl8().nodes, &gauss::gl8().weights, mid, half)
-            } else if drop < 4.0 {
-                self.sums(&gauss::gl12().nodes, &gauss::gl12().weights, mid, half)
-            } else if drop < 14.0 {
-                self.sums(&gauss::gl16().nodes, &gauss::gl16().weights, mid, half)
-            } else {
-                self.sums(&gauss::gl24().nodes, &gauss::gl24().weights, mid, half)
-            };
-            m.s0 += p.s0 * half;
-            m.sd += p.sd * half;
-            m.ss += p.ss * half;
+            m.add(self.panel(l, r, drop));
         }
         m
     }
 
-    #[inline]
-    fn sums(&self, nodes: &[f64], weights: &[f64], mid: f64, half: f64) -> Moments {
+    /// One panel with the tier's rule.
+    #[inline(always)]
+    fn panel(&self, l: f64, r: f64, drop: f64) -> Moments {
+        if drop < TIERS[0].0 {
+            self.panel_with(gauss::gl6(), l, r)
+        } else if drop < TIERS[1].0 {
+            self.panel_with(gauss::gl8(), l, r)
+        } else if drop < TIERS[2].0 {
+            self.panel_with(gauss::gl10(), l, r)
+        } else if drop < TIERS[3].0 {
+            self.panel_with(gauss::gl12(), l, r)
+        } else if drop < TIERS[4].0 {
+            self.panel_with(gauss::gl16(), l, r)
+        } else {
+            self.panel_with(gauss::gl20(), l, r)
+        }
+    }
+
+    /// One panel `[l, r]` with the given rule, scaled by its half-width.
+    #[inline(always)]
+    fn panel_with<const N: usize>(&self, rule: &FixedRule<N>, l: f64, r: f64) -> Moments {
+        let half = 0.5 * (r - l);
+        let mid = 0.5 * (r + l);
+        let m = if l.abs().max(r.abs()) < SERIES_HALF_WIDTH {
+            self.sums::<N, true>(rule, mid, half)
+        } else {
+            self.sums::<N, false>(rule, mid, half)
+        };
+        Moments { s0: m.s0 * half, sd: m.sd * half, ss: m.ss * half }
+    }
+
+    /// The three sums at the nodes of one rule, in array passes the compiler can vectorise.
+    #[inline(always)]
+    fn sums<const N: usize, const SERIES: bool>(&self, rule: &FixedRule<N>, mid: f64, half: f64) -> Moments {
+        let mut s = [0.0; N];
+        let mut d = [0.0; N];
+        let mut w = [0.0; N];
+        for i in 0..N {
+            s[i] = mid + half * rule.nodes[i];
+        }
+        let slope = self.a - self.b;
+        for i in 0..N {
+            // delta = a s - b expm1(s) = (a - b) s - b (expm1(s) - s). The window keeps delta
+            // in [-WINDOW_NATS - 1, 0]; s stays below 709 for any representable prior ratio.
+            d[i] = if SERIES {
+                slope * s[i] - self.b * fm::expm1_minus_x_small(s[i])
+            } else {
+                self.a * s[i] - self.b * (fm::exp_in_range(s[i].min(709.0)) - 1.0)
+            };
+        }
+        for i in 0..N {
+            w[i] = rule.weights[i] * fm::exp_in_range(d[i].max(-700.0));
+        }
         let mut m = Moments::default();
-        for (&t, &wt) in nodes.iter().zip(weights) {
-            let s = mid + half * t;
-            let d = self.a * s - self.b * (s.exp() - 1.0);
-            let w = wt * d.exp();
-            m.s0 += w;
-            m.sd += w * d;
-            m.ss += w * s;
+        for i in 0..N {
+            m.s0 += w[i];
+            m.sd += w[i] * d[i];
+            m.ss += w[i] * s[i];
         }
         m
     }
@@ -552,11 +629,61 @@ mod tests {
             let v_star = a.ln() - lam.ln();
             let w = p.full_window(a, lam);
             let m = w.entropy_moments();
-            let quad = (m.s0 * w.scale).ln() - m.sd / m.s0 + w.v0 + m.ss / m.s0;
+            let quad = m.s0.ln() - m.sd / m.s0 + w.v0 + m.ss / m.s0;
             let direct = p.entropy_nats(c, lam);
             if p.window(a, lam, v_star).is_none() {
-                assert_relative_eq!(quad, direct, epsilon = 2e-9);
+                assert_relative_eq!(quad, direct, epsilon = 3e-8);
             }
+        }
+    }
+}
+#[cfg(test)]
+mod tuning {
+    use super::*;
+    #[test]
+    #[ignore]
+    fn node_error_by_drop() {
+        let mut x: u64 = 88172645463325252;
+        let mut rnd = || { x ^= x << 13; x ^= x >> 7; x ^= x << 17; (x >> 11) as f64 / (1u64 << 53) as f64 };
+        let ns = [4usize, 6, 8, 10, 12, 16, 20, 24];
+        let buckets = [0.25, 0.5, 1.0, 2.0, 4.0, 7.0, 10.0, 14.0, 18.0, 24.0];
+        let mut err = vec![vec![0.0f64; ns.len()]; buckets.len()];
+        for _ in 0..200_000 {
+            let lo = 10f64.powf(-3.0 + 4.0 * rnd());
+            let hi = lo * 10f64.powf(0.01 + 4.0 * rnd());
+            let p = Prior::new(lo, hi).unwrap();
+            let lam = 10f64.powf(-4.0 + 11.0 * rnd());
+            let alpha = lo * (hi / lo).powf(-0.3 + 1.6 * rnd());
+            let c = (lam * alpha * (0.8 + 0.4 * rnd())).max(0.0);
+            let a = c + 1.0;
+            let Some(w) = p.window(a, lam, a.ln() - lam.ln()) else { continue };
+            let (panels, k) = w.panels();
+            for &(l, r) in &panels[..k] {
+                let drop = -Window::delta(w.a, w.b, l).min(Window::delta(w.a, w.b, r));
+                let bi = buckets.iter().position(|&b| drop < b).unwrap_or(buckets.len() - 1);
+                let exact_z = w.integrate(l, r, 8, |_| 1.0);
+                let exact_d = w.integrate(l, r, 8, |s| Window::delta(w.a, w.b, s));
+                let exact_s = w.integrate(l, r, 8, |s| s);
+                for (ni, &n) in ns.iter().enumerate() {
+                    let m = match n {
+                        4 => w.panel_with(gauss::gl4(), l, r),
+                        6 => w.panel_with(gauss::gl6(), l, r),
+                        8 => w.panel_with(gauss::gl8(), l, r),
+                        10 => w.panel_with(gauss::gl10(), l, r),
+                        12 => w.panel_with(gauss::gl12(), l, r),
+                        16 => w.panel_with(gauss::gl16(), l, r),
+                        20 => w.panel_with(gauss::gl20(), l, r),
+                        _ => w.panel_with(gauss::gl24(), l, r),
+                    };
+                    // error in the entropy contributions, relative to this panel's mass
+                    let e = ((m.s0 - exact_z).abs() + (m.sd - exact_d).abs() + (m.ss - exact_s).abs()) / exact_z;
+                    err[bi][ni] = err[bi][ni].max(e);
+                }
+            }
+        }
+        for (bi, b) in buckets.iter().enumerate() {
+            let row: Vec<String> = err[bi].iter().map(|e| format!("{e:.1e}")).collect();
+            println!("drop < {b:5}: {}", row.join(" "));
         }
     }
 }

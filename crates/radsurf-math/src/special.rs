@@ -66,10 +66,16 @@ pub fn digamma(a: f64) -> f64 {
 /// Differential entropy in nats of Gamma(shape `a`, rate 1): `ln Γ(a) - (a-1) ψ(a) + a`,
 /// evaluated without the cancellation of its two large terms.
 pub fn gamma_entropy_unit_rate(a: f64) -> f64 {
+    gamma_entropy_unit_rate_ln(a, a.ln())
+}
+
+/// [`gamma_entropy_unit_rate`] with `ln a` already at hand.
+#[inline]
+pub fn gamma_entropy_unit_rate_ln(a: f64, ln_a: f64) -> f64 {
     debug_assert!(a > 0.0);
     if a >= SHIFT {
         // Substituting the two Stirling series: every term below is small or O(ln a).
-        HALF_LN_2PI + 0.5 * a.ln() + 0.5 - 0.5 / a
+        HALF_LN_2PI + 0.5 * ln_a + 0.5 - 0.5 / a
             + stirling_remainder(a)
             + (a - 1.0) * digamma_remainder(a)
     } else {
