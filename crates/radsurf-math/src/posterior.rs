@@ -332,13 +332,7 @@ impl Window {
         } else {
             0.0
         };
-        Self {
-            a,
-            b,
-            v0,
-            lo,
-            hi,
-        }
+        Self { a, b, v0, lo, hi }
     }
 
     #[inline]
@@ -429,12 +423,21 @@ impl Window {
         } else {
             self.sums::<N, false>(rule, mid, half)
         };
-        Moments { s0: m.s0 * half, sd: m.sd * half, ss: m.ss * half }
+        Moments {
+            s0: m.s0 * half,
+            sd: m.sd * half,
+            ss: m.ss * half,
+        }
     }
 
     /// The three sums at the nodes of one rule, in array passes the compiler can vectorise.
     #[inline(always)]
-    fn sums<const N: usize, const SERIES: bool>(&self, rule: &FixedRule<N>, mid: f64, half: f64) -> Moments {
+    fn sums<const N: usize, const SERIES: bool>(
+        &self,
+        rule: &FixedRule<N>,
+        mid: f64,
+        half: f64,
+    ) -> Moments {
         let mut s = [0.0; N];
         let mut d = [0.0; N];
         let mut w = [0.0; N];
@@ -644,7 +647,12 @@ mod tuning {
     #[ignore]
     fn node_error_by_drop() {
         let mut x: u64 = 88172645463325252;
-        let mut rnd = || { x ^= x << 13; x ^= x >> 7; x ^= x << 17; (x >> 11) as f64 / (1u64 << 53) as f64 };
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
         let ns = [4usize, 6, 8, 10, 12, 16, 20, 24];
         let buckets = [0.25, 0.5, 1.0, 2.0, 4.0, 7.0, 10.0, 14.0, 18.0, 24.0];
         let mut err = vec![vec![0.0f64; ns.len()]; buckets.len()];
@@ -656,11 +664,16 @@ mod tuning {
             let alpha = lo * (hi / lo).powf(-0.3 + 1.6 * rnd());
             let c = (lam * alpha * (0.8 + 0.4 * rnd())).max(0.0);
             let a = c + 1.0;
-            let Some(w) = p.window(a, lam, a.ln() - lam.ln()) else { continue };
+            let Some(w) = p.window(a, lam, a.ln() - lam.ln()) else {
+                continue;
+            };
             let (panels, k) = w.panels();
             for &(l, r) in &panels[..k] {
                 let drop = -Window::delta(w.a, w.b, l).min(Window::delta(w.a, w.b, r));
-                let bi = buckets.iter().position(|&b| drop < b).unwrap_or(buckets.len() - 1);
+                let bi = buckets
+                    .iter()
+                    .position(|&b| drop < b)
+                    .unwrap_or(buckets.len() - 1);
                 let exact_z = w.integrate(l, r, 8, |_| 1.0);
                 let exact_d = w.integrate(l, r, 8, |s| Window::delta(w.a, w.b, s));
                 let exact_s = w.integrate(l, r, 8, |s| s);
@@ -676,7 +689,9 @@ mod tuning {
                         _ => w.panel_with(gauss::gl24(), l, r),
                     };
                     // error in the entropy contributions, relative to this panel's mass
-                    let e = ((m.s0 - exact_z).abs() + (m.sd - exact_d).abs() + (m.ss - exact_s).abs()) / exact_z;
+                    let e =
+                        ((m.s0 - exact_z).abs() + (m.sd - exact_d).abs() + (m.ss - exact_s).abs())
+                            / exact_z;
                     err[bi][ni] = err[bi][ni].max(e);
                 }
             }

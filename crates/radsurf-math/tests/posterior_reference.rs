@@ -20,7 +20,15 @@ fn rows() -> Vec<Row> {
         .skip(1)
         .map(|l| {
             let v: Vec<f64> = l.split(',').map(|x| x.parse().expect("number")).collect();
-            Row { c: v[0], lam: v[1], lo: v[2], hi: v[3], h: v[4], mean: v[5], std: v[6] }
+            Row {
+                c: v[0],
+                lam: v[1],
+                lo: v[2],
+                hi: v[3],
+                h: v[4],
+                mean: v[5],
+                std: v[6],
+            }
         })
         .collect()
 }
@@ -39,8 +47,19 @@ fn entropy_within_1e6_bits_everywhere() {
         }
     }
     let r = &rows[worst.1];
-    eprintln!("worst entropy error {:.3e} bits at c={} lambda={} prior=[{}, {}]", worst.0, r.c, r.lam, r.lo, r.hi);
-    assert!(worst.0 < 1e-6, "entropy off by {:.3e} bits at c={} lambda={} prior=[{}, {}]", worst.0, r.c, r.lam, r.lo, r.hi);
+    eprintln!(
+        "worst entropy error {:.3e} bits at c={} lambda={} prior=[{}, {}]",
+        worst.0, r.c, r.lam, r.lo, r.hi
+    );
+    assert!(
+        worst.0 < 1e-6,
+        "entropy off by {:.3e} bits at c={} lambda={} prior=[{}, {}]",
+        worst.0,
+        r.c,
+        r.lam,
+        r.lo,
+        r.hi
+    );
 }
 
 #[test]
@@ -52,10 +71,31 @@ fn mean_and_std_within_1e6_relative() {
         let em = ((s.mean - r.mean) / r.mean).abs();
         let es = ((s.std - r.std) / r.std).abs();
         worst = (worst.0.max(em), worst.1.max(es));
-        assert!(em < 1e-6, "mean {} vs {} at c={} lambda={} prior=[{}, {}]", s.mean, r.mean, r.c, r.lam, r.lo, r.hi);
-        assert!(es < 1e-6, "std {} vs {} at c={} lambda={} prior=[{}, {}]", s.std, r.std, r.c, r.lam, r.lo, r.hi);
+        assert!(
+            em < 1e-6,
+            "mean {} vs {} at c={} lambda={} prior=[{}, {}]",
+            s.mean,
+            r.mean,
+            r.c,
+            r.lam,
+            r.lo,
+            r.hi
+        );
+        assert!(
+            es < 1e-6,
+            "std {} vs {} at c={} lambda={} prior=[{}, {}]",
+            s.std,
+            r.std,
+            r.c,
+            r.lam,
+            r.lo,
+            r.hi
+        );
         assert!(s.ci95_low <= s.mean && s.mean <= s.ci95_high);
         assert!(r.lo <= s.ci95_low && s.ci95_high <= r.hi);
     }
-    eprintln!("worst relative error: mean {:.3e}, std {:.3e}", worst.0, worst.1);
+    eprintln!(
+        "worst relative error: mean {:.3e}, std {:.3e}",
+        worst.0, worst.1
+    );
 }
