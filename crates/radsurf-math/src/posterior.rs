@@ -158,12 +158,23 @@ impl Prior {
         self.entropy_nats(c, lambda) / std::f64::consts::LN_2
     }
 
+    /// Entropies in bits of many cells at once (`out[i]` for `counts[i]`, `exposure[i]`),
+    /// for inputs already validated as in [`Prior::entropy_bits_unchecked`].
+    ///
+    /// # Panics
+    /// If the three slices differ in length.
+    pub fn entropy_bits_batch(&self, counts: &[f64], exposure: &[f64], out: &mut [f64]) {
+        assert!(counts.len() == exposure.len() && counts.len() == out.len(), "slices differ in length");
+        batch(self, counts, exposure, out);
+    }
+
     /// Mutual information in bits between the activity and the data: prior entropy minus
     /// posterior entropy.
     pub fn mutual_information_bits(&self, c: f64, lambda: f64) -> Result<f64, PosteriorError> {
         Ok(self.max_entropy_bits() - self.entropy_bits(c, lambda)?)
     }
 
+    #[inline(always)]
     fn entropy_nats(&self, c: f64, lambda: f64) -> f64 {
         let a = c + 1.0;
         if lambda <= 0.0 {
@@ -190,7 +201,7 @@ impl Prior {
     }
 
     /// The quadrature window, or `None` when the truncation is negligible.
-    #[inline]
+    #[inline(always)]
     fn window(&self, a: f64, lambda: f64, v_star: f64) -> Option<Window> {
         let s1 = self.ln_min - v_star;
         let s2 = self.ln_max - v_star;
@@ -266,6 +277,12 @@ impl Prior {
     }
 }
 
+fn batch(prior: &Prior, counts: &[f64], exposure: &[f64], out: &mut [f64]) {
+    for ((o, &c), &l) in out.iter_mut().zip(counts).zip(exposure) {
+        *o = prior.entropy_nats(c, l) * std::f64::consts::LOG2_E;
+    }
+}
+
 /// Whether `delta(s) = a (s - expm1(s)) < -CLOSED_FORM_NATS` for an interior peak. The
 /// cubic bound `s - expm1(s) <= -s^2/2 - s^3/6` (valid for all `s`, positive for `s > -3`)
 /// decides most cases without an exponential.
@@ -301,6 +318,10 @@ struct Window {
     lo: f64,
     /// Right end of the window, relative to `v0`.
     hi: f64,
+    /// `delta(lo)`: how far the density has dropped at the left end, in nats.
+    dlo: f64,
+    /// `delta(hi)`.
+    dhi: f64,
 }
 
 /// Weighted sums over the window: `∫ e^delta`, `∫ e^delta delta`, `∫ e^delta s`.
@@ -321,21 +342,14 @@ impl Moments {
 }
 
 impl Window {
+    #[inline(always)]
     fn new(a: f64, b: f64, v0: f64, s_min: f64, s_max: f64) -> Self {
-        let lo = if s_min < 0.0 {
-            Self::edge(a, b, s_min, -1.0)
-        } else {
-            0.0
-        };
-        let hi = if s_max > 0.0 {
-            Self::edge(a, b, s_max, 1.0)
-        } else {
-            0.0
-        };
-        Self { a, b, v0, lo, hi }
+        let (lo, dlo) = if s_min < 0.0 { Self::edge(a, b, s_min, -1.0) } else { (0.0, 0.0) };
+        let (hi, dhi) = if s_max > 0.0 { Self::edge(a, b, s_max, 1.0) } else { (0.0, 0.0) };
+        Self { a, b, v0, lo, hi, dlo, dhi }
     }
 
-    #[inline]
+    #[inline(always)]
     fn delta(a: f64, b: f64, s: f64) -> f64 {
         if s.abs() < SERIES_HALF_WIDTH {
             (a - b) * s - b * fm::expm1_minus_x_small(s)
@@ -344,52 +358,87 @@ impl Window {
         }
     }
 
-    /// The point on side `dir` where `delta = -WINDOW_NATS`, or `bound` if the density is
-    /// still above that there. Newton from a point outside the root converges monotonically
-    /// because `delta` is concave; we stop within a nat of the root, on the outside.
-    fn edge(a: f64, b: f64, bound: f64, dir: f64) -> f64 {
-        if Self::delta(a, b, bound) >= -WINDOW_NATS {
-            return bound;
+    /// The point on side `dir` where `delta = -WINDOW_NATS` (or `bound`, if the density is
+    /// still above that there), with `delta` at it.
+    ///
+    /// Since `e^s - 1 >= s + s^2/2 + s^3/6` for every `s`, the cubic
+    /// `P(s) = (a - b) s - b (s^2/2 + s^3/6)` bounds `delta` from above, so a root of
+    /// `P = -WINDOW_NATS` is outside the window's true edge, by about `b s^4 / 24` nats. On
+    /// `s > -1` the cubic is concave and monotone on each side of the peak, so Newton's
+    /// method on it from an outside point stays outside and converges without a single
+    /// exponential. Where the cubic is too loose (small `b`) or its root lies beyond
+    /// `s = -1`, Newton runs on `delta` itself, again from outside (`delta` is concave).
+    /// Either way it stops within a nat of the root, on the outside.
+    #[inline(always)]
+    fn edge(a: f64, b: f64, bound: f64, dir: f64) -> (f64, f64) {
+        let db = Self::delta(a, b, bound);
+        if db >= -WINDOW_NATS {
+            return (bound, db);
         }
-        // A starting point that is provably outside the root (see the module notes).
-        let start = if dir < 0.0 {
-            -(WINDOW_NATS + b) / a
-        } else {
-            // Here b >= a (peak inside or clamped to the lower bound).
-            (2.0 * (1.0 + WINDOW_NATS / a)).ln()
-        };
-        let mut s = if dir < 0.0 {
-            start.max(bound)
-        } else {
-            start.min(bound)
-        };
+        let v = WINDOW_NATS;
+        if b >= 100.0 {
+            let p = |s: f64| (a - b) * s - b * s * s * (0.5 + s * (1.0 / 6.0));
+            let dp = |s: f64| (a - b) - b * s * (1.0 + 0.5 * s);
+            // Outside starting points (see above): b s^2/2 >= V on the right (where b >= a);
+            // on the left, b s^2 (3 + s)/6 >= V at s = -sqrt(3V/b) if that is >= -1, and
+            // (a - b) s <= -V at s = -V/(a - b) when a > b.
+            let start = if dir > 0.0 {
+                Some((2.0 * v / b).sqrt())
+            } else {
+                let mut s0 = -(3.0 * v / b).sqrt();
+                if a > b {
+                    s0 = s0.max(-v / (a - b));
+                }
+                (s0 >= -1.0).then_some(s0)
+            };
+            if let Some(mut s) = start {
+                for _ in 0..30 {
+                    let d = p(s) + v;
+                    if d > -0.5 {
+                        break;
+                    }
+                    s -= d / dp(s);
+                }
+                // Never beyond the bound; the cubic root is where the density is already
+                // below the window's floor.
+                let s = if dir < 0.0 { s.max(bound) } else { s.min(bound) };
+                return (s, Self::delta(a, b, s));
+            }
+        }
+        // Small b, or the left edge beyond s = -1: Newton on delta from outside points:
+        // delta <= a s + b on the left, and delta <= -a (e^s - 1 - s) with b >= a on the right.
+        let start = if dir < 0.0 { -(v + b) / a } else { (2.0 * (1.0 + v / a)).ln() };
+        let mut s = if dir < 0.0 { start.max(bound) } else { start.min(bound) };
+        let mut ds = Self::delta(a, b, s);
         for _ in 0..60 {
-            let d = Self::delta(a, b, s) + WINDOW_NATS;
+            let d = ds + v;
             if d > -1.0 {
                 break;
             }
             let slope = a - b * fm::exp(s);
             s -= d / slope;
+            ds = Self::delta(a, b, s);
         }
-        s
+        (s, ds)
     }
 
-    /// Panels of the window: split at the peak when it is inside.
-    fn panels(&self) -> ([(f64, f64); 2], usize) {
+    /// Panels of the window, each with the drop in nats across it: split at the peak when
+    /// it is inside.
+    #[inline(always)]
+    fn panels(&self) -> ([(f64, f64, f64); 2], usize) {
         if self.lo < 0.0 && self.hi > 0.0 {
-            ([(self.lo, 0.0), (0.0, self.hi)], 2)
+            ([(self.lo, 0.0, -self.dlo), (0.0, self.hi, -self.dhi)], 2)
         } else {
-            ([(self.lo, self.hi), (0.0, 0.0)], 1)
+            ([(self.lo, self.hi, -self.dlo.min(self.dhi)), (0.0, 0.0, 0.0)], 1)
         }
     }
 
     /// Entropy sums over the window, panel by panel (see [`TIERS`]).
-    #[inline]
+    #[inline(always)]
     fn entropy_moments(&self) -> Moments {
         let (panels, n) = self.panels();
         let mut m = Moments::default();
-        for &(l, r) in &panels[..n] {
-            let drop = -Self::delta(self.a, self.b, l).min(Self::delta(self.a, self.b, r));
+        for &(l, r, drop) in &panels[..n] {
             m.add(self.panel(l, r, drop));
         }
         m
@@ -668,8 +717,7 @@ mod tuning {
                 continue;
             };
             let (panels, k) = w.panels();
-            for &(l, r) in &panels[..k] {
-                let drop = -Window::delta(w.a, w.b, l).min(Window::delta(w.a, w.b, r));
+            for &(l, r, drop) in &panels[..k] {
                 let bi = buckets
                     .iter()
                     .position(|&b| drop < b)

@@ -154,14 +154,12 @@ fn throughput(a: ThroughputArgs) -> Result<()> {
     let (c, lam) = workload(a.cells, a.seed);
     let mut rates = Vec::with_capacity(a.repeats);
     let mut checksum = 0.0;
+    let mut out = vec![0.0; a.cells];
     for _ in 0..a.repeats {
         let t = Instant::now();
-        let mut acc = 0.0;
-        for (&ci, &li) in c.iter().zip(&lam) {
-            acc += prior.entropy_bits_unchecked(black_box(ci), black_box(li));
-        }
+        prior.entropy_bits_batch(black_box(&c), black_box(&lam), &mut out);
         let dt = t.elapsed().as_secs_f64();
-        checksum = black_box(acc);
+        checksum = black_box(&out).iter().sum::<f64>();
         rates.push(a.cells as f64 / dt);
     }
     let rate = median(rates);
