@@ -7,16 +7,19 @@
 /// `log2(e)`.
 const LOG2E: f64 = std::f64::consts::LOG2_E;
 /// `ln 2` split in a high part with trailing zero bits and a low part.
-const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
-const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
 /// `1.5 * 2^52`: adding it rounds a double of magnitude below 2^51 to an integer in its low bits.
 const ROUND: f64 = 6_755_399_441_055_744.0;
 
 /// `e^x`. Exact limits: `0` below -708, `+inf` above 709.78, NaN propagates.
 #[inline(always)]
 pub fn exp(x: f64) -> f64 {
-    if !(x > -708.0) {
-        return if x.is_nan() { x } else { 0.0 };
+    if x.is_nan() {
+        return x;
+    }
+    if x <= -708.0 {
+        return 0.0;
     }
     if x > 709.78 {
         return f64::INFINITY;
@@ -90,14 +93,14 @@ pub fn expm1_minus_x_small(x: f64) -> f64 {
 /// `ln x` for finite `x > 0`; `ln 0 = -inf`, negative or NaN gives NaN.
 #[inline(always)]
 pub fn ln(x: f64) -> f64 {
-    if !(x > 0.0) || x == f64::INFINITY {
-        return if x == 0.0 {
-            f64::NEG_INFINITY
-        } else if x == f64::INFINITY {
-            x
-        } else {
-            f64::NAN
-        };
+    if x.is_nan() || x < 0.0 {
+        return f64::NAN;
+    }
+    if x == 0.0 {
+        return f64::NEG_INFINITY;
+    }
+    if x == f64::INFINITY {
+        return x;
     }
     let mut bits = x.to_bits();
     let mut e: i64 = 0;

@@ -113,7 +113,7 @@ impl Grid {
         let fx = ((p.x - self.origin.x) / self.cell).floor();
         let fy = ((p.y - self.origin.y) / self.cell).floor();
         (fx >= 0.0 && fy >= 0.0 && fx < self.nx as f64 && fy < self.ny as f64)
-            .then(|| (fx as usize, fy as usize))
+            .then_some((fx as usize, fy as usize))
     }
 
     /// Columns whose centres lie in `[x0, x1]`, as a half-open index range.
@@ -166,7 +166,7 @@ impl Grid {
 }
 
 fn index_range(a: f64, b: f64, origin: f64, cell: f64, n: usize) -> std::ops::Range<usize> {
-    if !(a <= b) {
+    if a.is_nan() || b.is_nan() || a > b {
         return 0..0;
     }
     let first = ((a - origin) / cell - 0.5).ceil().max(0.0);

@@ -164,7 +164,10 @@ impl Prior {
     /// # Panics
     /// If the three slices differ in length.
     pub fn entropy_bits_batch(&self, counts: &[f64], exposure: &[f64], out: &mut [f64]) {
-        assert!(counts.len() == exposure.len() && counts.len() == out.len(), "slices differ in length");
+        assert!(
+            counts.len() == exposure.len() && counts.len() == out.len(),
+            "slices differ in length"
+        );
         batch(self, counts, exposure, out);
     }
 
@@ -344,9 +347,25 @@ impl Moments {
 impl Window {
     #[inline(always)]
     fn new(a: f64, b: f64, v0: f64, s_min: f64, s_max: f64) -> Self {
-        let (lo, dlo) = if s_min < 0.0 { Self::edge(a, b, s_min, -1.0) } else { (0.0, 0.0) };
-        let (hi, dhi) = if s_max > 0.0 { Self::edge(a, b, s_max, 1.0) } else { (0.0, 0.0) };
-        Self { a, b, v0, lo, hi, dlo, dhi }
+        let (lo, dlo) = if s_min < 0.0 {
+            Self::edge(a, b, s_min, -1.0)
+        } else {
+            (0.0, 0.0)
+        };
+        let (hi, dhi) = if s_max > 0.0 {
+            Self::edge(a, b, s_max, 1.0)
+        } else {
+            (0.0, 0.0)
+        };
+        Self {
+            a,
+            b,
+            v0,
+            lo,
+            hi,
+            dlo,
+            dhi,
+        }
     }
 
     #[inline(always)]
@@ -401,14 +420,26 @@ impl Window {
                 }
                 // Never beyond the bound; the cubic root is where the density is already
                 // below the window's floor.
-                let s = if dir < 0.0 { s.max(bound) } else { s.min(bound) };
+                let s = if dir < 0.0 {
+                    s.max(bound)
+                } else {
+                    s.min(bound)
+                };
                 return (s, Self::delta(a, b, s));
             }
         }
         // Small b, or the left edge beyond s = -1: Newton on delta from outside points:
         // delta <= a s + b on the left, and delta <= -a (e^s - 1 - s) with b >= a on the right.
-        let start = if dir < 0.0 { -(v + b) / a } else { (2.0 * (1.0 + v / a)).ln() };
-        let mut s = if dir < 0.0 { start.max(bound) } else { start.min(bound) };
+        let start = if dir < 0.0 {
+            -(v + b) / a
+        } else {
+            (2.0 * (1.0 + v / a)).ln()
+        };
+        let mut s = if dir < 0.0 {
+            start.max(bound)
+        } else {
+            start.min(bound)
+        };
         let mut ds = Self::delta(a, b, s);
         for _ in 0..60 {
             let d = ds + v;
@@ -429,7 +460,10 @@ impl Window {
         if self.lo < 0.0 && self.hi > 0.0 {
             ([(self.lo, 0.0, -self.dlo), (0.0, self.hi, -self.dhi)], 2)
         } else {
-            ([(self.lo, self.hi, -self.dlo.min(self.dhi)), (0.0, 0.0, 0.0)], 1)
+            (
+                [(self.lo, self.hi, -self.dlo.min(self.dhi)), (0.0, 0.0, 0.0)],
+                1,
+            )
         }
     }
 
@@ -481,6 +515,7 @@ impl Window {
 
     /// The three sums at the nodes of one rule, in array passes the compiler can vectorise.
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)]
     fn sums<const N: usize, const SERIES: bool>(
         &self,
         rule: &FixedRule<N>,
@@ -686,6 +721,55 @@ mod tests {
             if p.window(a, lam, v_star).is_none() {
                 assert_relative_eq!(quad, direct, epsilon = 3e-8);
             }
+        }
+    }
+
+    #[test]
+    fn credible_intervals_match_closed_form_quantiles() {
+        // c = 0: a truncated exponential, F(x) = (e^{-l lo} - e^{-l x}) / (e^{-l lo} - e^{-l hi}).
+        let (lo, hi) = (1.0f64, 10.0f64);
+        let p = prior(lo, hi);
+        for lam in [0.01f64, 0.3, 2.0, 40.0] {
+            let (el, eh) = ((-lam * lo).exp(), (-lam * hi).exp());
+            let q = |u: f64| -(el - u * (el - eh)).ln() / lam;
+            let (a, b) = p.credible_interval(0.0, lam, 0.9).unwrap();
+            assert_relative_eq!(a, q(0.05), max_relative = 1e-9);
+            assert_relative_eq!(b, q(0.95), max_relative = 1e-9);
+        }
+        // lambda = 0: a power law, F(x) = (x^a - lo^a) / (hi^a - lo^a).
+        for c in [0.5f64, 3.0, 30.0] {
+            let a = c + 1.0;
+            let q = |u: f64| (lo.powf(a) + u * (hi.powf(a) - lo.powf(a))).powf(1.0 / a);
+            let s = p.summary(c, 0.0).unwrap();
+            assert_relative_eq!(s.ci95_low, q(0.025), max_relative = 1e-9);
+            assert_relative_eq!(s.ci95_high, q(0.975), max_relative = 1e-9);
+        }
+    }
+
+    /// Entropy by the slow composite rule (4 panels of 64 nodes on each side of the peak),
+    /// for comparison with the tiered fast path.
+    fn slow_entropy_bits(p: &Prior, c: f64, lam: f64) -> f64 {
+        let w = p.full_window(c + 1.0, lam);
+        let z = w.integrate_split(w.lo, w.hi, |_| 1.0);
+        let ed = w.integrate_split(w.lo, w.hi, |s| Window::delta(w.a, w.b, s)) / z;
+        let es = w.integrate_split(w.lo, w.hi, |s| s) / z;
+        (z.ln() - ed + w.v0 + es) / std::f64::consts::LN_2
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn fast_entropy_agrees_with_slow_quadrature(
+            lc in -3.0f64..7.0, ll in -6.0f64..7.0, llo in -3.0f64..3.0, lw in -3.0f64..4.0, zero_c in proptest::bool::weighted(0.1),
+        ) {
+            let c = if zero_c { 0.0 } else { 10f64.powf(lc) };
+            let lam = 10f64.powf(ll);
+            let lo = 10f64.powf(llo);
+            let p = prior(lo, lo * (1.0 + 10f64.powf(lw)));
+            let fast = p.entropy_bits(c, lam).unwrap();
+            let slow = slow_entropy_bits(&p, c, lam);
+            proptest::prop_assert!((fast - slow).abs() < 1e-7, "c={c} lam={lam} prior={p:?}: {fast} vs {slow}");
+            // Data never adds entropy beyond the prior's (within rounding).
+            proptest::prop_assert!(fast <= p.max_entropy_bits() + 1e-9);
         }
     }
 }
