@@ -186,9 +186,19 @@ impl Prior {
         let ln_a = fm::ln(a);
         let ln_lambda = fm::ln(lambda);
         let v_star = ln_a - ln_lambda;
-        let Some(w) = self.window(a, lambda, v_star) else {
-            return crate::special::gamma_entropy_unit_rate_ln(a, ln_a) - ln_lambda;
-        };
+        let s1 = self.ln_min - v_star;
+        let s2 = self.ln_max - v_star;
+        if s1 < 0.0 && s2 > 0.0 {
+            let far1 = far_below_peak(a, s1);
+            let far2 = far_below_peak(a, s2);
+            if far1 && far2 {
+                return crate::special::gamma_entropy_unit_rate_ln(a, ln_a) - ln_lambda;
+            }
+            if far1 || far2 {
+                return one_sided(a, ln_a, v_star, if far1 { s2 } else { s1 });
+            }
+        }
+        let w = self.full_window(a, lambda);
         let m = w.entropy_moments();
         fm::ln(m.s0) - m.sd / m.s0 + w.v0 + m.ss / m.s0
     }
@@ -284,6 +294,41 @@ fn batch(prior: &Prior, counts: &[f64], exposure: &[f64], out: &mut [f64]) {
     for ((o, &c), &l) in out.iter_mut().zip(counts).zip(exposure) {
         *o = prior.entropy_nats(c, l) * std::f64::consts::LOG2_E;
     }
+}
+
+/// Entropy in nats when the peak is inside the prior and only the bound at `s_near` (relative
+/// to the peak) truncates: the untruncated Gamma's sums in closed form, less those of the
+/// tail cut away beyond `s_near`, which one quadrature panel gives. The tail holds at most
+/// about half the mass (the peak is inside), so the subtraction costs no precision.
+#[inline(always)]
+fn one_sided(a: f64, ln_a: f64, v_star: f64, s_near: f64) -> f64 {
+    let (ln_z, e_delta, e_s) = crate::special::gamma_log_moments(a, ln_a);
+    let z = fm::exp(ln_z);
+    let (l, r, drop) = if s_near > 0.0 {
+        let (edge, d_edge) = Window::edge(a, a, 709.0, 1.0);
+        (s_near, edge, Window::delta(a, a, s_near) - d_edge)
+    } else {
+        let (edge, d_edge) = Window::edge(a, a, -1e10, -1.0);
+        (edge, s_near, Window::delta(a, a, s_near) - d_edge)
+    };
+    let w = Window {
+        a,
+        b: a,
+        v0: v_star,
+        lo: l,
+        hi: r,
+        dlo: 0.0,
+        dhi: 0.0,
+    };
+    let t = if r > l {
+        w.panel(l, r, drop)
+    } else {
+        Moments::default()
+    };
+    let s0 = z - t.s0;
+    let sd = z * e_delta - t.sd;
+    let ss = z * e_s - t.ss;
+    fm::ln(s0) - sd / s0 + v_star + ss / s0
 }
 
 /// Whether `delta(s) = a (s - expm1(s)) < -CLOSED_FORM_NATS` for an interior peak. The
@@ -529,14 +574,30 @@ impl Window {
             s[i] = mid + half * rule.nodes[i];
         }
         let slope = self.a - self.b;
-        for i in 0..N {
-            // delta = a s - b expm1(s) = (a - b) s - b (expm1(s) - s). The window keeps delta
-            // in [-WINDOW_NATS - 1, 0]; s stays below 709 for any representable prior ratio.
-            d[i] = if SERIES {
-                slope * s[i] - self.b * fm::expm1_minus_x_small(s[i])
-            } else {
-                self.a * s[i] - self.b * (fm::exp_in_range(s[i].min(709.0)) - 1.0)
-            };
+        if SERIES {
+            for i in 0..N {
+                // delta = a s - b expm1(s) = (a - b) s - b (expm1(s) - s): no cancellation
+                // however close to the peak.
+                d[i] = slope * s[i] - self.b * fm::expm1_minus_x_small(s[i]);
+            }
+        } else {
+            // e^s at symmetric nodes mid ± half t: one exponential per pair and a division.
+            // The window keeps delta in [-WINDOW_NATS - 1, 0] and s below 709 for any
+            // representable prior ratio.
+            debug_assert!(N % 2 == 0, "rules here have an even node count");
+            let em = fm::exp(mid.min(709.0));
+            let mut e = [0.0; N];
+            for i in 0..N / 2 {
+                e[i] = fm::exp_in_range(half * rule.nodes[i]);
+            }
+            for i in 0..N / 2 {
+                let x = e[i];
+                e[i] = em * x;
+                e[N - 1 - i] = em / x;
+            }
+            for i in 0..N {
+                d[i] = self.a * s[i] - self.b * (e[i] - 1.0);
+            }
         }
         for i in 0..N {
             w[i] = rule.weights[i] * fm::exp_in_range(d[i].max(-700.0));

@@ -83,6 +83,21 @@ pub fn gamma_entropy_unit_rate_ln(a: f64, ln_a: f64) -> f64 {
     }
 }
 
+/// Moments of the untruncated Gamma(`a`) density in `s = ln x - ln a` (rate 1), whose log is
+/// `delta(s) = a s - a expm1(s)` up to a constant: returns `(ln ∫ e^delta ds, E[delta], E[s])`,
+/// each without cancellation for large `a`.
+#[inline]
+pub fn gamma_log_moments(a: f64, ln_a: f64) -> (f64, f64, f64) {
+    debug_assert!(a > 0.0);
+    if a >= SHIFT {
+        let es = -0.5 / a - digamma_remainder(a);
+        (HALF_LN_2PI - 0.5 * ln_a + stirling_remainder(a), a * es, es)
+    } else {
+        let es = digamma(a) - ln_a;
+        (ln_gamma(a) + a - a * ln_a, a * es, es)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -125,6 +140,19 @@ mod tests {
         for n in 1..40 {
             psi += 1.0 / f64::from(n);
             assert_relative_eq!(digamma(f64::from(n + 1)), psi, epsilon = 1e-14);
+        }
+    }
+
+    #[test]
+    fn log_moments_reproduce_the_entropy() {
+        // h = ln Z - E[delta] + E[s] + ln a (rate 1), on both sides of the seam.
+        for a in [1.0, 2.5, 9.9, 10.0, 37.0, 1e4, 1e7] {
+            let (lz, ed, es) = gamma_log_moments(a, f64::ln(a));
+            assert_relative_eq!(
+                lz - ed + es + f64::ln(a),
+                gamma_entropy_unit_rate(a),
+                epsilon = 1e-12
+            );
         }
     }
 
