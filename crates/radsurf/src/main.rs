@@ -1,6 +1,7 @@
 //! `radsurf`: the operator and developer command line.
 
 mod math_cmd;
+mod scenario_cmd;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -18,11 +19,15 @@ enum Command {
     /// Inspect and benchmark the mathematics.
     #[command(subcommand)]
     Math(math_cmd::MathCommand),
+    /// Validate scenario files and show the embedded default.
+    #[command(subcommand)]
+    Scenario(scenario_cmd::ScenarioCommand),
 }
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Math(cmd) => math_cmd::run(cmd),
+        Command::Scenario(cmd) => scenario_cmd::run(cmd),
     }
 }

@@ -1,0 +1,630 @@
+//! The scenario file (DESIGN.md "The scenario file"): TOML with fixed field names, parsed into
+//! plain data ([`ScenarioFile`]) and validated into a [`Scenario`] whose every field is known
+//! to be usable. Errors name the field and what is wrong.
+
+use radsurf_math::polygon::ConvexPolygon;
+use radsurf_math::{Point, Prior};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// The scenario compiled into every binary: a 100 m square with one source and one robot.
+pub const DEFAULT_SCENARIO: &str = include_str!("../../../deploy/scenarios/default.toml");
+
+/// Why a scenario file cannot be used.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ScenarioError {
+    /// Not valid TOML, an unknown field, or a value of the wrong type.
+    #[error("scenario file: {0}")]
+    Parse(String),
+    /// A field has a value the simulation cannot use.
+    #[error("scenario field `{field}`: {reason}")]
+    Invalid {
+        /// The TOML path of the field, e.g. `sources[1].position`.
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+}
+
+fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid {
+        field: field.into(),
+        reason: reason.into(),
+    }
+}
+
+/// The control strategies a robot can run (DESIGN.md "Baselines").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Strategy {
+    /// Information surfing: gradient ascent on the information still to gain.
+    Surf,
+    /// Boustrophedon strips over each robot's share.
+    Lawnmower,
+    /// Coverage control with uniform density, then hold.
+    Lloyd,
+    /// Random waypoints.
+    Random,
+}
+
+impl Strategy {
+    /// Every strategy, in a fixed order.
+    pub const ALL: [Strategy; 4] = [
+        Strategy::Surf,
+        Strategy::Lawnmower,
+        Strategy::Lloyd,
+        Strategy::Random,
+    ];
+
+    /// The name used in scenario files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Strategy::Surf => "surf",
+            Strategy::Lawnmower => "lawnmower",
+            Strategy::Lloyd => "lloyd",
+            Strategy::Random => "random",
+        }
+    }
+}
+
+impl std::str::FromStr for Strategy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Strategy::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| {
+                format!("unknown strategy `{s}` (expected surf, lawnmower, lloyd or random)")
+            })
+    }
+}
+
+/// `[region]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RegionSpec {
+    /// Convex polygon, either orientation, metres.
+    pub vertices: Vec<[f64; 2]>,
+    /// Side of a map cell.
+    #[serde(default = "one")]
+    pub cell_size_m: f64,
+}
+
+/// `[prior]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PriorSpec {
+    /// Lower bound of a cell's activity, counts/s at 1 m for `chi = 1`.
+    pub alpha_min: f64,
+    /// Upper bound.
+    pub alpha_max: f64,
+}
+
+/// `[target]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetSpec {
+    /// The mission is complete when every cell of the region is at or below this entropy.
+    pub entropy_bits: f64,
+}
+
+/// `[sensor]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorSpec {
+    /// Detector efficiency.
+    #[serde(default = "one")]
+    pub chi: f64,
+    /// Height of the detector over the ground.
+    #[serde(default = "half")]
+    pub standoff_m: f64,
+    /// Sensing range `R` of the performance function.
+    #[serde(default = "ten")]
+    pub range_m: f64,
+    /// Calibrated background count rate.
+    #[serde(default)]
+    pub background_cps: f64,
+    /// One measurement record per interval of this length.
+    #[serde(default = "one")]
+    pub integration_s: f64,
+}
+
+/// `[drive]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveSpec {
+    /// Top speed.
+    #[serde(default = "one")]
+    pub max_speed_mps: f64,
+    /// Top turn rate, radians per second.
+    #[serde(default = "turn_rate")]
+    pub max_turn_rate_rps: f64,
+    /// Standard deviation of the odometry error added per metre driven.
+    #[serde(default)]
+    pub odometry_noise_m: f64,
+}
+
+/// `[radio]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RadioSpec {
+    /// Range within which two robots hear each other.
+    #[serde(default = "radio_range")]
+    pub range_m: f64,
+    /// Probability that a message in range is lost.
+    #[serde(default)]
+    pub loss: f64,
+    /// One-way delivery latency.
+    #[serde(default = "latency")]
+    pub latency_ms: f64,
+}
+
+/// `[control]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlSpec {
+    /// Which controller the robots run.
+    #[serde(default = "surf")]
+    pub strategy: Strategy,
+    /// Gain of the gradient law.
+    #[serde(default = "one")]
+    pub gain: f64,
+    /// Where robots go when the mission is complete or they are recalled.
+    #[serde(default)]
+    pub rally: [f64; 2],
+}
+
+/// `[[sources]]`: ground truth, used only by the simulator and for scoring.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceSpec {
+    /// Position on the ground.
+    pub position: [f64; 2],
+    /// Activity, counts/s at 1 m for `chi = 1`.
+    pub activity: f64,
+}
+
+/// `[[robots]]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// Unique id, > 0.
+    pub id: u32,
+    /// Start position.
+    pub start: [f64; 2],
+}
+
+/// A scenario file as written: every field of DESIGN.md, with its defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// Name, shown in reports.
+    pub name: String,
+    /// Seed of every random draw in the simulation.
+    #[serde(default)]
+    pub seed: u64,
+    /// Simulated seconds per wall second, for daemons.
+    #[serde(default = "time_scale")]
+    pub time_scale: f64,
+    /// Give up after this much simulated time.
+    #[serde(default = "duration")]
+    pub duration_s: f64,
+    /// The area to map.
+    pub region: RegionSpec,
+    /// The activity prior.
+    pub prior: PriorSpec,
+    /// The accuracy target.
+    pub target: TargetSpec,
+    /// The detector.
+    pub sensor: SensorSpec,
+    /// The drive base.
+    pub drive: DriveSpec,
+    /// The radio.
+    pub radio: RadioSpec,
+    /// The controller.
+    pub control: ControlSpec,
+    /// Ground-truth sources.
+    #[serde(default)]
+    pub sources: Vec<SourceSpec>,
+    /// The robots.
+    #[serde(default)]
+    pub robots: Vec<RobotSpec>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn half() -> f64 {
+    0.5
+}
+fn ten() -> f64 {
+    10.0
+}
+fn turn_rate() -> f64 {
+    1.5
+}
+fn radio_range() -> f64 {
+    30.0
+}
+fn latency() -> f64 {
+    20.0
+}
+fn surf() -> Strategy {
+    Strategy::Surf
+}
+fn time_scale() -> f64 {
+    20.0
+}
+fn duration() -> f64 {
+    3600.0
+}
+
+/// A ground-truth point source.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Source {
+    /// Position on the ground.
+    pub position: Point,
+    /// Activity, counts/s at 1 m for `chi = 1`.
+    pub activity: f64,
+}
+
+/// A robot of the scenario.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotStart {
+    /// Unique id, > 0.
+    pub id: u32,
+    /// Start position, inside the region.
+    pub start: Point,
+}
+
+/// A validated scenario: every field usable as it is.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// The file it came from (after defaults), for `scenario show` and reports.
+    pub file: ScenarioFile,
+    /// The region.
+    pub region: ConvexPolygon,
+    /// The prior.
+    pub prior: Prior,
+    /// Ground-truth sources.
+    pub sources: Vec<Source>,
+    /// The robots, in file order.
+    pub robots: Vec<RobotStart>,
+    /// The rally point, inside the region.
+    pub rally: Point,
+}
+
+fn finite_positive(field: &str, v: f64) -> Result<(), ScenarioError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(
+            field,
+            format!("must be a finite number > 0, got {v}"),
+        ))
+    }
+}
+
+fn finite_non_negative(field: &str, v: f64) -> Result<(), ScenarioError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(
+            field,
+            format!("must be a finite number >= 0, got {v}"),
+        ))
+    }
+}
+
+fn point_in(region: &ConvexPolygon, field: &str, p: [f64; 2]) -> Result<Point, ScenarioError> {
+    if !(p[0].is_finite() && p[1].is_finite()) {
+        return Err(invalid(field, "coordinates must be finite"));
+    }
+    let q = Point::new(p[0], p[1]);
+    if region.contains(q) {
+        Ok(q)
+    } else {
+        Err(invalid(
+            field,
+            format!("({}, {}) is outside the region", p[0], p[1]),
+        ))
+    }
+}
+
+/// Most cells a map may have; a region beyond this is almost certainly a unit mistake.
+pub const MAX_CELLS: f64 = 4e8;
+
+impl Scenario {
+    /// Parses and validates a scenario from TOML text.
+    pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
+        let file: ScenarioFile =
+            toml::from_str(text).map_err(|e| ScenarioError::Parse(e.to_string()))?;
+        Self::validate(file)
+    }
+
+    /// The embedded default scenario.
+    pub fn default_scenario() -> Self {
+        Self::from_toml(DEFAULT_SCENARIO).expect("the embedded default scenario is valid")
+    }
+
+    /// Validates parsed data.
+    pub fn validate(file: ScenarioFile) -> Result<Self, ScenarioError> {
+        if file.name.trim().is_empty() {
+            return Err(invalid("name", "must not be empty"));
+        }
+        finite_positive("time_scale", file.time_scale)?;
+        finite_positive("duration_s", file.duration_s)?;
+        let pts: Vec<Point> = file
+            .region
+            .vertices
+            .iter()
+            .map(|v| Point::new(v[0], v[1]))
+            .collect();
+        let region =
+            ConvexPolygon::new(&pts).map_err(|e| invalid("region.vertices", e.to_string()))?;
+        finite_positive("region.cell_size_m", file.region.cell_size_m)?;
+        let (lo, hi) = region.bounds();
+        let cells = ((hi.x - lo.x) / file.region.cell_size_m).ceil()
+            * ((hi.y - lo.y) / file.region.cell_size_m).ceil();
+        if cells > MAX_CELLS {
+            return Err(invalid("region.cell_size_m", format!("the region's bounding box would hold {cells:.3e} cells, more than {MAX_CELLS:.0e}")));
+        }
+        let prior = Prior::new(file.prior.alpha_min, file.prior.alpha_max)
+            .map_err(|e| invalid("prior", e.to_string()))?;
+        if !file.target.entropy_bits.is_finite() {
+            return Err(invalid("target.entropy_bits", "must be finite"));
+        }
+        if file.target.entropy_bits >= prior.max_entropy_bits() {
+            return Err(invalid(
+                "target.entropy_bits",
+                format!(
+                    "{} bits is not below the prior's {:.3} bits: nothing would need measuring",
+                    file.target.entropy_bits,
+                    prior.max_entropy_bits()
+                ),
+            ));
+        }
+        let s = &file.sensor;
+        finite_positive("sensor.chi", s.chi)?;
+        finite_positive("sensor.standoff_m", s.standoff_m)?;
+        finite_positive("sensor.range_m", s.range_m)?;
+        finite_non_negative("sensor.background_cps", s.background_cps)?;
+        finite_positive("sensor.integration_s", s.integration_s)?;
+        let d = &file.drive;
+        finite_positive("drive.max_speed_mps", d.max_speed_mps)?;
+        finite_positive("drive.max_turn_rate_rps", d.max_turn_rate_rps)?;
+        finite_non_negative("drive.odometry_noise_m", d.odometry_noise_m)?;
+        let r = &file.radio;
+        finite_positive("radio.range_m", r.range_m)?;
+        if !(r.loss.is_finite() && (0.0..1.0).contains(&r.loss)) {
+            return Err(invalid(
+                "radio.loss",
+                format!("must be a probability in [0, 1), got {}", r.loss),
+            ));
+        }
+        finite_non_negative("radio.latency_ms", r.latency_ms)?;
+        finite_positive("control.gain", file.control.gain)?;
+        let rally = point_in(&region, "control.rally", file.control.rally)?;
+        let mut sources = Vec::with_capacity(file.sources.len());
+        for (i, src) in file.sources.iter().enumerate() {
+            let position = point_in(&region, &format!("sources[{i}].position"), src.position)?;
+            finite_positive(&format!("sources[{i}].activity"), src.activity)?;
+            sources.push(Source {
+                position,
+                activity: src.activity,
+            });
+        }
+        if file.robots.is_empty() {
+            return Err(invalid("robots", "at least one robot is needed"));
+        }
+        let mut robots = Vec::with_capacity(file.robots.len());
+        for (i, rb) in file.robots.iter().enumerate() {
+            if rb.id == 0 {
+                return Err(invalid(format!("robots[{i}].id"), "must be > 0"));
+            }
+            if let Some(j) = file.robots[..i].iter().position(|o| o.id == rb.id) {
+                return Err(invalid(
+                    format!("robots[{i}].id"),
+                    format!("id {} is already used by robots[{j}]", rb.id),
+                ));
+            }
+            let start = point_in(&region, &format!("robots[{i}].start"), rb.start)?;
+            robots.push(RobotStart { id: rb.id, start });
+        }
+        Ok(Self {
+            file,
+            region,
+            prior,
+            sources,
+            robots,
+            rally,
+        })
+    }
+
+    /// The scenario with `n` robots: the file's robots first, then more with fresh ids,
+    /// spread evenly along the region's boundary just inside it (deterministically).
+    pub fn with_robot_count(mut self, n: usize) -> Result<Self, ScenarioError> {
+        if n == 0 {
+            return Err(invalid("robots", "at least one robot is needed"));
+        }
+        self.robots.truncate(n);
+        let c = self.region.centroid();
+        let v = self.region.vertices().to_vec();
+        let perimeter: f64 = (0..v.len())
+            .map(|i| (v[(i + 1) % v.len()] - v[i]).norm())
+            .sum();
+        let first_id = self.robots.iter().map(|r| r.id).max().unwrap_or(0) + 1;
+        let extra = n - self.robots.len();
+        for (k, next_id) in (0..extra).zip(first_id..) {
+            // Walk the perimeter to the k-th of `extra` evenly spaced points, then pull it 5%
+            // of the way toward the centroid so that it is strictly inside.
+            let mut t = perimeter * (k as f64 + 0.5) / extra as f64;
+            let mut p = v[0];
+            for i in 0..v.len() {
+                let (a, b) = (v[i], v[(i + 1) % v.len()]);
+                let len = (b - a).norm();
+                if t <= len {
+                    p = a + (b - a) * (t / len);
+                    break;
+                }
+                t -= len;
+            }
+            let start = p + (c - p) * 0.05;
+            self.robots.push(RobotStart { id: next_id, start });
+            self.file.robots.push(RobotSpec {
+                id: next_id,
+                start: [start.x, start.y],
+            });
+            next_id += 1;
+        }
+        self.file.robots.truncate(n);
+        Ok(self)
+    }
+
+    /// The strategy of the file, replaced.
+    pub fn with_strategy(mut self, strategy: Strategy) -> Self {
+        self.file.control.strategy = strategy;
+        self
+    }
+
+    /// The scenario written back as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(&self.file).expect("scenario data serialises")
+    }
+
+    /// A short summary: region area, cells, robots, sources.
+    pub fn summary(&self) -> String {
+        let h = self.file.region.cell_size_m;
+        let cells = (self.region.area() / (h * h)).round();
+        format!(
+            "scenario `{}`: region {:.1} m² ({} vertices), {} cells of {} m, {} robot(s), {} source(s), strategy {}, target {} bits (prior {:.3} bits)",
+            self.file.name,
+            self.region.area(),
+            self.region.vertices().len(),
+            cells,
+            h,
+            self.robots.len(),
+            self.sources.len(),
+            self.file.control.strategy.name(),
+            self.file.target.entropy_bits,
+            self.prior.max_entropy_bits()
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(edit: impl FnOnce(&mut String)) -> Result<Scenario, ScenarioError> {
+        let mut text = DEFAULT_SCENARIO.to_string();
+        edit(&mut text);
+        Scenario::from_toml(&text)
+    }
+
+    fn field_of(r: Result<Scenario, ScenarioError>) -> String {
+        match r {
+            Err(ScenarioError::Invalid { field, .. }) => field,
+            other => panic!("expected an invalid field, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn default_scenario_is_valid_and_round_trips() {
+        let s = Scenario::default_scenario();
+        assert_eq!(s.file.name, "default");
+        assert_eq!(s.robots.len(), 1);
+        assert_eq!(s.sources.len(), 1);
+        assert_eq!(s.file.control.strategy, Strategy::Surf);
+        let again = Scenario::from_toml(&s.to_toml()).unwrap();
+        assert_eq!(again.file, s.file);
+        assert!(s.summary().contains("10000.0 m²"));
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let r = with(|t| {
+            *t = t.replace(
+                "[[0.0, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0]]",
+                "[[0.0, 0.0], [100.0, 0.0], [50.0, 10.0], [100.0, 100.0], [0.0, 100.0]]",
+            )
+        });
+        assert_eq!(field_of(r), "region.vertices");
+        let r = with(|t| {
+            *t = t.replace(
+                "[[0.0, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0]]",
+                "[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]",
+            )
+        });
+        assert_eq!(field_of(r), "region.vertices");
+        let r = with(|t| *t = t.replace("position = [30.0, 70.0]", "position = [130.0, 70.0]"));
+        assert_eq!(field_of(r), "sources[0].position");
+        let r = with(|t| *t = t.replace("activity = 400.0", "activity = -4.0"));
+        assert_eq!(field_of(r), "sources[0].activity");
+        let r = with(|t| *t = t.replace("start = [5.0, 5.0]", "start = [-5.0, 5.0]"));
+        assert_eq!(field_of(r), "robots[0].start");
+        let r = with(|t| t.push_str("\n[[robots]]\nid = 1\nstart = [6.0, 6.0]\n"));
+        assert_eq!(field_of(r), "robots[1].id");
+        let r = with(|t| *t = t.replace("alpha_max = 1000.0", "alpha_max = 0.5"));
+        assert_eq!(field_of(r), "prior");
+        let r = with(|t| *t = t.replace("background_cps = 2.0", "background_cps = -2.0"));
+        assert_eq!(field_of(r), "sensor.background_cps");
+        let r = with(|t| *t = t.replace("loss = 0.0", "loss = 1.5"));
+        assert_eq!(field_of(r), "radio.loss");
+        let r = with(|t| *t = t.replace("entropy_bits = 3.0", "entropy_bits = 30.0"));
+        assert_eq!(field_of(r), "target.entropy_bits");
+    }
+
+    #[test]
+    fn parse_errors_name_the_problem() {
+        let e =
+            with(|t| *t = t.replace("strategy = \"surf\"", "strategy = \"teleport\"")).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("teleport") && msg.contains("strategy"),
+            "{msg}"
+        );
+        let e = with(|t| *t = t.replace("seed = 7", "seed = 7\nsede = 8")).unwrap_err();
+        assert!(e.to_string().contains("sede"), "{e}");
+        let e = Scenario::from_toml("name = [").unwrap_err();
+        assert!(matches!(e, ScenarioError::Parse(_)));
+        let e = with(|t| *t = t.replace("range_m = 10.0", "range_m = \"far\"")).unwrap_err();
+        assert!(e.to_string().contains("range_m"), "{e}");
+    }
+
+    #[test]
+    fn robot_count_adds_robots_inside() {
+        let s = Scenario::default_scenario().with_robot_count(6).unwrap();
+        assert_eq!(s.robots.len(), 6);
+        let mut ids: Vec<u32> = s.robots.iter().map(|r| r.id).collect();
+        ids.dedup();
+        assert_eq!(ids.len(), 6);
+        assert!(s.robots.iter().all(|r| s.region.contains(r.start)));
+        assert_eq!(s.with_robot_count(1).unwrap().robots.len(), 1);
+    }
+}
+
+#[cfg(test)]
+mod shipped {
+    use super::*;
+
+    #[test]
+    fn every_shipped_scenario_is_valid() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/scenarios");
+        let mut n = 0;
+        for entry in std::fs::read_dir(dir).expect("deploy/scenarios") {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                let s = Scenario::from_toml(&text)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                assert!(!s.sources.is_empty(), "{}", path.display());
+                n += 1;
+            }
+        }
+        assert!(
+            n >= 5,
+            "expected the default and at least four more scenarios, found {n}"
+        );
+    }
+}
