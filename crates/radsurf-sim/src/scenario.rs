@@ -475,7 +475,6 @@ impl Scenario {
                 id: next_id,
                 start: [start.x, start.y],
             });
-            next_id += 1;
         }
         self.file.robots.truncate(n);
         Ok(self)
