@@ -1,0 +1,12 @@
+//! radsurf's shared map: the grow-only set of measurement records, the fixed-point tiled
+//! per-cell statistics derived from it, digests and version vectors for anti-entropy, source
+//! finding, scoring against ground truth, and snapshot export.
+#![deny(missing_docs)]
+
+pub mod map;
+pub mod record;
+
+pub use map::{CellState, Map, MapConfig, MapError, MapStats, Merged};
+pub use record::{Record, RecordError, RecordKey};
+#[cfg(test)]
+mod map_tests;

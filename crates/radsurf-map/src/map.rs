@@ -1,0 +1,559 @@
+//! The shared map: a grow-only set of records and the per-cell statistics derived from them
+//! (DESIGN.md "Measurement update").
+//!
+//! Each record adds, to every cell within sensing range `R` of its segment, with weight
+//! `w = f(distance)`, the exposure `w chi ∫ dt / (|q - p(t)|^2 + standoff^2)` and the signed
+//! counts `w (k - background dt)`. Both are rounded to fixed point (2^-32 units) and summed
+//! in 64-bit integers, so the map is a pure function of the *set* of records: any order, any
+//! duplication, same bits. Cells live in 32 x 32 tiles allocated on first touch, so memory
+//! follows the area measured, not the region's bounding box.
+//!
+//! Entropies are cached per cell in fixed point and refreshed lazily for the cells that
+//! records touched, which keeps the fraction of the region at target and the mean entropy
+//! exact integers sums, updated incrementally.
+
+use crate::record::{Record, RecordError, RecordKey};
+use radsurf_math::exposure::{distance_to_segment, segment_exposure};
+use radsurf_math::grid::Grid;
+use radsurf_math::polygon::ConvexPolygon;
+use radsurf_math::sensor::Performance;
+use radsurf_math::{Point, Prior};
+use sha2::{Digest, Sha256};
+use std::collections::{BTreeMap, HashMap};
+use thiserror::Error;
+
+/// Cells per tile side.
+pub const TILE: usize = 32;
+const TILE_CELLS: usize = TILE * TILE;
+/// Fixed-point scale of exposure and counts: 2^32 units per unit.
+const SCALE: f64 = 4_294_967_296.0;
+
+/// The map's fixed parameters.
+#[derive(Debug, Clone)]
+pub struct MapConfig {
+    /// The region mapped; only cells whose centre lies in it are kept.
+    pub region: ConvexPolygon,
+    /// Cell side, metres.
+    pub cell_size: f64,
+    /// The activity prior.
+    pub prior: Prior,
+    /// The sensing range's performance function.
+    pub performance: Performance,
+    /// Target entropy, bits.
+    pub target_bits: f64,
+}
+
+/// An invalid map configuration.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum MapError {
+    /// The cell size is not a positive finite number.
+    #[error("cell size must be finite and > 0, got {0}")]
+    CellSize(f64),
+    /// The target is not finite.
+    #[error("target entropy must be finite, got {0}")]
+    Target(f64),
+}
+
+/// How one merge went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Merged {
+    /// New to this map.
+    New,
+    /// Already held, identical.
+    Duplicate,
+    /// A different record with the same key was held; the one with the smaller canonical
+    /// bytes is kept (so every robot keeps the same one), and this one won.
+    Replaced,
+    /// A different record with the same key was held and was kept.
+    Conflicting,
+}
+
+#[derive(Debug, Clone)]
+struct Tile {
+    /// Σ w chi exposure, fixed point.
+    exposure: Box<[i64; TILE_CELLS]>,
+    /// Σ w (k - background dt), fixed point, signed.
+    counts: Box<[i64; TILE_CELLS]>,
+    /// Cached entropy (bits, fixed point) of each cell, valid unless dirty.
+    entropy: Box<[i64; TILE_CELLS]>,
+    /// Whether each cell's centre is in the region (fixed at creation).
+    inside: Box<[bool; TILE_CELLS]>,
+    /// Cells changed since their entropy was cached.
+    dirty: Vec<u16>,
+    /// Bit per cell: whether it is already in `dirty`.
+    dirty_bits: Box<[u64; TILE_CELLS / 64]>,
+}
+
+/// Summary statistics of the map over the region.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapStats {
+    /// Cells whose centre lies in the region.
+    pub region_cells: u64,
+    /// Of those, cells at or below the target entropy.
+    pub at_target: u64,
+    /// `at_target / region_cells`.
+    pub fraction_at_target: f64,
+    /// Mean entropy over the region's cells, bits.
+    pub mean_entropy_bits: f64,
+    /// Records held.
+    pub records: usize,
+    /// Tiles allocated.
+    pub tiles: usize,
+}
+
+/// One cell's statistics and layers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellState {
+    /// Exposure `lambda` (seconds per square metre times efficiency).
+    pub exposure: f64,
+    /// Signed attributed counts `n`; the posterior uses `max(0, n)`.
+    pub counts: f64,
+    /// Entropy, bits.
+    pub entropy_bits: f64,
+}
+
+/// The shared map.
+#[derive(Debug, Clone)]
+pub struct Map {
+    /// Fixed parameters.
+    config: MapConfig,
+    /// The cell grid (its origin is the region's lower-left corner, snapped to cells).
+    grid: Grid,
+    /// The grow-only record set.
+    records: BTreeMap<RecordKey, Record>,
+    /// Allocated tiles by tile coordinate.
+    tiles: HashMap<(u32, u32), Tile>,
+    /// Cells in the region.
+    region_cells: u64,
+    /// Region cells at or below target (refreshed cells only; untouched cells are at the prior).
+    at_target: u64,
+    /// Σ entropy over region cells, fixed point (untouched cells count at the prior's).
+    entropy_sum: i128,
+    /// The prior's entropy in fixed point.
+    prior_entropy_q: i64,
+    /// Target entropy in fixed point.
+    target_q: i64,
+    /// Whether untouched cells (at the prior) are at target.
+    prior_at_target: bool,
+    /// Order-independent sum of record hashes (4 x 64-bit lanes, wrapping).
+    digest_acc: [u64; 4],
+}
+
+fn quantize_bits(h: f64) -> i64 {
+    (h * SCALE).round() as i64
+}
+
+/// SHA-256 of a record's canonical bytes.
+pub fn record_hash(r: &Record) -> [u8; 32] {
+    Sha256::digest(r.canonical_bytes()).into()
+}
+
+impl Map {
+    /// An empty map.
+    pub fn new(config: MapConfig) -> Result<Self, MapError> {
+        if !(config.cell_size.is_finite() && config.cell_size > 0.0) {
+            return Err(MapError::CellSize(config.cell_size));
+        }
+        if !config.target_bits.is_finite() {
+            return Err(MapError::Target(config.target_bits));
+        }
+        let (lo, hi) = config.region.bounds();
+        let h = config.cell_size;
+        let nx = ((hi.x - lo.x) / h).ceil().max(1.0) as usize;
+        let ny = ((hi.y - lo.y) / h).ceil().max(1.0) as usize;
+        let grid = Grid::new(lo, h, nx, ny).map_err(|_| MapError::CellSize(h))?;
+        let mut region_cells = 0u64;
+        grid.for_each_span(&config.region, None, |_, cols| {
+            region_cells += cols.len() as u64
+        });
+        let prior_h = config.prior.max_entropy_bits();
+        let prior_entropy_q = quantize_bits(prior_h);
+        let target_q = quantize_bits(config.target_bits);
+        let prior_at_target = prior_entropy_q <= target_q;
+        Ok(Self {
+            grid,
+            records: BTreeMap::new(),
+            tiles: HashMap::new(),
+            region_cells,
+            at_target: if prior_at_target { region_cells } else { 0 },
+            entropy_sum: i128::from(prior_entropy_q) * i128::from(region_cells),
+            prior_entropy_q,
+            target_q,
+            prior_at_target,
+            digest_acc: [0; 4],
+            config,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MapConfig {
+        &self.config
+    }
+
+    /// The cell grid.
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// The records held, in key order.
+    pub fn records(&self) -> impl Iterator<Item = &Record> {
+        self.records.values()
+    }
+
+    /// Number of records held.
+    pub fn len(&self) -> usize {
+        self.records.len()
+    }
+
+    /// Whether no record is held.
+    pub fn is_empty(&self) -> bool {
+        self.records.is_empty()
+    }
+
+    /// Whether the record with this key is held.
+    pub fn contains(&self, key: RecordKey) -> bool {
+        self.records.contains_key(&key)
+    }
+
+    /// The record with this key.
+    pub fn get(&self, key: RecordKey) -> Option<&Record> {
+        self.records.get(&key)
+    }
+
+    /// Records of `origin` with sequence numbers in `[from, to)`, in order.
+    pub fn range(&self, origin: u32, from: u64, to: u64) -> impl Iterator<Item = &Record> {
+        self.records
+            .range((origin, from)..(origin, to.max(from)))
+            .map(|(_, r)| r)
+    }
+
+    /// Per origin, the length of the contiguous prefix of sequence numbers held (all of
+    /// `0..v` are held): the version vector peers compare.
+    pub fn version_vector(&self) -> BTreeMap<u32, u64> {
+        let mut vv = BTreeMap::new();
+        let mut cur: Option<(u32, u64)> = None;
+        for &(o, s) in self.records.keys() {
+            match cur {
+                Some((co, next)) if co == o => {
+                    if s == next {
+                        cur = Some((o, next + 1));
+                    }
+                }
+                _ => {
+                    if let Some((co, next)) = cur {
+                        vv.insert(co, next);
+                    }
+                    cur = Some((o, if s == 0 { 1 } else { 0 }));
+                }
+            }
+        }
+        if let Some((co, next)) = cur {
+            vv.insert(co, next);
+        }
+        vv
+    }
+
+    /// Per origin, how many records are held and the highest sequence number.
+    pub fn holdings(&self) -> BTreeMap<u32, (u64, u64)> {
+        let mut h: BTreeMap<u32, (u64, u64)> = BTreeMap::new();
+        for &(o, s) in self.records.keys() {
+            let e = h.entry(o).or_insert((0, 0));
+            e.0 += 1;
+            e.1 = e.1.max(s);
+        }
+        h
+    }
+
+    /// Sequence numbers of `origin` below `upto` that are not held, as half-open ranges.
+    pub fn missing(&self, origin: u32, upto: u64) -> Vec<(u64, u64)> {
+        let mut out = Vec::new();
+        let mut next = 0u64;
+        for &(_, s) in self
+            .records
+            .range((origin, 0)..(origin, upto))
+            .map(|(k, _)| k)
+        {
+            if s > next {
+                out.push((next, s));
+            }
+            next = s + 1;
+        }
+        if next < upto {
+            out.push((next, upto));
+        }
+        out
+    }
+
+    /// Merges one record. Invalid records are refused and change nothing.
+    pub fn merge(&mut self, r: &Record) -> Result<Merged, RecordError> {
+        r.validate()?;
+        if let Some(old) = self.records.get(&r.key()).copied() {
+            if old.canonical_bytes() == r.canonical_bytes() {
+                return Ok(Merged::Duplicate);
+            }
+            // Keep the smaller canonical bytes, so every robot keeps the same one whatever
+            // order they heard them in; integer sums make taking one back exact.
+            if r.canonical_bytes() < old.canonical_bytes() {
+                self.apply(&old, -1);
+                self.digest_add(&old, false);
+                self.apply(r, 1);
+                self.digest_add(r, true);
+                self.records.insert(r.key(), *r);
+                return Ok(Merged::Replaced);
+            }
+            return Ok(Merged::Conflicting);
+        }
+        self.apply(r, 1);
+        self.digest_add(r, true);
+        self.records.insert(r.key(), *r);
+        Ok(Merged::New)
+    }
+
+    /// Merges many records; returns how many were new (or replaced) and the refused ones.
+    pub fn merge_all<'a>(
+        &mut self,
+        rs: impl IntoIterator<Item = &'a Record>,
+    ) -> (usize, Vec<RecordError>) {
+        let mut added = 0;
+        let mut errors = Vec::new();
+        for r in rs {
+            match self.merge(r) {
+                Ok(Merged::New | Merged::Replaced) => added += 1,
+                Ok(_) => {}
+                Err(e) => errors.push(e),
+            }
+        }
+        (added, errors)
+    }
+
+    fn digest_add(&mut self, r: &Record, add: bool) {
+        let h = record_hash(r);
+        for (i, lane) in self.digest_acc.iter_mut().enumerate() {
+            let v = u64::from_le_bytes(h[8 * i..8 * i + 8].try_into().expect("8 bytes"));
+            *lane = if add {
+                lane.wrapping_add(v)
+            } else {
+                lane.wrapping_sub(v)
+            };
+        }
+    }
+
+    /// The map digest: a hash of the set of records held, independent of the order they
+    /// came in. Two maps with equal digests hold the same records, hence the same bits.
+    pub fn digest(&self) -> [u8; 32] {
+        let mut h = Sha256::new();
+        for lane in self.digest_acc {
+            h.update(lane.to_le_bytes());
+        }
+        h.update((self.records.len() as u64).to_le_bytes());
+        h.finalize().into()
+    }
+
+    /// The digest as 16 hex digits (its first 8 bytes), for people.
+    pub fn digest_short(&self) -> String {
+        self.digest()[..8]
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
+    }
+
+    /// A hash of the per-cell statistics themselves (tiles in order), for checking that equal
+    /// record sets really give equal maps.
+    pub fn cells_digest(&self) -> [u8; 32] {
+        let mut keys: Vec<_> = self.tiles.keys().copied().collect();
+        keys.sort_unstable();
+        let mut h = Sha256::new();
+        for k in keys {
+            let t = &self.tiles[&k];
+            h.update(k.0.to_le_bytes());
+            h.update(k.1.to_le_bytes());
+            for i in 0..TILE_CELLS {
+                h.update(t.exposure[i].to_le_bytes());
+                h.update(t.counts[i].to_le_bytes());
+            }
+        }
+        h.finalize().into()
+    }
+
+    /// Adds (`sign = 1`) or removes (`-1`) a record's contribution to the cells.
+    fn apply(&mut self, r: &Record, sign: i64) {
+        let perf = self.config.performance;
+        let range = perf.range();
+        let p0 = Point::new(r.p0[0], r.p0[1]);
+        let p1 = Point::new(r.p1[0], r.p1[1]);
+        let dt = r.duration();
+        let net = r.counts as f64 - r.background_cps * dt;
+        let (x0, x1) = (p0.x.min(p1.x) - range, p0.x.max(p1.x) + range);
+        let (y0, y1) = (p0.y.min(p1.y) - range, p0.y.max(p1.y) + range);
+        let cols = self.grid.columns_in(x0, x1);
+        let rows = self.grid.rows_in(y0, y1);
+        let r2 = range * range;
+        for j in rows {
+            let y = self.grid.center_y(j);
+            for i in cols.clone() {
+                let q = Point::new(self.grid.center_x(i), y);
+                let d = distance_to_segment(q, p0, p1);
+                if d * d >= r2 {
+                    continue;
+                }
+                let w = perf.f(d);
+                if w <= 0.0 {
+                    continue;
+                }
+                let e = w * r.chi * segment_exposure(q, p0, p1, dt, r.standoff_m);
+                let de = (e * SCALE).round() as i64;
+                let dn = (w * net * SCALE).round() as i64;
+                self.add_cell(i, j, de * sign, dn * sign);
+            }
+        }
+    }
+
+    fn tile_of(&mut self, tx: u32, ty: u32) -> &mut Tile {
+        let grid = self.grid;
+        let region = &self.config.region;
+        let prior_q = self.prior_entropy_q;
+        self.tiles.entry((tx, ty)).or_insert_with(|| {
+            let mut inside = Box::new([false; TILE_CELLS]);
+            for cj in 0..TILE {
+                for ci in 0..TILE {
+                    let (i, j) = (tx as usize * TILE + ci, ty as usize * TILE + cj);
+                    if i < grid.nx() && j < grid.ny() {
+                        inside[cj * TILE + ci] = region.contains(grid.center(i, j));
+                    }
+                }
+            }
+            Tile {
+                exposure: Box::new([0; TILE_CELLS]),
+                counts: Box::new([0; TILE_CELLS]),
+                entropy: Box::new([prior_q; TILE_CELLS]),
+                inside,
+                dirty: Vec::new(),
+                dirty_bits: Box::new([0; TILE_CELLS / 64]),
+            }
+        })
+    }
+
+    #[inline]
+    fn add_cell(&mut self, i: usize, j: usize, de: i64, dn: i64) {
+        let (tx, ty) = ((i / TILE) as u32, (j / TILE) as u32);
+        let k = (j % TILE) * TILE + (i % TILE);
+        let t = self.tile_of(tx, ty);
+        if !t.inside[k] {
+            return;
+        }
+        t.exposure[k] = t.exposure[k].wrapping_add(de);
+        t.counts[k] = t.counts[k].wrapping_add(dn);
+        if t.dirty_bits[k / 64] & (1 << (k % 64)) == 0 {
+            t.dirty_bits[k / 64] |= 1 << (k % 64);
+            t.dirty.push(k as u16);
+        }
+    }
+
+    /// Recomputes the entropy of every cell touched since the last refresh and updates the
+    /// region statistics. Cheap when little changed; called by every query below.
+    pub fn refresh(&mut self) {
+        let prior = self.config.prior;
+        let target_q = self.target_q;
+        let mut d_at: i64 = 0;
+        let mut d_sum: i128 = 0;
+        for t in self.tiles.values_mut() {
+            for k in t.dirty.drain(..) {
+                let k = k as usize;
+                t.dirty_bits[k / 64] &= !(1 << (k % 64));
+                let lambda = t.exposure[k] as f64 / SCALE;
+                let c = (t.counts[k] as f64 / SCALE).max(0.0);
+                let h = quantize_bits(prior.entropy_bits_unchecked(c, lambda.max(0.0)));
+                let old = t.entropy[k];
+                d_at += i64::from(h <= target_q) - i64::from(old <= target_q);
+                d_sum += i128::from(h) - i128::from(old);
+                t.entropy[k] = h;
+            }
+        }
+        self.at_target = (self.at_target as i64 + d_at) as u64;
+        self.entropy_sum += d_sum;
+    }
+
+    /// Region statistics (refreshing first).
+    pub fn stats(&mut self) -> MapStats {
+        self.refresh();
+        let n = self.region_cells.max(1);
+        MapStats {
+            region_cells: self.region_cells,
+            at_target: self.at_target,
+            fraction_at_target: self.at_target as f64 / n as f64,
+            mean_entropy_bits: self.entropy_sum as f64 / SCALE / n as f64,
+            records: self.records.len(),
+            tiles: self.tiles.len(),
+        }
+    }
+
+    /// Whether every cell of the region is at or below the target.
+    pub fn complete(&mut self) -> bool {
+        let s = self.stats();
+        s.at_target == s.region_cells
+    }
+
+    /// The state of cell `(i, j)`: `None` outside the region; the prior's for an untouched
+    /// cell. Call [`Map::refresh`] first for up-to-date entropies.
+    pub fn cell(&self, i: usize, j: usize) -> Option<CellState> {
+        if i >= self.grid.nx() || j >= self.grid.ny() {
+            return None;
+        }
+        let (tx, ty) = ((i / TILE) as u32, (j / TILE) as u32);
+        let k = (j % TILE) * TILE + (i % TILE);
+        match self.tiles.get(&(tx, ty)) {
+            Some(t) => {
+                if !t.inside[k] {
+                    return None;
+                }
+                Some(CellState {
+                    exposure: t.exposure[k] as f64 / SCALE,
+                    counts: t.counts[k] as f64 / SCALE,
+                    entropy_bits: t.entropy[k] as f64 / SCALE,
+                })
+            }
+            None => self
+                .config
+                .region
+                .contains(self.grid.center(i, j))
+                .then_some(CellState {
+                    exposure: 0.0,
+                    counts: 0.0,
+                    entropy_bits: self.prior_entropy_q as f64 / SCALE,
+                }),
+        }
+    }
+
+    /// The information density `phi = weight * max(0, h - target)` over a window of cells,
+    /// row-major, `0` outside the region; `weight(q)` is the operator's focus weight.
+    pub fn density(
+        &mut self,
+        cols: std::ops::Range<usize>,
+        rows: std::ops::Range<usize>,
+        weight: impl Fn(Point) -> f64,
+    ) -> Vec<f64> {
+        self.refresh();
+        let target = self.config.target_bits;
+        let mut out = Vec::with_capacity(cols.len() * rows.len());
+        for j in rows {
+            for i in cols.clone() {
+                let v = match self.cell(i, j) {
+                    Some(c) => (c.entropy_bits - target).max(0.0) * weight(self.grid.center(i, j)),
+                    None => 0.0,
+                };
+                out.push(v);
+            }
+        }
+        out
+    }
+
+    /// Bytes of memory held by tiles (the part that grows with the area measured).
+    pub fn tile_bytes(&self) -> usize {
+        self.tiles.len() * (TILE_CELLS * (8 + 8 + 8 + 1) + TILE_CELLS / 8)
+    }
+
+    /// Whether the untouched cells (at the prior) count as at target.
+    pub fn prior_at_target(&self) -> bool {
+        self.prior_at_target
+    }
+}
