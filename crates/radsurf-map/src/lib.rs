@@ -3,10 +3,14 @@
 //! finding, scoring against ground truth, and snapshot export.
 #![deny(missing_docs)]
 
+pub mod locate;
 pub mod map;
 pub mod record;
 
+pub use locate::{locate, score, FoundSource, LocateConfig, Score};
 pub use map::{CellState, Map, MapConfig, MapError, MapStats, Merged};
 pub use record::{Record, RecordError, RecordKey};
+#[cfg(test)]
+mod locate_tests;
 #[cfg(test)]
 mod map_tests;

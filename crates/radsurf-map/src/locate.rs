@@ -1,0 +1,387 @@
+//! Finding the sources (DESIGN.md "Finding the sources"): candidates from local maxima of the
+//! per-cell activity estimate, then point sources plus the known background fitted to the
+//! measurement records by maximum Poisson likelihood, jointly, adding a source (or splitting
+//! one in two) only while the likelihood ratio is significant.
+//!
+//! Model: record `r` expects `mu_r = background_r dt_r + chi_r Σ_s alpha_s E_r(x_s)` counts,
+//! with `E_r` the closed-form exposure of the point `x_s` to the record's segment. The fit is
+//! Levenberg-Marquardt on Fisher scoring in `(x, y, ln alpha)` per source; uncertainties come
+//! from the inverse Fisher information.
+
+use crate::map::Map;
+use crate::record::Record;
+use nalgebra::{DMatrix, DVector};
+use radsurf_math::exposure::segment_exposure;
+use radsurf_math::Point;
+use serde::Serialize;
+
+/// A source the fit found.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FoundSource {
+    /// Estimated position.
+    pub position: [f64; 2],
+    /// Estimated activity, counts/s at 1 m for `chi = 1`.
+    pub activity: f64,
+    /// Standard deviation of the position estimate along x and y, metres.
+    pub position_sd: [f64; 2],
+    /// Standard deviation of the activity estimate.
+    pub activity_sd: f64,
+}
+
+/// Tuning of the search.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocateConfig {
+    /// Twice the log-likelihood gain a new source (three parameters) must bring: 25 is
+    /// beyond the chi-square(3) 99.99% point.
+    pub min_lr: f64,
+    /// Most sources reported.
+    pub max_sources: usize,
+    /// Candidates taken from the map's local maxima.
+    pub max_candidates: usize,
+    /// Cells with less exposure than this are not candidates.
+    pub min_exposure: f64,
+}
+
+impl Default for LocateConfig {
+    fn default() -> Self {
+        Self {
+            min_lr: 25.0,
+            max_sources: 8,
+            max_candidates: 12,
+            min_exposure: 0.05,
+        }
+    }
+}
+
+/// One record, as the likelihood needs it.
+#[derive(Debug, Clone, Copy)]
+struct Obs {
+    p0: Point,
+    p1: Point,
+    dt: f64,
+    standoff: f64,
+    chi: f64,
+    background: f64,
+    k: f64,
+}
+
+impl Obs {
+    fn from(r: &Record) -> Self {
+        Self {
+            p0: Point::new(r.p0[0], r.p0[1]),
+            p1: Point::new(r.p1[0], r.p1[1]),
+            dt: r.duration(),
+            standoff: r.standoff_m,
+            chi: r.chi,
+            background: r.background_cps * r.duration(),
+            k: r.counts as f64,
+        }
+    }
+    #[inline]
+    fn exposure(&self, x: Point) -> f64 {
+        self.chi * segment_exposure(x, self.p0, self.p1, self.dt, self.standoff)
+    }
+}
+
+/// Parameters: per source `(x, y, ln alpha)`.
+type Params = Vec<[f64; 3]>;
+
+fn expected(obs: &Obs, ps: &Params) -> f64 {
+    obs.background
+        + ps.iter()
+            .map(|p| p[2].exp() * obs.exposure(Point::new(p[0], p[1])))
+            .sum::<f64>()
+}
+
+/// Negative log-likelihood, up to a constant (`Σ mu - k ln mu`).
+fn nll(obs: &[Obs], ps: &Params) -> f64 {
+    obs.iter()
+        .map(|o| {
+            let mu = expected(o, ps).max(1e-300);
+            mu - o.k * mu.ln()
+        })
+        .sum()
+}
+
+/// Finite-difference step for the position derivatives, metres.
+const H: f64 = 1e-4;
+
+/// Gradient and Fisher information of the NLL.
+fn fisher(obs: &[Obs], ps: &Params) -> (DVector<f64>, DMatrix<f64>) {
+    let n = 3 * ps.len();
+    let mut g = DVector::zeros(n);
+    let mut f = DMatrix::zeros(n, n);
+    let mut jac = vec![0.0; n];
+    for o in obs {
+        let mut mu = o.background;
+        for (s, p) in ps.iter().enumerate() {
+            let a = p[2].exp();
+            let x = Point::new(p[0], p[1]);
+            let e = o.exposure(x);
+            mu += a * e;
+            let ex = (o.exposure(Point::new(p[0] + H, p[1]))
+                - o.exposure(Point::new(p[0] - H, p[1])))
+                / (2.0 * H);
+            let ey = (o.exposure(Point::new(p[0], p[1] + H))
+                - o.exposure(Point::new(p[0], p[1] - H)))
+                / (2.0 * H);
+            jac[3 * s] = a * ex;
+            jac[3 * s + 1] = a * ey;
+            jac[3 * s + 2] = a * e;
+        }
+        let mu = mu.max(1e-300);
+        let w = 1.0 - o.k / mu;
+        for i in 0..n {
+            g[i] += w * jac[i];
+            let ji = jac[i] / mu;
+            if ji == 0.0 {
+                continue;
+            }
+            for j in i..n {
+                f[(i, j)] += ji * jac[j];
+            }
+        }
+    }
+    for i in 0..n {
+        for j in 0..i {
+            f[(i, j)] = f[(j, i)];
+        }
+    }
+    (g, f)
+}
+
+/// Levenberg-Marquardt from `ps`; returns the fitted parameters and their NLL.
+fn fit(obs: &[Obs], mut ps: Params, iterations: usize) -> (Params, f64) {
+    let mut cur = nll(obs, &ps);
+    if ps.is_empty() {
+        return (ps, cur);
+    }
+    let mut nu = 1e-3;
+    for _ in 0..iterations {
+        let (g, f) = fisher(obs, &ps);
+        let mut improved = false;
+        for _ in 0..12 {
+            let mut a = f.clone();
+            for i in 0..a.nrows() {
+                a[(i, i)] += nu * a[(i, i)].max(1e-12);
+            }
+            let Some(step) = a.lu().solve(&(-&g)) else {
+                nu *= 10.0;
+                continue;
+            };
+            let mut trial = ps.clone();
+            for (s, p) in trial.iter_mut().enumerate() {
+                // Bounded steps: a metre or two per iteration and a factor e in activity.
+                p[0] += step[3 * s].clamp(-2.0, 2.0);
+                p[1] += step[3 * s + 1].clamp(-2.0, 2.0);
+                p[2] += step[3 * s + 2].clamp(-1.0, 1.0);
+            }
+            let t = nll(obs, &trial);
+            if t.is_finite() && t < cur {
+                let gain = cur - t;
+                ps = trial;
+                cur = t;
+                nu = (nu / 3.0).max(1e-9);
+                improved = true;
+                if gain < 1e-7 * (1.0 + cur.abs()) {
+                    return (ps, cur);
+                }
+                break;
+            }
+            nu *= 4.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    (ps, cur)
+}
+
+/// Local maxima of the activity estimate `(max(0, n) + 1) / lambda` over cells with enough
+/// exposure, best first.
+fn candidates(map: &Map, cfg: &LocateConfig) -> Vec<(Point, f64)> {
+    let g = *map.grid();
+    let alpha_min = map.config().prior.alpha_min();
+    let alpha_max = map.config().prior.alpha_max();
+    let est = |i: usize, j: usize| -> Option<f64> {
+        let c = map.cell(i, j)?;
+        (c.exposure >= cfg.min_exposure)
+            .then(|| ((c.counts.max(0.0) + 1.0) / c.exposure).clamp(alpha_min, alpha_max))
+    };
+    let mut out = Vec::new();
+    let r = 2isize;
+    for j in 0..g.ny() {
+        for i in 0..g.nx() {
+            let Some(v) = est(i, j) else { continue };
+            if v < 2.0 * alpha_min {
+                continue;
+            }
+            let mut is_max = true;
+            'nb: for dj in -r..=r {
+                for di in -r..=r {
+                    if di == 0 && dj == 0 {
+                        continue;
+                    }
+                    let (ni, nj) = (i as isize + di, j as isize + dj);
+                    if ni < 0 || nj < 0 {
+                        continue;
+                    }
+                    if let Some(w) = est(ni as usize, nj as usize) {
+                        // Ties broken by index so a plateau yields one candidate.
+                        if w > v || (w == v && (nj, ni) < (j as isize, i as isize)) {
+                            is_max = false;
+                            break 'nb;
+                        }
+                    }
+                }
+            }
+            if is_max {
+                out.push((g.center(i, j), v));
+            }
+        }
+    }
+    out.sort_by(|a, b| b.1.total_cmp(&a.1));
+    out.truncate(cfg.max_candidates);
+    out
+}
+
+/// Finds the sources in `map` from its records.
+pub fn locate(map: &mut Map, cfg: &LocateConfig) -> Vec<FoundSource> {
+    map.refresh();
+    let obs: Vec<Obs> = map.records().map(Obs::from).collect();
+    if obs.is_empty() {
+        return Vec::new();
+    }
+    let cands = candidates(map, cfg);
+    let region = map.config().region.clone();
+    let mut ps: Params = Vec::new();
+    let mut cur = nll(&obs, &ps);
+    loop {
+        if ps.len() >= cfg.max_sources {
+            break;
+        }
+        // Proposals: each candidate not already explained, and each source split in two.
+        let mut proposals: Vec<Params> = Vec::new();
+        for &(c, v) in &cands {
+            if ps.iter().any(|p| (Point::new(p[0], p[1]) - c).norm() < 2.0) {
+                continue;
+            }
+            let mut trial = ps.clone();
+            trial.push([c.x, c.y, v.max(1.0).ln()]);
+            proposals.push(trial);
+        }
+        for s in 0..ps.len() {
+            for (dx, dy) in [(1.5, 0.0), (0.0, 1.5), (1.06, 1.06), (1.06, -1.06)] {
+                let mut trial = ps.clone();
+                let p = ps[s];
+                let half = p[2] - std::f64::consts::LN_2;
+                trial[s] = [p[0] - dx, p[1] - dy, half];
+                trial.push([p[0] + dx, p[1] + dy, half]);
+                proposals.push(trial);
+            }
+        }
+        // Rank proposals by a short fit, then fit the best one fully.
+        let mut best: Option<(Params, f64)> = None;
+        for trial in proposals {
+            let (fitted, v) = fit(&obs, trial, 8);
+            if best.as_ref().is_none_or(|b| v < b.1) {
+                best = Some((fitted, v));
+            }
+        }
+        let Some((trial, _)) = best else { break };
+        let (fitted, v) = fit(&obs, trial, 60);
+        let inside = fitted
+            .iter()
+            .all(|p| region.contains(Point::new(p[0], p[1])));
+        if !(inside && 2.0 * (cur - v) > cfg.min_lr) {
+            break;
+        }
+        ps = fitted;
+        cur = v;
+    }
+    if ps.is_empty() {
+        return Vec::new();
+    }
+    let (ps, _) = fit(&obs, ps, 60);
+    let (_, f) = fisher(&obs, &ps);
+    let cov = f.clone().try_inverse();
+    ps.iter()
+        .enumerate()
+        .map(|(s, p)| {
+            let sd = |i: usize| {
+                cov.as_ref()
+                    .map_or(f64::NAN, |c| c[(3 * s + i, 3 * s + i)].max(0.0).sqrt())
+            };
+            let a = p[2].exp();
+            FoundSource {
+                position: [p[0], p[1]],
+                activity: a,
+                position_sd: [sd(0), sd(1)],
+                activity_sd: a * sd(2),
+            }
+        })
+        .collect()
+}
+
+/// How well found sources match the truth.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Score {
+    /// True sources.
+    #[serde(rename = "true")]
+    pub truth: usize,
+    /// Sources found.
+    pub found: usize,
+    /// Found sources matched to a true one within the radius.
+    pub matched: usize,
+    /// `matched / found` (1 when nothing was found).
+    pub precision: f64,
+    /// `matched / truth` (1 when there is nothing to find).
+    pub recall: f64,
+    /// Mean distance of matched pairs, metres (NaN when none matched).
+    pub mean_position_error_m: f64,
+    /// Mean `|found - true| / true` activity of matched pairs, percent.
+    pub mean_activity_error_pct: f64,
+}
+
+/// Matches found to true sources greedily by distance within `radius` metres.
+pub fn score(found: &[FoundSource], truth: &[(Point, f64)], radius: f64) -> Score {
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (i, f) in found.iter().enumerate() {
+        for (j, t) in truth.iter().enumerate() {
+            let d = (Point::new(f.position[0], f.position[1]) - t.0).norm();
+            if d <= radius {
+                pairs.push((d, i, j));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut used_f, mut used_t) = (vec![false; found.len()], vec![false; truth.len()]);
+    let (mut n, mut pos, mut act) = (0usize, 0.0, 0.0);
+    for (d, i, j) in pairs {
+        if used_f[i] || used_t[j] {
+            continue;
+        }
+        used_f[i] = true;
+        used_t[j] = true;
+        n += 1;
+        pos += d;
+        act += (found[i].activity - truth[j].1).abs() / truth[j].1 * 100.0;
+    }
+    Score {
+        truth: truth.len(),
+        found: found.len(),
+        matched: n,
+        precision: if found.is_empty() {
+            1.0
+        } else {
+            n as f64 / found.len() as f64
+        },
+        recall: if truth.is_empty() {
+            1.0
+        } else {
+            n as f64 / truth.len() as f64
+        },
+        mean_position_error_m: if n == 0 { f64::NAN } else { pos / n as f64 },
+        mean_activity_error_pct: if n == 0 { f64::NAN } else { act / n as f64 },
+    }
+}

@@ -1,0 +1,120 @@
+//! Source finding on simulated surveys: a lawnmower track over a square with the simulated
+//! Poisson detector of radsurf-sim.
+
+use crate::locate::{locate, score, LocateConfig};
+use crate::map::Map;
+use crate::map_tests::config;
+use crate::record::Record;
+use radsurf_math::Point;
+use radsurf_sim::{Calibration, Detector, Segment, SimDetector, Source, World};
+
+fn survey(side: f64, sources: &[(f64, f64, f64)], lane: f64, seed: u64) -> Map {
+    let world = World::new(
+        sources
+            .iter()
+            .map(|&(x, y, a)| Source {
+                position: Point::new(x, y),
+                activity: a,
+            })
+            .collect(),
+        2.0,
+    );
+    let cal = Calibration {
+        chi: 1.0,
+        standoff_m: 0.5,
+        background_cps: 2.0,
+    };
+    let mut det = SimDetector::new(world, cal, seed, 1);
+    let mut map = Map::new(config(side)).unwrap();
+    let mut seq = 0;
+    let mut t = 0.0;
+    let lanes = (side / lane) as usize;
+    for l in 0..lanes {
+        let y = lane * (l as f64 + 0.5);
+        let steps = side as usize - 1;
+        for s in 0..steps {
+            let (x0, x1) = if l % 2 == 0 {
+                (0.5 + s as f64, 1.5 + s as f64)
+            } else {
+                (side - 0.5 - s as f64, side - 1.5 - s as f64)
+            };
+            let seg = Segment {
+                t0: t,
+                t1: t + 1.0,
+                p0: Point::new(x0, y),
+                p1: Point::new(x1, y),
+            };
+            let rd = det.integrate(seg, seg);
+            let r = Record {
+                origin: 1,
+                seq,
+                t0: t,
+                t1: t + 1.0,
+                p0: [x0, y],
+                p1: [x1, y],
+                counts: rd.counts,
+                chi: 1.0,
+                standoff_m: 0.5,
+                background_cps: 2.0,
+            };
+            map.merge(&r).unwrap();
+            seq += 1;
+            t += 1.0;
+        }
+    }
+    map
+}
+
+#[test]
+fn one_source_is_found_within_a_metre() {
+    let truth = [(23.3, 31.7, 400.0)];
+    let mut map = survey(60.0, &truth, 5.0, 3);
+    let found = locate(&mut map, &LocateConfig::default());
+    let s = score(&found, &truth.map(|(x, y, a)| (Point::new(x, y), a)), 3.0);
+    assert_eq!(found.len(), 1, "{found:?}");
+    assert!(s.mean_position_error_m < 1.0, "{s:?}");
+    assert!(s.mean_activity_error_pct < 20.0, "{s:?}");
+    let f = found[0];
+    assert!(
+        f.position_sd[0] > 0.0 && f.position_sd[0] < 1.0 && f.activity_sd > 0.0,
+        "{f:?}"
+    );
+}
+
+#[test]
+fn two_sources_a_few_metres_apart_stay_two() {
+    let truth = [(28.0, 30.0, 300.0), (32.0, 30.0, 300.0)];
+    let mut map = survey(60.0, &truth, 5.0, 5);
+    let found = locate(&mut map, &LocateConfig::default());
+    let s = score(&found, &truth.map(|(x, y, a)| (Point::new(x, y), a)), 2.0);
+    assert_eq!(s.found, 2, "{found:?}");
+    assert_eq!(s.recall, 1.0, "{s:?}");
+    assert!(s.mean_position_error_m < 1.0, "{s:?}");
+}
+
+#[test]
+fn background_alone_finds_nothing() {
+    let mut map = survey(40.0, &[], 5.0, 7);
+    let found = locate(&mut map, &LocateConfig::default());
+    assert!(found.is_empty(), "{found:?}");
+}
+
+#[test]
+fn scoring_matches_greedily() {
+    let f = |x: f64, a: f64| crate::locate::FoundSource {
+        position: [x, 0.0],
+        activity: a,
+        position_sd: [0.1; 2],
+        activity_sd: 1.0,
+    };
+    let s = score(
+        &[f(0.5, 110.0), f(10.0, 50.0)],
+        &[(Point::new(0.0, 0.0), 100.0), (Point::new(30.0, 0.0), 10.0)],
+        3.0,
+    );
+    assert_eq!((s.truth, s.found, s.matched), (2, 2, 1));
+    assert_eq!(s.precision, 0.5);
+    assert_eq!(s.recall, 0.5);
+    assert!((s.mean_position_error_m - 0.5).abs() < 1e-12);
+    assert!((s.mean_activity_error_pct - 10.0).abs() < 1e-9);
+}
