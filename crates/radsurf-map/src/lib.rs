@@ -3,10 +3,13 @@
 //! finding, scoring against ground truth, and snapshot export.
 #![deny(missing_docs)]
 
+pub mod export;
+mod font;
 pub mod locate;
 pub mod map;
 pub mod record;
 
+pub use export::{Layer, Overlay, Snapshot};
 pub use locate::{locate, score, FoundSource, LocateConfig, Score};
 pub use map::{CellState, Map, MapConfig, MapError, MapStats, Merged};
 pub use record::{Record, RecordError, RecordKey};

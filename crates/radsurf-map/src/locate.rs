@@ -31,9 +31,13 @@ pub struct FoundSource {
 /// Tuning of the search.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LocateConfig {
-    /// Twice the log-likelihood gain a new source (three parameters) must bring: 25 is
-    /// beyond the chi-square(3) 99.99% point.
+    /// Twice the log-likelihood gain a new source (three parameters) must bring. 30 is far
+    /// beyond the chi-square(3) 99.99% point (21), because the best of many proposals with
+    /// free positions is tried (the look-elsewhere effect).
     pub min_lr: f64,
+    /// Every source must also have `activity / sd(activity)` at least this (a Wald test):
+    /// a weak source smeared over metres of uncertainty is noise, not a source.
+    pub min_z: f64,
     /// Most sources reported.
     pub max_sources: usize,
     /// Candidates taken from the map's local maxima.
@@ -45,9 +49,10 @@ pub struct LocateConfig {
 impl Default for LocateConfig {
     fn default() -> Self {
         Self {
-            min_lr: 25.0,
+            min_lr: 30.0,
+            min_z: 4.0,
             max_sources: 8,
-            max_candidates: 12,
+            max_candidates: 24,
             min_exposure: 0.05,
         }
     }
@@ -198,7 +203,8 @@ fn fit(obs: &[Obs], mut ps: Params, iterations: usize) -> (Params, f64) {
 }
 
 /// Local maxima of the activity estimate `(max(0, n) + 1) / lambda` over cells with enough
-/// exposure, best first.
+/// exposure, best first. The neighbourhood is half the sensing range, so that the noisy halo
+/// of a strong source yields few candidates and a weak source elsewhere still gets one.
 fn candidates(map: &Map, cfg: &LocateConfig) -> Vec<(Point, f64)> {
     let g = *map.grid();
     let alpha_min = map.config().prior.alpha_min();
@@ -209,7 +215,7 @@ fn candidates(map: &Map, cfg: &LocateConfig) -> Vec<(Point, f64)> {
             .then(|| ((c.counts.max(0.0) + 1.0) / c.exposure).clamp(alpha_min, alpha_max))
     };
     let mut out = Vec::new();
-    let r = 2isize;
+    let r = ((0.5 * map.config().performance.range() / g.cell()).round() as isize).max(2);
     for j in 0..g.ny() {
         for i in 0..g.nx() {
             let Some(v) = est(i, j) else { continue };
@@ -245,6 +251,68 @@ fn candidates(map: &Map, cfg: &LocateConfig) -> Vec<(Point, f64)> {
     out
 }
 
+/// The best start for a new source near candidate `c`, the others held at `ps`: a 9 x 9 grid
+/// of positions a metre apart around `c`, each with its maximum-likelihood activity (Newton
+/// on the one-dimensional likelihood), over the records within reach. A local fit from the
+/// candidate alone can settle between two survey lanes, metres from the source.
+fn init_source(obs: &[Obs], ps: &Params, c: Point, reach: f64, v: f64) -> [f64; 3] {
+    let near: Vec<(&Obs, f64)> = obs
+        .iter()
+        .filter(|o| radsurf_math::exposure::distance_to_segment(c, o.p0, o.p1) < reach)
+        .map(|o| (o, expected(o, ps)))
+        .collect();
+    let mut best = (f64::INFINITY, [c.x, c.y, v.max(1.0).ln()]);
+    for dj in -4..=4 {
+        for di in -4..=4 {
+            let x = Point::new(c.x + f64::from(di), c.y + f64::from(dj));
+            let e: Vec<f64> = near.iter().map(|(o, _)| o.exposure(x)).collect();
+            let (mut num, mut den) = (0.0, 0.0);
+            for ((o, base), ei) in near.iter().zip(&e) {
+                num += o.k - base;
+                den += ei;
+            }
+            let mut a = if den > 0.0 { (num / den).max(1.0) } else { 1.0 };
+            for _ in 0..8 {
+                let (mut g, mut hess) = (0.0, 0.0);
+                for ((o, base), ei) in near.iter().zip(&e) {
+                    let mu = (base + a * ei).max(1e-300);
+                    g += ei * (1.0 - o.k / mu);
+                    hess += o.k * ei * ei / (mu * mu);
+                }
+                if hess <= 0.0 {
+                    break;
+                }
+                a = (a - g / hess).max(0.5 * a).max(1e-3);
+            }
+            let cost: f64 = near
+                .iter()
+                .zip(&e)
+                .map(|((o, base), ei)| {
+                    let mu = (base + a * ei).max(1e-300);
+                    mu - o.k * mu.ln()
+                })
+                .sum();
+            if cost < best.0 {
+                best = (cost, [x.x, x.y, a.ln()]);
+            }
+        }
+    }
+    best.1
+}
+
+/// Whether every source's activity is at least `min_z` standard deviations from zero.
+fn significant(obs: &[Obs], ps: &Params, min_z: f64) -> bool {
+    let (_, f) = fisher(obs, ps);
+    let Some(cov) = f.try_inverse() else {
+        return false;
+    };
+    // sd(ln alpha) = sd(alpha) / alpha, so the Wald ratio is 1 / sd(ln alpha).
+    (0..ps.len()).all(|s| {
+        let v = cov[(3 * s + 2, 3 * s + 2)];
+        v > 0.0 && 1.0 / v.sqrt() >= min_z
+    })
+}
+
 /// Finds the sources in `map` from its records.
 pub fn locate(map: &mut Map, cfg: &LocateConfig) -> Vec<FoundSource> {
     map.refresh();
@@ -254,6 +322,7 @@ pub fn locate(map: &mut Map, cfg: &LocateConfig) -> Vec<FoundSource> {
     }
     let cands = candidates(map, cfg);
     let region = map.config().region.clone();
+    let reach = map.config().performance.range();
     let mut ps: Params = Vec::new();
     let mut cur = nll(&obs, &ps);
     loop {
@@ -267,7 +336,7 @@ pub fn locate(map: &mut Map, cfg: &LocateConfig) -> Vec<FoundSource> {
                 continue;
             }
             let mut trial = ps.clone();
-            trial.push([c.x, c.y, v.max(1.0).ln()]);
+            trial.push(init_source(&obs, &ps, c, 2.0 * reach, v));
             proposals.push(trial);
         }
         for s in 0..ps.len() {
@@ -280,22 +349,22 @@ pub fn locate(map: &mut Map, cfg: &LocateConfig) -> Vec<FoundSource> {
                 proposals.push(trial);
             }
         }
-        // Rank proposals by a short fit, then fit the best one fully.
-        let mut best: Option<(Params, f64)> = None;
-        for trial in proposals {
-            let (fitted, v) = fit(&obs, trial, 8);
-            if best.as_ref().is_none_or(|b| v < b.1) {
-                best = Some((fitted, v));
+        // Rank proposals by a short fit, then fit fully in that order until one passes.
+        let mut ranked: Vec<(Params, f64)> =
+            proposals.into_iter().map(|t| fit(&obs, t, 8)).collect();
+        ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let mut accepted = None;
+        for (trial, _) in ranked.into_iter().take(4) {
+            let (fitted, v) = fit(&obs, trial, 60);
+            let inside = fitted
+                .iter()
+                .all(|p| region.contains(Point::new(p[0], p[1])));
+            if inside && 2.0 * (cur - v) > cfg.min_lr && significant(&obs, &fitted, cfg.min_z) {
+                accepted = Some((fitted, v));
+                break;
             }
         }
-        let Some((trial, _)) = best else { break };
-        let (fitted, v) = fit(&obs, trial, 60);
-        let inside = fitted
-            .iter()
-            .all(|p| region.contains(Point::new(p[0], p[1])));
-        if !(inside && 2.0 * (cur - v) > cfg.min_lr) {
-            break;
-        }
+        let Some((fitted, v)) = accepted else { break };
         ps = fitted;
         cur = v;
     }

@@ -255,6 +255,17 @@ impl Prior {
         })
     }
 
+    /// Posterior mean and standard deviation, fast enough to fill a map layer (one pass of
+    /// 64 nodes on each side of the peak where the truncation matters, closed form where it
+    /// does not); for validated inputs as in [`Prior::entropy_bits_unchecked`].
+    pub fn mean_std_unchecked(&self, c: f64, lambda: f64) -> (f64, f64) {
+        let a = c + 1.0;
+        if lambda > 0.0 && self.window(a, lambda, a.ln() - lambda.ln()).is_none() {
+            return (a / lambda, a.sqrt() / lambda);
+        }
+        self.full_window(a, lambda).mean_std_quick()
+    }
+
     /// Central credible interval at `level` (e.g. 0.95).
     pub fn credible_interval(
         &self,
@@ -648,6 +659,34 @@ impl Window {
         let scale = self.v0.exp();
         let var = (m2 - m1 * m1).max(0.0);
         (scale * (1.0 + m1), scale * var.sqrt())
+    }
+
+    /// [`Window::mean_std`] with one 64-node panel per side and the three sums in one pass.
+    fn mean_std_quick(&self) -> (f64, f64) {
+        let rule = gauss::gl64();
+        let (mut z, mut m1, mut m2) = (0.0, 0.0, 0.0);
+        let halves = if self.lo < 0.0 && self.hi > 0.0 {
+            [(self.lo, 0.0), (0.0, self.hi)]
+        } else {
+            [(self.lo, self.hi), (0.0, 0.0)]
+        };
+        for (l, r) in halves {
+            if r <= l {
+                continue;
+            }
+            let (half, mid) = (0.5 * (r - l), 0.5 * (r + l));
+            for (&t, &wt) in rule.nodes.iter().zip(&rule.weights) {
+                let s = mid + half * t;
+                let w = wt * half * Self::delta(self.a, self.b, s).exp();
+                let e = s.exp_m1();
+                z += w;
+                m1 += w * e;
+                m2 += w * e * e;
+            }
+        }
+        let (m1, m2) = (m1 / z, m2 / z);
+        let scale = self.v0.exp();
+        (scale * (1.0 + m1), scale * (m2 - m1 * m1).max(0.0).sqrt())
     }
 
     /// The `p`-quantile of alpha, by bisection on the quadrature CDF.

@@ -92,6 +92,26 @@ fn mean_and_std_within_1e6_relative() {
             r.hi
         );
         assert!(s.ci95_low <= s.mean && s.mean <= s.ci95_high);
+        // The fast layer path is held to the same bar.
+        let (m, sd) = p.mean_std_unchecked(r.c, r.lam);
+        assert!(
+            ((m - r.mean) / r.mean).abs() < 1e-6,
+            "fast mean {m} vs {} at c={} lambda={} prior=[{}, {}]",
+            r.mean,
+            r.c,
+            r.lam,
+            r.lo,
+            r.hi
+        );
+        assert!(
+            ((sd - r.std) / r.std).abs() < 1e-6,
+            "fast std {sd} vs {} at c={} lambda={} prior=[{}, {}]",
+            r.std,
+            r.c,
+            r.lam,
+            r.lo,
+            r.hi
+        );
         assert!(r.lo <= s.ci95_low && s.ci95_high <= r.hi);
     }
     eprintln!(

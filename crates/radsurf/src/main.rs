@@ -1,7 +1,9 @@
 //! `radsurf`: the operator and developer command line.
 
+mod map_cmd;
 mod math_cmd;
 mod scenario_cmd;
+mod survey;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -19,6 +21,9 @@ enum Command {
     /// Inspect and benchmark the mathematics.
     #[command(subcommand)]
     Math(math_cmd::MathCommand),
+    /// Survey a scenario into a map, and benchmark merging.
+    #[command(subcommand)]
+    Map(map_cmd::MapCommand),
     /// Validate scenario files and show the embedded default.
     #[command(subcommand)]
     Scenario(scenario_cmd::ScenarioCommand),
@@ -29,5 +34,6 @@ fn main() -> Result<()> {
     match cli.command {
         Command::Math(cmd) => math_cmd::run(cmd),
         Command::Scenario(cmd) => scenario_cmd::run(cmd),
+        Command::Map(cmd) => map_cmd::run(cmd),
     }
 }

@@ -1,0 +1,191 @@
+//! `radsurf map ...`: a scripted survey of a scenario, and the map's merge benchmark.
+
+use crate::{scenario_cmd, survey};
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use radsurf_map::{Map, MapConfig, Record};
+use radsurf_math::polygon::ConvexPolygon;
+use radsurf_math::sensor::Performance;
+use radsurf_math::{Point, Prior};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Subcommands of `radsurf map`.
+#[derive(Debug, Subcommand)]
+pub enum MapCommand {
+    /// Drive boustrophedon lanes over the scenario with the simulated hardware (no
+    /// controller), then find the sources, score them and write a snapshot.
+    Survey(SurveyArgs),
+    /// Records merged per second (R = 10 m, 1 m cells) and the memory of a partly visited
+    /// 1 km x 1 km map.
+    BenchMerge(BenchArgs),
+}
+
+/// Arguments of `radsurf map survey`.
+#[derive(Debug, Args)]
+pub struct SurveyArgs {
+    /// Scenario file (default: the embedded one).
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Lane spacing in metres (default: half the sensing range).
+    #[arg(long)]
+    lane: Option<f64>,
+    /// Write the snapshot (PNG layers and map.json) here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Arguments of `radsurf map bench-merge`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Records to merge.
+    #[arg(long, default_value_t = 20_000)]
+    records: u64,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs a `radsurf map` subcommand.
+pub fn run(cmd: MapCommand) -> Result<()> {
+    match cmd {
+        MapCommand::Survey(a) => survey_cmd(a),
+        MapCommand::BenchMerge(a) => bench(a),
+    }
+}
+
+fn survey_cmd(a: SurveyArgs) -> Result<()> {
+    let s = scenario_cmd::load(a.scenario.as_deref())?;
+    let lane = a.lane.unwrap_or(s.file.sensor.range_m / 2.0);
+    anyhow::ensure!(
+        lane.is_finite() && lane > 0.0,
+        "--lane must be a positive number of metres"
+    );
+    let t = Instant::now();
+    let mut r = survey::run(&s, lane)?;
+    let wall = t.elapsed().as_secs_f64();
+    let stats = r.map.stats();
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        for (name, bytes) in survey::snapshot_files(&s.file.name, &s, &mut r) {
+            let path = dir.join(name);
+            std::fs::write(&path, bytes)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+    }
+    if a.json {
+        let v = serde_json::json!({
+            "scenario": s.file.name,
+            "sim_time_s": r.sim_time_s,
+            "distance_m": r.distance_m,
+            "records": stats.records,
+            "fraction_at_target": stats.fraction_at_target,
+            "mean_entropy_bits": stats.mean_entropy_bits,
+            "sources": r.score,
+            "found": r.found,
+            "digest": r.map.digest_short(),
+            "wall_s": wall,
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "{}: {} records over {:.0} m in {:.0} s simulated; {:.1}% of the region at target, mean entropy {:.2} bits",
+            s.file.name,
+            stats.records,
+            r.distance_m,
+            r.sim_time_s,
+            100.0 * stats.fraction_at_target,
+            stats.mean_entropy_bits
+        );
+        println!(
+            "sources: {} true, {} found, precision {:.2}, recall {:.2}, position error {:.2} m, activity error {:.1}%",
+            r.score.truth, r.score.found, r.score.precision, r.score.recall, r.score.mean_position_error_m, r.score.mean_activity_error_pct
+        );
+        for f in &r.found {
+            println!(
+                "  ({:.2} ± {:.2}, {:.2} ± {:.2}) m, {:.1} ± {:.1} cps at 1 m",
+                f.position[0],
+                f.position_sd[0],
+                f.position[1],
+                f.position_sd[1],
+                f.activity,
+                f.activity_sd
+            );
+        }
+        if let Some(dir) = &a.out {
+            println!("snapshot written to {}", dir.display());
+        }
+    }
+    Ok(())
+}
+
+fn bench(a: BenchArgs) -> Result<()> {
+    anyhow::ensure!(a.records > 0, "--records must be positive");
+    let config = MapConfig {
+        region: ConvexPolygon::rectangle(Point::origin(), Point::new(1000.0, 1000.0))?,
+        cell_size: 1.0,
+        prior: Prior::new(1.0, 1000.0)?,
+        performance: Performance::new(10.0)?,
+        target_bits: 3.0,
+    };
+    // Four robots on straight 1 m/s runs across part of the square, one record per second.
+    let per = a.records / 4;
+    let rs: Vec<Record> = (0..4u32)
+        .flat_map(|o| {
+            (0..per).map(move |s| {
+                let lane = (s / 800) as f64;
+                let y = 100.0 + 200.0 * f64::from(o) + 10.0 * lane;
+                let x = 100.0 + (s % 800) as f64;
+                Record {
+                    origin: o + 1,
+                    seq: s,
+                    t0: s as f64,
+                    t1: s as f64 + 1.0,
+                    p0: [x, y],
+                    p1: [x + 1.0, y],
+                    counts: 2 + s % 5,
+                    chi: 1.0,
+                    standoff_m: 0.5,
+                    background_cps: 2.0,
+                }
+            })
+        })
+        .collect();
+    let mut map = Map::new(config)?;
+    let t = Instant::now();
+    map.merge_all(&rs);
+    let merge_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let stats = map.stats();
+    let refresh_s = t.elapsed().as_secs_f64();
+    let rate = rs.len() as f64 / merge_s;
+    let touched = stats.tiles * radsurf_map::map::TILE * radsurf_map::map::TILE;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "records": rs.len(),
+                "records_per_sec": rate,
+                "records_per_sec_with_refresh": rs.len() as f64 / (merge_s + refresh_s),
+                "region_cells": stats.region_cells,
+                "tiles": stats.tiles,
+                "tile_bytes": map.tile_bytes(),
+                "dense_bytes": stats.region_cells as usize * 25,
+                "fraction_of_region_allocated": touched as f64 / stats.region_cells as f64,
+            })
+        );
+    } else {
+        println!(
+            "{rate:.0} records/s merged ({:.0} with the entropy refresh); 1 km² map: {} tiles, {:.1} MB for {:.1}% of the region (dense would be {:.1} MB)",
+            rs.len() as f64 / (merge_s + refresh_s),
+            stats.tiles,
+            map.tile_bytes() as f64 / 1e6,
+            100.0 * touched as f64 / stats.region_cells as f64,
+            stats.region_cells as f64 * 25.0 / 1e6
+        );
+    }
+    Ok(())
+}
