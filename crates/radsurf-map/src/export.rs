@@ -326,7 +326,7 @@ impl Snapshot {
             img.fill(bx + bw, y, 4, 1, [0, 0, 0]);
             img.text(
                 &label(v),
-                bx + bw + 6,
+                bx + bw + 9,
                 y.saturating_sub(3).min(h - 8),
                 1,
                 [0, 0, 0],
