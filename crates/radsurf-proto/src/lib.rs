@@ -1,0 +1,305 @@
+//! radsurf's wire messages: what robots and the operator exchange, as plain data, and their
+//! encoding (serde + bincode 2 behind a leading format version and a size limit checked
+//! before decoding). Every encode and decode call is in this file, so that moving to another
+//! serde format is a one-file change.
+#![deny(missing_docs)]
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Format version written as the first byte of every payload.
+pub const FORMAT_VERSION: u8 = 1;
+/// Largest payload accepted, bytes (kept well under Zenoh's 64 KiB fragmentation point for
+/// record batches; snapshots are chunked).
+pub const MAX_PAYLOAD: usize = 60 * 1024;
+/// Most records in one batch, so that a batch stays under [`MAX_PAYLOAD`].
+pub const MAX_BATCH: usize = 400;
+
+/// A measurement record on the wire (see `radsurf-map`'s `Record`; same fields).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WireRecord {
+    /// Robot that measured.
+    pub origin: u32,
+    /// Its sequence number.
+    pub seq: u64,
+    /// Start time, simulated seconds.
+    pub t0: f64,
+    /// End time.
+    pub t1: f64,
+    /// Position at `t0`.
+    pub p0: [f64; 2],
+    /// Position at `t1`.
+    pub p1: [f64; 2],
+    /// Counts.
+    pub counts: u64,
+    /// Detector efficiency.
+    pub chi: f64,
+    /// Detector height.
+    pub standoff_m: f64,
+    /// Calibrated background.
+    pub background_cps: f64,
+}
+
+/// What a robot is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Mode {
+    /// Mapping.
+    Surveying,
+    /// Every cell of the region at target by its own map: heading to the rally point.
+    Complete,
+    /// Stopped by the operator.
+    Paused,
+    /// Sent to the rally point by the operator.
+    Recalled,
+}
+
+impl Mode {
+    /// Lower-case name for people.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Surveying => "surveying",
+            Mode::Complete => "complete",
+            Mode::Paused => "paused",
+            Mode::Recalled => "recalled",
+        }
+    }
+}
+
+/// The operator's plan: what the swarm is asked to do. A newer version replaces an older one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// Monotonic version; 0 is the scenario's initial plan.
+    pub version: u64,
+    /// The region (convex polygon vertices).
+    pub region: Vec<[f64; 2]>,
+    /// A priority zone and its weight (cells outside it keep weight 1).
+    pub focus: Option<(Vec<[f64; 2]>, f64)>,
+    /// Target entropy, bits.
+    pub target_bits: f64,
+    /// Stopped by the operator.
+    pub paused: bool,
+    /// Sent to the rally point.
+    pub recalled: bool,
+}
+
+/// An operator command, as plain data (signing is added on the bus).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Command {
+    /// Map this region instead.
+    SetRegion(Vec<[f64; 2]>),
+    /// Weight the information inside this polygon.
+    SetFocus {
+        /// Convex polygon.
+        polygon: Vec<[f64; 2]>,
+        /// Weight inside it (outside stays 1).
+        weight: f64,
+    },
+    /// Remove the focus zone.
+    ClearFocus,
+    /// A new target entropy.
+    SetTarget(f64),
+    /// Stop where you are.
+    Pause,
+    /// Carry on after a pause.
+    Resume,
+    /// Go to the rally point and stay.
+    Recall,
+    /// Carry on after a recall.
+    Release,
+}
+
+/// A robot's periodic state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct State {
+    /// Robot id.
+    pub id: u32,
+    /// Time it was sent, simulated seconds.
+    pub t: f64,
+    /// Position.
+    pub position: [f64; 2],
+    /// Mode.
+    pub mode: Mode,
+    /// Version of the plan it follows.
+    pub plan_version: u64,
+    /// Its map digest.
+    pub digest: [u8; 32],
+    /// Its version vector: per origin, the contiguous prefix of sequence numbers held.
+    pub versions: Vec<(u32, u64)>,
+    /// Records held.
+    pub records: u64,
+    /// Fraction of the region at target by its map.
+    pub fraction_at_target: f64,
+}
+
+/// A request for records `[from, to)` of `origin`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Range {
+    /// Origin robot.
+    pub origin: u32,
+    /// First sequence number wanted.
+    pub from: u64,
+    /// One past the last.
+    pub to: u64,
+}
+
+/// Everything robots say to each other.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Message {
+    /// Periodic state.
+    State(State),
+    /// A batch of records (new ones, or an answer to a request).
+    Records(Vec<WireRecord>),
+    /// "Send me these records, of any origin, if you hold them."
+    Request {
+        /// Who asks.
+        from: u32,
+        /// Whom it asks.
+        to: u32,
+        /// What it lacks.
+        ranges: Vec<Range>,
+    },
+    /// A plan, spread robot to robot.
+    Plan(Plan),
+}
+
+/// Why a payload was refused.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum DecodeError {
+    /// Empty payload.
+    #[error("empty payload")]
+    Empty,
+    /// Larger than [`MAX_PAYLOAD`].
+    #[error("payload of {0} bytes exceeds the limit of {MAX_PAYLOAD}")]
+    TooLarge(usize),
+    /// A format version this build does not speak.
+    #[error("format version {0} (this build speaks {FORMAT_VERSION})")]
+    Version(u8),
+    /// Not a valid encoding of the expected type.
+    #[error("malformed payload: {0}")]
+    Malformed(String),
+    /// Bytes left over after the value.
+    #[error("{0} trailing bytes after the message")]
+    Trailing(usize),
+}
+
+fn config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<{ MAX_PAYLOAD }>()
+}
+
+/// Encodes a value behind the format version.
+pub fn encode<T: Serialize>(value: &T) -> Vec<u8> {
+    let mut out = vec![FORMAT_VERSION];
+    out.extend(
+        bincode::serde::encode_to_vec(value, config()).expect("in-memory encoding of plain data"),
+    );
+    out
+}
+
+/// Decodes a value written by [`encode`], refusing oversized, foreign-version, malformed or
+/// over-long payloads.
+pub fn decode<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, DecodeError> {
+    let (&version, body) = bytes.split_first().ok_or(DecodeError::Empty)?;
+    if bytes.len() > MAX_PAYLOAD {
+        return Err(DecodeError::TooLarge(bytes.len()));
+    }
+    if version != FORMAT_VERSION {
+        return Err(DecodeError::Version(version));
+    }
+    let (value, used): (T, usize) = bincode::serde::decode_from_slice(body, config())
+        .map_err(|e| DecodeError::Malformed(e.to_string()))?;
+    if used != body.len() {
+        return Err(DecodeError::Trailing(body.len() - used));
+    }
+    Ok(value)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn record() -> WireRecord {
+        WireRecord {
+            origin: 3,
+            seq: 17,
+            t0: 1.0,
+            t1: 2.0,
+            p0: [0.5, 1.5],
+            p1: [1.5, 1.5],
+            counts: 12,
+            chi: 1.0,
+            standoff_m: 0.5,
+            background_cps: 2.0,
+        }
+    }
+
+    #[test]
+    fn golden_bytes_do_not_drift() {
+        let bytes = encode(&Message::Request {
+            from: 2,
+            to: 5,
+            ranges: vec![Range {
+                origin: 1,
+                from: 3,
+                to: 300,
+            }],
+        });
+        // Per bincode 2's specification of its standard configuration: version 1, variant 2
+        // (Request), from 2, to 5, a one-element vector: origin 1, from 3, and to 300 as a
+        // varint (values of 251 and above: the marker 251, then a little-endian u16).
+        assert_eq!(bytes, vec![1, 2, 2, 5, 1, 1, 3, 251, 44, 1]);
+        let bytes = encode(&Message::Records(vec![record()]));
+        assert_eq!(bytes.len(), 1 + 1 + 1 + 1 + 1 + 8 * 6 + 1 + 8 * 3);
+        assert_eq!(&bytes[..5], &[1, 1, 1, 3, 17]);
+    }
+
+    #[test]
+    fn garbage_is_an_error_not_a_panic() {
+        assert_eq!(decode::<Message>(&[]), Err(DecodeError::Empty));
+        assert_eq!(decode::<Message>(&[9, 0]), Err(DecodeError::Version(9)));
+        assert!(matches!(
+            decode::<Message>(&[1, 77]),
+            Err(DecodeError::Malformed(_))
+        ));
+        let mut ok = encode(&Message::Records(vec![record()]));
+        ok.push(0);
+        assert_eq!(decode::<Message>(&ok), Err(DecodeError::Trailing(1)));
+        let ok = encode(&Message::Records(vec![record()]));
+        assert!(matches!(
+            decode::<Message>(&ok[..ok.len() - 3]),
+            Err(DecodeError::Malformed(_))
+        ));
+        assert!(matches!(
+            decode::<Message>(&vec![1u8; MAX_PAYLOAD + 1]),
+            Err(DecodeError::TooLarge(_))
+        ));
+        // A length prefix claiming a huge vector is refused by the limit, not allocated.
+        assert!(decode::<Message>(&[1, 1, 252, 255, 255, 255, 255]).is_err());
+    }
+
+    #[test]
+    fn a_full_batch_fits() {
+        let batch = Message::Records(vec![record(); MAX_BATCH]);
+        assert!(encode(&batch).len() <= MAX_PAYLOAD);
+    }
+
+    proptest! {
+        #[test]
+        fn round_trip(origin in any::<u32>(), seq in any::<u64>(), k in any::<u64>(), x in -1e6f64..1e6, mode in 0u8..4, v in any::<u64>()) {
+            let r = WireRecord { origin, seq, counts: k, p0: [x, -x], ..record() };
+            let m = Message::Records(vec![r, r]);
+            prop_assert_eq!(decode::<Message>(&encode(&m)).unwrap(), m);
+            let mode = [Mode::Surveying, Mode::Complete, Mode::Paused, Mode::Recalled][mode as usize];
+            let s = Message::State(State { id: origin, t: x, position: [x, x], mode, plan_version: v, digest: [7; 32], versions: vec![(origin, seq)], records: k, fraction_at_target: 0.5 });
+            prop_assert_eq!(decode::<Message>(&encode(&s)).unwrap(), s);
+        }
+
+        #[test]
+        fn random_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..300)) {
+            let _ = decode::<Message>(&bytes);
+            let mut b = bytes.clone();
+            if !b.is_empty() { b[0] = FORMAT_VERSION; }
+            let _ = decode::<Message>(&b);
+        }
+    }
+}
