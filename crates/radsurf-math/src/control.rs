@@ -19,6 +19,10 @@ pub struct Sensing {
     pub objective: f64,
     /// `∂H/∂p_i`, unscaled by the gain.
     pub gradient: Vector,
+    /// `Σ |f'(|q - p|)| phi(q) A`: the gradient's norm if all the information in the
+    /// annulus lay in one direction. `|gradient| / scale` near zero means the information
+    /// around the robot is balanced (a local maximum of `H`), however much of it there is.
+    pub scale: f64,
 }
 
 /// Mass and weighted centroid of a density over a cell.
@@ -42,7 +46,7 @@ pub fn sensing(
     assert_eq!(phi.len(), grid.len(), "density does not match the grid");
     let r = perf.range();
     let inner2 = 0.25 * r * r;
-    let (mut h, mut gx, mut gy) = (0.0, 0.0, 0.0);
+    let (mut h, mut gx, mut gy, mut sc) = (0.0, 0.0, 0.0, 0.0);
     grid.for_each_span(cell, Some((p, r)), |j, cols| {
         let dy = grid.center_y(j) - p.y;
         let row = &phi[j * grid.nx()..(j + 1) * grid.nx()];
@@ -63,12 +67,14 @@ pub fn sensing(
             let k = -perf.df(d) * v / d;
             gx += k * dx;
             gy += k * dy;
+            sc += k * d;
         }
     });
     let a = grid.cell_area();
     Sensing {
         objective: h * a,
         gradient: Vector::new(gx * a, gy * a),
+        scale: sc * a,
     }
 }
 

@@ -1,8 +1,10 @@
 //! `radsurf`: the operator and developer command line.
 
+mod lockstep;
 mod map_cmd;
 mod math_cmd;
 mod scenario_cmd;
+mod sim_cmd;
 mod survey;
 
 use anyhow::Result;
@@ -21,6 +23,8 @@ enum Command {
     /// Inspect and benchmark the mathematics.
     #[command(subcommand)]
     Math(math_cmd::MathCommand),
+    /// Run a scenario's robots in one process on a virtual clock (deterministic).
+    Sim(sim_cmd::SimArgs),
     /// Survey a scenario into a map, and benchmark merging.
     #[command(subcommand)]
     Map(map_cmd::MapCommand),
@@ -35,5 +39,6 @@ fn main() -> Result<()> {
         Command::Math(cmd) => math_cmd::run(cmd),
         Command::Scenario(cmd) => scenario_cmd::run(cmd),
         Command::Map(cmd) => map_cmd::run(cmd),
+        Command::Sim(a) => sim_cmd::run(a),
     }
 }

@@ -1,0 +1,297 @@
+//! The controllers: information surfing (DESIGN.md's law with the stagnation escape) and the
+//! baselines `lawnmower`, `lloyd` and `random`.
+
+use crate::Robot;
+use radsurf_math::control::sensing;
+use radsurf_math::grid::Grid;
+use radsurf_math::polygon::ConvexPolygon;
+use radsurf_math::{Point, Vector};
+
+/// Length of a surfing step, as a fraction of the sensing range.
+const STEP_FRACTION: f64 = 0.25;
+
+/// The controllers a robot can run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Strategy {
+    /// Gradient ascent on the information still to gain, with the nearest-unfinished-cell
+    /// escape when the gradient stagnates.
+    Surf,
+    /// Boustrophedon lanes half a sensing range apart over the robot's Voronoi cell, then the
+    /// nearest unfinished cell.
+    Lawnmower,
+    /// Coverage control with uniform density (go to the cell's centroid), then hold.
+    Lloyd,
+    /// Uniform random waypoints in the region.
+    Random,
+}
+
+/// What a controller remembers between ticks.
+#[derive(Debug, Clone)]
+pub(crate) struct ControlState {
+    /// A committed waypoint (stagnation escape, lawnmower lane end, random target).
+    waypoint: Option<Point>,
+    /// The surfing step in progress: a point a fixed step along the last gradient.
+    step: Option<Point>,
+    /// Lawnmower lanes still to drive.
+    lanes: Vec<Point>,
+    /// Whether lanes were planned since the last reset.
+    planned: bool,
+    /// Escapes so far.
+    pub escapes: u64,
+    /// SplitMix64 state of the random strategy.
+    rng: u64,
+}
+
+impl ControlState {
+    pub(crate) fn new(seed: u64, id: u32) -> Self {
+        Self {
+            waypoint: None,
+            step: None,
+            lanes: Vec::new(),
+            planned: false,
+            escapes: 0,
+            rng: seed ^ (u64::from(id) << 32) ^ 0x2545_f491_4f6c_dd1d,
+        }
+    }
+
+    /// Forgets plans that depended on the old region or target.
+    pub(crate) fn reset(&mut self) {
+        self.waypoint = None;
+        self.step = None;
+        self.lanes.clear();
+        self.planned = false;
+    }
+
+    fn uniform(&mut self) -> f64 {
+        self.rng = self.rng.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.rng;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// Whether the map cell containing `q` still holds information (entropy above target).
+fn unfinished(robot: &Robot, q: Point) -> bool {
+    let g = robot.map.grid();
+    match g.cell_of(q) {
+        Some((i, j)) => robot
+            .map
+            .cell(i, j)
+            .is_some_and(|c| c.entropy_bits > robot.map.config().target_bits),
+        None => false,
+    }
+}
+
+/// The nearest unfinished cell centre inside `poly`.
+fn nearest_unfinished(robot: &Robot, poly: &ConvexPolygon) -> Option<Point> {
+    let g = *robot.map.grid();
+    let target = robot.map.config().target_bits;
+    let p = robot.position;
+    let mut best: Option<(f64, Point)> = None;
+    g.for_each_span(poly, None, |j, cols| {
+        let y = g.center_y(j);
+        let dy2 = (y - p.y) * (y - p.y);
+        if best.is_some_and(|b| dy2 >= b.0) {
+            return;
+        }
+        for i in cols {
+            let x = g.center_x(i);
+            let d2 = (x - p.x) * (x - p.x) + dy2;
+            if best.is_some_and(|b| d2 >= b.0) {
+                continue;
+            }
+            if robot
+                .map
+                .cell(i, j)
+                .is_some_and(|c| c.entropy_bits > target)
+            {
+                best = Some((d2, Point::new(x, y)));
+            }
+        }
+    });
+    best.map(|b| b.1)
+}
+
+/// The information-surfing gradient `gain * ∂H/∂p` over the cell, and its balance
+/// `|∂H/∂p| / scale` (see `radsurf_math::control::Sensing::scale`).
+fn surf_gradient(robot: &mut Robot, cell: &ConvexPolygon) -> (Vector, f64) {
+    let p = robot.position;
+    let r = robot.cfg.range_m;
+    let g = *robot.map.grid();
+    let cols = g.columns_in(p.x - r, p.x + r);
+    let rows = g.rows_in(p.y - r, p.y + r);
+    if cols.is_empty() || rows.is_empty() {
+        return (Vector::zeros(), 0.0);
+    }
+    let focus = robot.focus.clone();
+    let weight = move |q: Point| match &focus {
+        Some((poly, w)) if poly.contains(q) => *w,
+        _ => 1.0,
+    };
+    let phi = robot.map.density(cols.clone(), rows.clone(), weight);
+    let origin = Point::new(
+        g.origin().x + cols.start as f64 * g.cell(),
+        g.origin().y + rows.start as f64 * g.cell(),
+    );
+    let Ok(sub) = Grid::new(origin, g.cell(), cols.len(), rows.len()) else {
+        return (Vector::zeros(), 0.0);
+    };
+    let s = sensing(&sub, &phi, cell, p, &robot.perf);
+    let balance = if s.scale > 0.0 {
+        s.gradient.norm() / s.scale
+    } else {
+        0.0
+    };
+    (s.gradient * robot.cfg.gain, balance)
+}
+
+/// Heads for the committed waypoint if it is still worth it; otherwise drops it.
+fn follow_waypoint(
+    robot: &mut Robot,
+    cell: Option<&ConvexPolygon>,
+    must_be_unfinished: bool,
+) -> Option<Vector> {
+    let w = robot.ctl.waypoint?;
+    let in_cell = cell.is_none_or(|c| c.contains(w));
+    let keep = in_cell
+        && (!must_be_unfinished || unfinished(robot, w))
+        && (must_be_unfinished || (w - robot.position).norm() > 0.25);
+    if keep {
+        Some(robot.towards(w))
+    } else {
+        robot.ctl.waypoint = None;
+        None
+    }
+}
+
+/// Commits to the nearest unfinished cell of `cell` (or, when the cell is finished, of the
+/// whole region, which moves this robot toward the work left and shares it) and counts an
+/// escape.
+fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vector {
+    let target = cell.and_then(|c| nearest_unfinished(robot, c)).or_else(|| {
+        let region = robot.region.clone();
+        nearest_unfinished(robot, &region)
+    });
+    match target {
+        Some(t) => {
+            robot.ctl.waypoint = Some(t);
+            robot.ctl.escapes += 1;
+            robot.towards(t)
+        }
+        None => Vector::zeros(),
+    }
+}
+
+/// Lanes half a sensing range apart over `cell`, boustrophedon, starting at the end nearest
+/// the robot.
+fn plan_lanes(robot: &Robot, cell: &ConvexPolygon) -> Vec<Point> {
+    let spacing = robot.cfg.range_m / 2.0;
+    let (lo, hi) = cell.bounds();
+    let mut lanes = Vec::new();
+    let mut y = lo.y + spacing / 2.0;
+    let mut flip = false;
+    while y < hi.y {
+        if let Some((a, b)) = cell.x_span(y) {
+            let (a, b) = (Point::new(a, y), Point::new(b, y));
+            if flip {
+                lanes.push(b);
+                lanes.push(a);
+            } else {
+                lanes.push(a);
+                lanes.push(b);
+            }
+            flip = !flip;
+        }
+        y += spacing;
+    }
+    if let (Some(first), Some(last)) = (lanes.first(), lanes.last()) {
+        if (*last - robot.position).norm() < (*first - robot.position).norm() {
+            lanes.reverse();
+        }
+    }
+    lanes.reverse(); // popped from the back
+    lanes
+}
+
+/// The velocity the strategy asks for (before saturation and region keeping).
+pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vector {
+    robot.map.refresh();
+    match robot.cfg.strategy {
+        Strategy::Surf => {
+            if let Some(v) = follow_waypoint(robot, cell, true) {
+                return v;
+            }
+            // Finish the step in progress before looking at the gradient again: the drive
+            // turns in place, so re-aiming every second on a gradient that jitters from
+            // cell to cell spends the time turning.
+            if let Some(target) = robot.ctl.step {
+                if (target - robot.position).norm() > 0.05
+                    && cell.is_none_or(|c| c.contains(target))
+                {
+                    return robot.towards(target);
+                }
+                robot.ctl.step = None;
+            }
+            let (u, _balance) = match cell {
+                Some(c) => surf_gradient(robot, c),
+                None => (Vector::zeros(), 0.0),
+            };
+            let n = u.norm();
+            if n < robot.cfg.stagnation_fraction * robot.cfg.max_speed {
+                escape(robot, cell)
+            } else {
+                // Saturated ascent: a step of a quarter of the sensing range at top speed
+                // along the gradient. The exposure a robot gathers per second does not
+                // depend on its speed, so creeping where the gradient is weak only spends
+                // the time on fewer cells.
+                let target = robot
+                    .region
+                    .project(robot.position + u * (robot.cfg.range_m * STEP_FRACTION / n));
+                robot.ctl.step = Some(target);
+                robot.towards(target)
+            }
+        }
+        Strategy::Lawnmower => {
+            if let Some(v) = follow_waypoint(robot, None, false) {
+                return v;
+            }
+            if !robot.ctl.planned {
+                if let Some(c) = cell {
+                    robot.ctl.lanes = plan_lanes(robot, c);
+                    robot.ctl.planned = true;
+                }
+            }
+            if let Some(next) = robot.ctl.lanes.pop() {
+                robot.ctl.waypoint = Some(next);
+                return robot.towards(next);
+            }
+            // Lanes done: clean up what is left, nearest first.
+            if robot.ctl.waypoint.is_none() {
+                return escape(robot, cell);
+            }
+            Vector::zeros()
+        }
+        Strategy::Lloyd => match cell {
+            Some(c) => robot.towards(c.centroid()),
+            None => Vector::zeros(),
+        },
+        Strategy::Random => {
+            if let Some(v) = follow_waypoint(robot, None, false) {
+                return v;
+            }
+            let (lo, hi) = robot.region.bounds();
+            for _ in 0..1000 {
+                let q = Point::new(
+                    lo.x + (hi.x - lo.x) * robot.ctl.uniform(),
+                    lo.y + (hi.y - lo.y) * robot.ctl.uniform(),
+                );
+                if robot.region.contains(q) {
+                    robot.ctl.waypoint = Some(q);
+                    return robot.towards(q);
+                }
+            }
+            Vector::zeros()
+        }
+    }
+}

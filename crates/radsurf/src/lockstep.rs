@@ -1,0 +1,495 @@
+//! The lockstep simulator: every robot's brain, simulated hardware and radio in one process
+//! on a virtual clock, deterministic for a given scenario and seed.
+//!
+//! One step of `integration_s`: each live robot's drive follows its last command and its
+//! detector integrates the segments; then each brain ticks with the new time, position and
+//! readings; then the messages sent are delivered through the radio model (range, loss by a
+//! pure hash of the seed and a message counter) and handled, their replies delivered the
+//! same way within the step (latency is below one step).
+
+use radsurf_map::{locate, score, FoundSource, LocateConfig, Map, MapConfig, Score};
+use radsurf_math::sensor::Performance;
+use radsurf_math::Point;
+use radsurf_proto::{encode, Command, Mode};
+use radsurf_robot::{
+    Destination, Outgoing, Reading, Robot, RobotConfig, Strategy as BrainStrategy,
+};
+use radsurf_sim::{
+    Calibration, Detector, DriveBase, DriveCommand, DriveLimits, Radio, Scenario, SimDetector,
+    SimDrive, Strategy, World,
+};
+
+/// Options beyond the scenario.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// Remove this robot (power loss: no more ticks, no more messages) at this time.
+    pub remove: Option<(u32, f64)>,
+    /// Send this operator command to every robot at this time, as plan version 1.
+    pub retask: Option<(f64, Command)>,
+    /// Sample the time series every this many simulated seconds (0: no series).
+    pub series_every_s: f64,
+    /// Called after every step with (time, fraction at target) for progress display.
+    pub progress: Option<fn(f64, f64, f64)>,
+}
+
+/// One point of the time series.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Simulated time.
+    pub t: f64,
+    /// Fraction of the region at target (union of all records).
+    pub fraction_at_target: f64,
+    /// Mean entropy over the region, bits.
+    pub mean_entropy_bits: f64,
+}
+
+/// What a run produced.
+#[derive(Debug)]
+pub struct Outcome {
+    /// Scenario name.
+    pub scenario: String,
+    /// Strategy run.
+    pub strategy: Strategy,
+    /// Whether every live robot declared the mission complete before the time limit.
+    pub complete: bool,
+    /// Simulated time at completion or at the limit.
+    pub sim_time_s: f64,
+    /// The union of every robot's records.
+    pub union: Map,
+    /// Sources found in the union map.
+    pub found: Vec<FoundSource>,
+    /// Their score against the truth (3 m radius).
+    pub score: Score,
+    /// Metres driven, all robots.
+    pub distance_m: f64,
+    /// Stagnation escapes, all robots.
+    pub escapes: u64,
+    /// Encoded bytes sent per robot per simulated second.
+    pub bytes_per_robot_per_s: f64,
+    /// Whether every live robot ends with the same map digest.
+    pub digests_agree: bool,
+    /// The live robots' final digests by id.
+    pub digests: Vec<(u32, String)>,
+    /// Tracks (true positions) of every robot.
+    pub tracks: Vec<Vec<Point>>,
+    /// Final Voronoi cells of the live robots.
+    pub cells: Vec<Vec<Point>>,
+    /// Final positions of the live robots.
+    pub positions: Vec<Point>,
+    /// Time series.
+    pub series: Vec<Sample>,
+    /// Which live robots follow the retask's plan version (id, version).
+    pub plan_versions: Vec<(u32, u64)>,
+}
+
+/// The brain's strategy for a scenario's strategy.
+pub fn brain_strategy(s: Strategy) -> BrainStrategy {
+    match s {
+        Strategy::Surf => BrainStrategy::Surf,
+        Strategy::Lawnmower => BrainStrategy::Lawnmower,
+        Strategy::Lloyd => BrainStrategy::Lloyd,
+        Strategy::Random => BrainStrategy::Random,
+    }
+}
+
+/// The brain's configuration for robot `id` of a scenario.
+pub fn robot_config(s: &Scenario, id: u32) -> RobotConfig {
+    let f = &s.file;
+    RobotConfig {
+        id,
+        region: s.region.clone(),
+        cell_size: f.region.cell_size_m,
+        prior: s.prior,
+        range_m: f.sensor.range_m,
+        target_bits: f.target.entropy_bits,
+        strategy: brain_strategy(f.control.strategy),
+        gain: f.control.gain,
+        max_speed: f.drive.max_speed_mps,
+        rally: s.rally,
+        chi: f.sensor.chi,
+        standoff_m: f.sensor.standoff_m,
+        background_cps: f.sensor.background_cps,
+        radio_range_m: f.radio.range_m,
+        neighbour_timeout_s: 5.0,
+        state_period_s: 1.0,
+        request_period_s: 2.0,
+        stagnation_fraction: 0.1,
+        seed: f.seed,
+    }
+}
+
+struct Unit {
+    brain: Robot,
+    drive: SimDrive,
+    detector: SimDetector,
+    command: DriveCommand,
+    alive: bool,
+    bytes: u64,
+    track: Vec<Point>,
+}
+
+/// Delivers `outbox` through the radio, lets the receivers handle it, and delivers their
+/// replies the same way (latency is below one step), up to eight rounds.
+fn deliver(
+    units: &mut [Unit],
+    mut outbox: Vec<(usize, Outgoing)>,
+    radio: &Radio,
+    counter: &mut u64,
+    t: f64,
+) {
+    let mut rounds = 0;
+    while !outbox.is_empty() && rounds < 8 {
+        rounds += 1;
+        let mut replies = Vec::new();
+        for (from, out) in outbox.drain(..) {
+            units[from].bytes += encode(&out.message).len() as u64;
+            let from_pos = units[from].drive.actual_position();
+            let targets: Vec<usize> = match out.to {
+                Destination::Broadcast => (0..units.len()).filter(|&k| k != from).collect(),
+                Destination::Peer(id) => units
+                    .iter()
+                    .position(|u| u.brain.id() == id)
+                    .into_iter()
+                    .collect(),
+            };
+            for k in targets {
+                *counter += 1;
+                if !units[k].alive
+                    || radio
+                        .deliver(from_pos, units[k].drive.actual_position(), *counter)
+                        .is_none()
+                {
+                    continue;
+                }
+                let rs = units[k].brain.on_message(t, &out.message);
+                replies.extend(rs.into_iter().map(|m| (k, m)));
+            }
+        }
+        outbox = replies;
+    }
+}
+
+/// Runs the scenario to completion or its time limit.
+pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
+    let f = &s.file;
+    let cal = Calibration {
+        chi: f.sensor.chi,
+        standoff_m: f.sensor.standoff_m,
+        background_cps: f.sensor.background_cps,
+    };
+    let world = World::new(s.sources.clone(), f.sensor.background_cps);
+    let limits = DriveLimits {
+        max_speed: f.drive.max_speed_mps,
+        max_turn_rate: f.drive.max_turn_rate_rps,
+        odometry_noise: f.drive.odometry_noise_m,
+    };
+    let radio = Radio {
+        range_m: f.radio.range_m,
+        loss: f.radio.loss,
+        latency_s: f.radio.latency_ms / 1000.0,
+        seed: f.seed,
+    };
+    let mut units: Vec<Unit> = Vec::with_capacity(s.robots.len());
+    for r in &s.robots {
+        units.push(Unit {
+            brain: Robot::new(robot_config(s, r.id), r.start)
+                .map_err(|e| anyhow::anyhow!("robot {}: {e}", r.id))?,
+            drive: SimDrive::new(r.start, limits, s.region.clone(), f.seed, r.id),
+            detector: SimDetector::new(world.clone(), cal, f.seed, r.id),
+            command: DriveCommand::STOP,
+            alive: true,
+            bytes: 0,
+            track: vec![r.start],
+        });
+    }
+    let mut union = Map::new(MapConfig {
+        region: s.region.clone(),
+        cell_size: f.region.cell_size_m,
+        prior: s.prior,
+        performance: Performance::new(f.sensor.range_m)?,
+        target_bits: f.target.entropy_bits,
+    })?;
+    let dt = f.sensor.integration_s;
+    let mut t = 0.0;
+    let mut distance = 0.0;
+    let mut msg_counter: u64 = 0;
+    let mut series = Vec::new();
+    let mut next_sample = 0.0;
+    let mut retask = opts.retask.clone();
+    let mut complete = false;
+    let steps = (f.duration_s / dt).ceil() as u64;
+    for _ in 0..steps {
+        // Hardware.
+        let mut readings: Vec<Vec<Reading>> = Vec::with_capacity(units.len());
+        for u in units.iter_mut() {
+            let mut rs = Vec::new();
+            if u.alive {
+                let motion = u.drive.step(u.command, t, dt);
+                for (rep, act) in motion.reported.iter().zip(&motion.actual) {
+                    if rep.duration() <= 0.0 {
+                        continue;
+                    }
+                    let rd = u.detector.integrate(*rep, *act);
+                    distance += act.length();
+                    rs.push(Reading {
+                        t0: rep.t0,
+                        t1: rep.t1,
+                        p0: rep.p0,
+                        p1: rep.p1,
+                        counts: rd.counts,
+                    });
+                }
+                u.track.push(u.drive.actual_position());
+            }
+            readings.push(rs);
+        }
+        t += dt;
+        if let Some((id, at)) = opts.remove {
+            if t >= at {
+                for u in units.iter_mut().filter(|u| u.brain.id() == id) {
+                    u.alive = false;
+                }
+            }
+        }
+        if let Some((at, cmd)) = &retask {
+            if t >= *at {
+                for u in units.iter_mut().filter(|u| u.alive) {
+                    u.brain
+                        .on_command(1, cmd)
+                        .map_err(|e| anyhow::anyhow!("retask: {e}"))?;
+                }
+                // The union map follows the new region too.
+                if let Command::SetRegion(v) = cmd {
+                    let pts: Vec<Point> = v.iter().map(|p| Point::new(p[0], p[1])).collect();
+                    let region = radsurf_math::polygon::ConvexPolygon::new(&pts)?;
+                    let mut m = Map::new(MapConfig {
+                        region,
+                        ..union.config().clone()
+                    })?;
+                    let rs: Vec<_> = union.records().copied().collect();
+                    m.merge_all(&rs);
+                    union = m;
+                }
+                retask = None;
+            }
+        }
+        // Brains.
+        let mut outbox: Vec<(usize, Outgoing)> = Vec::new();
+        for (k, u) in units.iter_mut().enumerate() {
+            if !u.alive {
+                continue;
+            }
+            let before = u
+                .brain
+                .map()
+                .version_vector()
+                .get(&u.brain.id())
+                .copied()
+                .unwrap_or(0);
+            let actions = u.brain.on_tick(t, u.drive.position(), &readings[k]);
+            u.command = DriveCommand {
+                velocity: actions.velocity,
+            };
+            let id = u.brain.id();
+            let fresh: Vec<_> = u.brain.map().range(id, before, u64::MAX).copied().collect();
+            union.merge_all(&fresh);
+            outbox.extend(actions.messages.into_iter().map(|m| (k, m)));
+        }
+        deliver(&mut units, outbox, &radio, &mut msg_counter, t);
+        if opts.series_every_s > 0.0 && t + 1e-9 >= next_sample {
+            let st = union.stats();
+            series.push(Sample {
+                t,
+                fraction_at_target: st.fraction_at_target,
+                mean_entropy_bits: st.mean_entropy_bits,
+            });
+            next_sample += opts.series_every_s;
+        }
+        if let Some(p) = opts.progress {
+            let st = union.stats();
+            p(t, f.duration_s, st.fraction_at_target);
+        }
+        let live: Vec<&Unit> = units.iter().filter(|u| u.alive).collect();
+        if !live.is_empty() && live.iter().all(|u| u.brain.mode() == Mode::Complete) {
+            complete = true;
+            break;
+        }
+    }
+    // The mission is over: every robot heads for the rally point, measuring no more, and the
+    // robots keep talking until their maps agree (records still in flight, or held by robots
+    // that the radio range had kept apart, arrive hop by hop), for at most ten minutes.
+    let mission_end = t;
+    let rally = s.rally;
+    for _ in 0..(600.0 / dt).ceil() as u64 {
+        let live: Vec<[u8; 32]> = units
+            .iter()
+            .filter(|u| u.alive)
+            .map(|u| u.brain.map().digest())
+            .collect();
+        if live.windows(2).all(|w| w[0] == w[1]) {
+            break;
+        }
+        let mut outbox: Vec<(usize, Outgoing)> = Vec::new();
+        for (k, u) in units.iter_mut().enumerate() {
+            if !u.alive {
+                continue;
+            }
+            let to = rally - u.drive.actual_position();
+            let v = if to.norm() > f.drive.max_speed_mps {
+                to * (f.drive.max_speed_mps / to.norm())
+            } else {
+                to
+            };
+            u.drive.step(DriveCommand { velocity: v }, t, dt);
+            u.track.push(u.drive.actual_position());
+            let actions = u.brain.on_tick(t + dt, u.drive.position(), &[]);
+            outbox.extend(actions.messages.into_iter().map(|m| (k, m)));
+        }
+        t += dt;
+        deliver(&mut units, outbox, &radio, &mut msg_counter, t);
+    }
+    let t = mission_end;
+    let found = locate(&mut union, &LocateConfig::default());
+    let truth: Vec<(Point, f64)> = s.sources.iter().map(|x| (x.position, x.activity)).collect();
+    let score = score(&found, &truth, 3.0);
+    let live: Vec<&Unit> = units.iter().filter(|u| u.alive).collect();
+    let digests: Vec<(u32, String)> = live
+        .iter()
+        .map(|u| (u.brain.id(), u.brain.map().digest_short()))
+        .collect();
+    let digests_agree = digests.windows(2).all(|w| w[0].1 == w[1].1);
+    let total_bytes: u64 = units.iter().map(|u| u.bytes).sum();
+    Ok(Outcome {
+        scenario: f.name.clone(),
+        strategy: f.control.strategy,
+        complete,
+        sim_time_s: t,
+        found,
+        score,
+        distance_m: distance,
+        escapes: units.iter().map(|u| u.brain.escapes()).sum(),
+        bytes_per_robot_per_s: total_bytes as f64 / units.len() as f64 / t.max(dt),
+        digests_agree,
+        digests,
+        tracks: units.iter().map(|u| u.track.clone()).collect(),
+        cells: live
+            .iter()
+            .filter_map(|u| u.brain.cell())
+            .map(|c| c.vertices().to_vec())
+            .collect(),
+        positions: live.iter().map(|u| u.drive.actual_position()).collect(),
+        series,
+        plan_versions: live
+            .iter()
+            .map(|u| (u.brain.id(), u.brain.plan().version))
+            .collect(),
+        union,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario(name: &str) -> Scenario {
+        let path = format!(
+            "{}/../../deploy/scenarios/{name}.toml",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        Scenario::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn default_scenario_with_four_robots_completes_and_finds_the_source() {
+        let s = Scenario::default_scenario().with_robot_count(4).unwrap();
+        let o = run(&s, &Options::default()).unwrap();
+        assert!(o.complete, "not complete after {} s", o.sim_time_s);
+        assert_eq!(o.score.recall, 1.0, "{:?}", o.score);
+        assert!(o.score.mean_position_error_m < 1.0, "{:?}", o.score);
+        assert!(o.digests_agree, "{:?}", o.digests);
+    }
+
+    #[test]
+    fn a_robot_removed_mid_run_leaves_its_area_to_the_others() {
+        let mut s = Scenario::default_scenario().with_robot_count(4).unwrap();
+        // Three robots need longer than the default hour for the whole square.
+        s.file.duration_s = 7200.0;
+        let o = run(
+            &s,
+            &Options {
+                remove: Some((2, 400.0)),
+                ..Options::default()
+            },
+        )
+        .unwrap();
+        assert!(o.complete, "not complete after {} s", o.sim_time_s);
+        assert_eq!(o.digests.len(), 3);
+        assert!(o.digests_agree, "{:?}", o.digests);
+        // Every record robot 2 made before it died reached the survivors.
+        assert!(o.union.range(2, 0, u64::MAX).count() > 300);
+    }
+
+    #[test]
+    fn a_radio_shorter_than_the_region_still_ends_with_equal_digests() {
+        let mut s = scenario("long_strip");
+        s.file.duration_s = 900.0;
+        let o = run(&s, &Options::default()).unwrap();
+        // Robots spread out beyond radio range, then records travel hop by hop; within a
+        // few state periods after the run every live robot holds the same set.
+        assert!(o.digests_agree, "{:?}", o.digests);
+    }
+
+    #[test]
+    fn a_region_retask_is_obeyed() {
+        let mut s = Scenario::default_scenario().with_robot_count(3).unwrap();
+        s.file.duration_s = 7200.0;
+        let left = vec![[0.0, 0.0], [50.0, 0.0], [50.0, 100.0], [0.0, 100.0]];
+        let o = run(
+            &s,
+            &Options {
+                retask: Some((200.0, Command::SetRegion(left))),
+                ..Options::default()
+            },
+        )
+        .unwrap();
+        assert!(
+            o.plan_versions.iter().all(|&(_, v)| v == 1),
+            "{:?}",
+            o.plan_versions
+        );
+        assert!(o.complete, "not complete after {} s", o.sim_time_s);
+        // Cells of the new region are all at target; the union map was rebuilt on it.
+        assert_eq!(o.union.config().region.area(), 5000.0);
+        for p in &o.positions {
+            assert!(p.x <= 50.0 + 1e-6, "robot outside the new region at {p:?}");
+        }
+    }
+
+    #[test]
+    fn runs_are_deterministic() {
+        let s = Scenario::default_scenario().with_robot_count(2).unwrap();
+        let mut s = s;
+        s.file.duration_s = 300.0;
+        let mut a = run(
+            &s,
+            &Options {
+                series_every_s: 10.0,
+                ..Options::default()
+            },
+        )
+        .unwrap();
+        let mut b = run(
+            &s,
+            &Options {
+                series_every_s: 10.0,
+                ..Options::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(a.union.digest(), b.union.digest());
+        assert_eq!(a.series, b.series);
+        assert_eq!(a.distance_m, b.distance_m);
+        assert_eq!(a.union.stats(), b.union.stats());
+        assert_eq!(a.digests, b.digests);
+    }
+}

@@ -1,0 +1,166 @@
+//! `radsurf sim`: the lockstep simulation of a scenario, and `radsurf bench strategies`.
+
+use crate::lockstep::{self, Options, Outcome};
+use crate::scenario_cmd;
+use anyhow::{Context, Result};
+use clap::Args;
+use radsurf_map::{Layer, Overlay, Snapshot};
+use radsurf_sim::{Scenario, Strategy};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Arguments of `radsurf sim`.
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// Scenario file (default: the embedded one).
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Strategy, replacing the scenario's: surf, lawnmower, lloyd or random.
+    #[arg(long)]
+    strategy: Option<Strategy>,
+    /// Number of robots (the scenario's first, then more spread along the boundary).
+    #[arg(long)]
+    robots: Option<usize>,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+    /// Write the final snapshot and a CSV time series here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// Loads the scenario with the overrides of the command line.
+pub fn prepare(
+    path: Option<&Path>,
+    strategy: Option<Strategy>,
+    robots: Option<usize>,
+) -> Result<Scenario> {
+    let mut s = scenario_cmd::load(path)?;
+    if let Some(k) = strategy {
+        s = s.with_strategy(k);
+    }
+    if let Some(n) = robots {
+        s = s.with_robot_count(n).context("--robots")?;
+    }
+    Ok(s)
+}
+
+/// The summary object of a run (also printed by `swarm run`).
+pub fn summary_json(o: &mut Outcome, wall_s: f64) -> serde_json::Value {
+    let st = o.union.stats();
+    serde_json::json!({
+        "scenario": o.scenario,
+        "strategy": o.strategy.name(),
+        "complete": o.complete,
+        "sim_time_s": o.sim_time_s,
+        "fraction_at_target": st.fraction_at_target,
+        "mean_entropy_bits": st.mean_entropy_bits,
+        "sources": o.score,
+        "found": o.found,
+        "distance_m": o.distance_m,
+        "escapes": o.escapes,
+        "bytes_per_robot_per_s": o.bytes_per_robot_per_s,
+        "records": st.records,
+        "digests_agree": o.digests_agree,
+        "digests": o.digests.iter().map(|(id, d)| (id.to_string(), serde_json::Value::from(d.clone()))).collect::<serde_json::Map<_, _>>(),
+        "plan_versions": o.plan_versions.iter().map(|(id, v)| (id.to_string(), serde_json::Value::from(*v))).collect::<serde_json::Map<_, _>>(),
+        "wall_s": wall_s,
+    })
+}
+
+/// Writes the snapshot (PNG layers with tracks and cells, map.json) and series.csv to `dir`.
+pub fn write_out(dir: &Path, s: &Scenario, o: &mut Outcome) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let snap = Snapshot::new(&s.file.name, &mut o.union, o.found.clone());
+    let overlay = Overlay {
+        tracks: o.tracks.clone(),
+        cells: o.cells.clone(),
+        robots: o.positions.clone(),
+        true_sources: s.sources.iter().map(|x| x.position).collect(),
+    };
+    let write = |name: &str, bytes: &[u8]| -> Result<()> {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).with_context(|| format!("cannot write {}", p.display()))
+    };
+    write("map.json", snap.to_json().as_bytes())?;
+    for layer in Layer::ALL {
+        write(&format!("{}.png", layer.name()), &snap.png(layer, &overlay))?;
+    }
+    let mut csv = String::from("t_s,fraction_at_target,mean_entropy_bits\n");
+    for x in &o.series {
+        csv.push_str(&format!(
+            "{},{},{}\n",
+            x.t, x.fraction_at_target, x.mean_entropy_bits
+        ));
+    }
+    write("series.csv", csv.as_bytes())
+}
+
+fn progress(t: f64, total: f64, fraction: f64) {
+    use std::sync::OnceLock;
+    static BAR: OnceLock<indicatif::ProgressBar> = OnceLock::new();
+    let bar = BAR.get_or_init(|| {
+        let b = indicatif::ProgressBar::new(1000);
+        b.set_style(indicatif::ProgressStyle::with_template("{bar:40} {msg}").expect("template"));
+        b
+    });
+    bar.set_position((fraction * 1000.0) as u64);
+    bar.set_message(format!(
+        "{:5.1}% at target, t = {t:.0} s of {total:.0} s",
+        fraction * 100.0
+    ));
+}
+
+/// Runs `radsurf sim`.
+pub fn run(a: SimArgs) -> Result<()> {
+    let s = prepare(a.scenario.as_deref(), a.strategy, a.robots)?;
+    let show = !a.json && std::io::stderr().is_terminal();
+    let opts = Options {
+        series_every_s: 10.0,
+        progress: show.then_some(progress as fn(f64, f64, f64)),
+        ..Options::default()
+    };
+    let start = Instant::now();
+    let mut o = lockstep::run(&s, &opts)?;
+    let wall = start.elapsed().as_secs_f64();
+    if let Some(dir) = &a.out {
+        write_out(dir, &s, &mut o)?;
+    }
+    let v = summary_json(&mut o, wall);
+    if a.json {
+        println!("{v}");
+    } else {
+        if show {
+            eprintln!();
+        }
+        println!(
+            "{} with {} robot(s), {}: {} after {:.0} s simulated ({:.1}% at target, mean entropy {:.2} bits), {:.0} m driven, {} escapes, {:.0} B/s per robot",
+            s.file.name,
+            s.robots.len(),
+            s.file.control.strategy.name(),
+            if o.complete { "complete" } else { "not complete" },
+            o.sim_time_s,
+            100.0 * v["fraction_at_target"].as_f64().unwrap_or(0.0),
+            v["mean_entropy_bits"].as_f64().unwrap_or(0.0),
+            o.distance_m,
+            o.escapes,
+            o.bytes_per_robot_per_s
+        );
+        println!(
+            "sources: {} true, {} found, precision {:.2}, recall {:.2}, position error {:.2} m, activity error {:.1}%; digests {}; {:.0} simulated s per wall s",
+            o.score.truth,
+            o.score.found,
+            o.score.precision,
+            o.score.recall,
+            o.score.mean_position_error_m,
+            o.score.mean_activity_error_pct,
+            if o.digests_agree { "agree" } else { "DIFFER" },
+            o.sim_time_s / wall.max(1e-9)
+        );
+        if let Some(dir) = &a.out {
+            println!("snapshot and series written to {}", dir.display());
+        }
+    }
+    Ok(())
+}
