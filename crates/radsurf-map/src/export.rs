@@ -342,6 +342,85 @@ impl Snapshot {
     }
 }
 
+/// A line plot of named series of `(x, y)` with `y` in `[0, 1]` (fractions), as PNG: axes
+/// with ticks, one colour per series and a legend.
+pub fn plot_fractions(title: &str, x_label: &str, series: &[(String, Vec<(f64, f64)>)]) -> Vec<u8> {
+    const COLOURS: [[u8; 3]; 6] = [
+        [31, 119, 180],
+        [255, 127, 14],
+        [44, 160, 44],
+        [214, 39, 40],
+        [148, 103, 189],
+        [140, 86, 75],
+    ];
+    let (w, h) = (820usize, 520usize);
+    let (left, right, top, bottom) = (60usize, 170usize, 40usize, 50usize);
+    let (pw, ph) = (w - left - right, h - top - bottom);
+    let xmax = series
+        .iter()
+        .flat_map(|s| s.1.iter().map(|p| p.0))
+        .fold(1.0, f64::max);
+    let mut img = Canvas::new(w, h, [255, 255, 255]);
+    img.text(title, left, 12, 2, [0, 0, 0]);
+    let to_px = |x: f64, y: f64| {
+        (
+            left as f64 + x / xmax * pw as f64,
+            top as f64 + (1.0 - y.clamp(0.0, 1.0)) * ph as f64,
+        )
+    };
+    for k in 0..=5 {
+        let y = f64::from(k) / 5.0;
+        let (_, py) = to_px(0.0, y);
+        img.line((left as f64, py), ((left + pw) as f64, py), [225, 225, 225]);
+        img.text(
+            &format!("{:.1}", y),
+            20,
+            (py as usize).saturating_sub(3),
+            1,
+            [0, 0, 0],
+        );
+        let x = xmax * f64::from(k) / 5.0;
+        let (px, _) = to_px(x, 0.0);
+        img.line((px, top as f64), (px, (top + ph) as f64), [225, 225, 225]);
+        img.text(
+            &label(x),
+            (px as usize).saturating_sub(10),
+            top + ph + 8,
+            1,
+            [0, 0, 0],
+        );
+    }
+    img.line(
+        (left as f64, top as f64),
+        (left as f64, (top + ph) as f64),
+        [0, 0, 0],
+    );
+    img.line(
+        (left as f64, (top + ph) as f64),
+        ((left + pw) as f64, (top + ph) as f64),
+        [0, 0, 0],
+    );
+    img.text(
+        x_label,
+        left + pw / 2 - text_width(x_label, 1) / 2,
+        top + ph + 26,
+        1,
+        [0, 0, 0],
+    );
+    for (k, (name, pts)) in series.iter().enumerate() {
+        let c = COLOURS[k % COLOURS.len()];
+        for win in pts.windows(2) {
+            let (a, b) = (to_px(win[0].0, win[0].1), to_px(win[1].0, win[1].1));
+            img.line(a, b, c);
+            img.line((a.0, a.1 + 1.0), (b.0, b.1 + 1.0), c);
+        }
+        let ly = top + 10 + 16 * k;
+        img.fill(left + pw + 15, ly, 20, 3, c);
+        img.text(name, left + pw + 40, ly.saturating_sub(2), 1, [0, 0, 0]);
+    }
+    img.encode()
+}
+
 fn label(v: f64) -> String {
     let a = v.abs();
     if a != 0.0 && !(0.01..10_000.0).contains(&a) {

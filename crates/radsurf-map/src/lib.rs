@@ -9,7 +9,7 @@ pub mod locate;
 pub mod map;
 pub mod record;
 
-pub use export::{Layer, Overlay, Snapshot};
+pub use export::{plot_fractions, Layer, Overlay, Snapshot};
 pub use locate::{locate, score, FoundSource, LocateConfig, Score};
 pub use map::{CellState, Map, MapConfig, MapError, MapStats, Merged};
 pub use record::{Record, RecordError, RecordKey};

@@ -137,6 +137,8 @@ pub struct Map {
     prior_at_target: bool,
     /// Order-independent sum of record hashes (4 x 64-bit lanes, wrapping).
     digest_acc: [u64; 4],
+    /// Per origin, the contiguous prefix of sequence numbers held, kept as records arrive.
+    prefix: BTreeMap<u32, u64>,
 }
 
 fn quantize_bits(h: f64) -> i64 {
@@ -181,6 +183,7 @@ impl Map {
             target_q,
             prior_at_target,
             digest_acc: [0; 4],
+            prefix: BTreeMap::new(),
             config,
         })
     }
@@ -230,27 +233,12 @@ impl Map {
     /// Per origin, the length of the contiguous prefix of sequence numbers held (all of
     /// `0..v` are held): the version vector peers compare.
     pub fn version_vector(&self) -> BTreeMap<u32, u64> {
-        let mut vv = BTreeMap::new();
-        let mut cur: Option<(u32, u64)> = None;
-        for &(o, s) in self.records.keys() {
-            match cur {
-                Some((co, next)) if co == o => {
-                    if s == next {
-                        cur = Some((o, next + 1));
-                    }
-                }
-                _ => {
-                    if let Some((co, next)) = cur {
-                        vv.insert(co, next);
-                    }
-                    cur = Some((o, if s == 0 { 1 } else { 0 }));
-                }
-            }
-        }
-        if let Some((co, next)) = cur {
-            vv.insert(co, next);
-        }
-        vv
+        self.prefix.clone()
+    }
+
+    /// The contiguous prefix held of `origin` (see [`Map::version_vector`]).
+    pub fn prefix(&self, origin: u32) -> u64 {
+        self.prefix.get(&origin).copied().unwrap_or(0)
     }
 
     /// Per origin, how many records are held and the highest sequence number.
@@ -306,6 +294,10 @@ impl Map {
         self.apply(r, 1);
         self.digest_add(r, true);
         self.records.insert(r.key(), *r);
+        let p = self.prefix.entry(r.origin).or_insert(0);
+        while self.records.contains_key(&(r.origin, *p)) {
+            *p += 1;
+        }
         Ok(Merged::New)
     }
 

@@ -279,13 +279,7 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
             if !u.alive {
                 continue;
             }
-            let before = u
-                .brain
-                .map()
-                .version_vector()
-                .get(&u.brain.id())
-                .copied()
-                .unwrap_or(0);
+            let before = u.brain.map().prefix(u.brain.id());
             let actions = u.brain.on_tick(t, u.drive.position(), &readings[k]);
             u.command = DriveCommand {
                 velocity: actions.velocity,

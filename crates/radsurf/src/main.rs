@@ -23,6 +23,9 @@ enum Command {
     /// Inspect and benchmark the mathematics.
     #[command(subcommand)]
     Math(math_cmd::MathCommand),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(BenchCommand),
     /// Run a scenario's robots in one process on a virtual clock (deterministic).
     Sim(sim_cmd::SimArgs),
     /// Survey a scenario into a map, and benchmark merging.
@@ -33,6 +36,12 @@ enum Command {
     Scenario(scenario_cmd::ScenarioCommand),
 }
 
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// Every strategy on every shipped scenario: a Markdown table and fraction-at-target plots.
+    Strategies(sim_cmd::StrategiesArgs),
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
@@ -40,5 +49,6 @@ fn main() -> Result<()> {
         Command::Scenario(cmd) => scenario_cmd::run(cmd),
         Command::Map(cmd) => map_cmd::run(cmd),
         Command::Sim(a) => sim_cmd::run(a),
+        Command::Bench(BenchCommand::Strategies(a)) => sim_cmd::strategies(a),
     }
 }

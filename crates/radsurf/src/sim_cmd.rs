@@ -164,3 +164,121 @@ pub fn run(a: SimArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// Arguments of `radsurf bench strategies`.
+#[derive(Debug, Args)]
+pub struct StrategiesArgs {
+    /// Write `strategies.md` and one `fraction_<scenario>.png` per scenario here.
+    #[arg(long, default_value = "out/bench")]
+    out: PathBuf,
+    /// Scenario files (default: every shipped one).
+    #[arg(long)]
+    scenario: Vec<PathBuf>,
+}
+
+/// The shipped scenarios, embedded so that the benchmark runs from any directory.
+const SHIPPED: [(&str, &str); 5] = [
+    ("default", radsurf_sim::DEFAULT_SCENARIO),
+    (
+        "hexagon",
+        include_str!("../../../deploy/scenarios/hexagon.toml"),
+    ),
+    (
+        "weak_strong",
+        include_str!("../../../deploy/scenarios/weak_strong.toml"),
+    ),
+    (
+        "close_pair",
+        include_str!("../../../deploy/scenarios/close_pair.toml"),
+    ),
+    (
+        "long_strip",
+        include_str!("../../../deploy/scenarios/long_strip.toml"),
+    ),
+];
+
+/// Runs every strategy on every scenario; writes the table and the plots.
+pub fn strategies(a: StrategiesArgs) -> Result<()> {
+    let scenarios: Vec<Scenario> = if a.scenario.is_empty() {
+        SHIPPED
+            .iter()
+            .map(|(n, t)| Scenario::from_toml(t).with_context(|| format!("shipped scenario {n}")))
+            .collect::<Result<_>>()?
+    } else {
+        a.scenario
+            .iter()
+            .map(|p| scenario_cmd::load(Some(p)))
+            .collect::<Result<_>>()?
+    };
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let mut md = String::from("| scenario | robots | strategy | complete | time (s) | at target | sources found / true | position error (m) | distance (m) | escapes | wall (s) |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for s in &scenarios {
+        let mut curves = Vec::new();
+        for k in Strategy::ALL {
+            let sk = s.clone().with_strategy(k);
+            let t = Instant::now();
+            let mut o = lockstep::run(
+                &sk,
+                &Options {
+                    series_every_s: 30.0,
+                    ..Options::default()
+                },
+            )?;
+            let wall = t.elapsed().as_secs_f64();
+            let st = o.union.stats();
+            md.push_str(&format!(
+                "| {} | {} | {} | {} | {} | {:.3} | {} / {} | {} | {:.0} | {} | {:.1} |\n",
+                s.file.name,
+                s.robots.len(),
+                k.name(),
+                if o.complete { "yes" } else { "no" },
+                if o.complete {
+                    format!("{:.0}", o.sim_time_s)
+                } else {
+                    format!("> {:.0}", o.sim_time_s)
+                },
+                st.fraction_at_target,
+                o.score.matched,
+                o.score.truth,
+                if o.score.matched > 0 {
+                    format!("{:.2}", o.score.mean_position_error_m)
+                } else {
+                    "-".into()
+                },
+                o.distance_m,
+                o.escapes,
+                wall
+            ));
+            curves.push((
+                k.name().to_string(),
+                o.series
+                    .iter()
+                    .map(|x| (x.t, x.fraction_at_target))
+                    .collect(),
+            ));
+            eprintln!(
+                "{} / {}: {}",
+                s.file.name,
+                k.name(),
+                if o.complete {
+                    format!("complete at {:.0} s", o.sim_time_s)
+                } else {
+                    format!("{:.3} at target", st.fraction_at_target)
+                }
+            );
+        }
+        let png = radsurf_map::plot_fractions(
+            &format!("FRACTION AT TARGET: {}", s.file.name.to_uppercase()),
+            "SIMULATED TIME (S)",
+            &curves,
+        );
+        let p = a.out.join(format!("fraction_{}.png", s.file.name));
+        std::fs::write(&p, png).with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    let p = a.out.join("strategies.md");
+    std::fs::write(&p, &md).with_context(|| format!("cannot write {}", p.display()))?;
+    print!("{md}");
+    println!("table and plots written to {}", a.out.display());
+    Ok(())
+}
