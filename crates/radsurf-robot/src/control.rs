@@ -7,6 +7,8 @@ use radsurf_math::grid::Grid;
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::{Point, Vector};
 
+/// Window over which a surfing robot must reduce the information within reach.
+const PROGRESS_WINDOW_S: f64 = 8.0;
 /// Length of a surfing step, as a fraction of the sensing range.
 const STEP_FRACTION: f64 = 0.25;
 
@@ -32,6 +34,8 @@ pub(crate) struct ControlState {
     waypoint: Option<Point>,
     /// The surfing step in progress: a point a fixed step along the last gradient.
     step: Option<Point>,
+    /// Start of the progress window: time and objective then.
+    progress: Option<(f64, f64)>,
     /// Lawnmower lanes still to drive.
     lanes: Vec<Point>,
     /// Whether lanes were planned since the last reset.
@@ -47,6 +51,7 @@ impl ControlState {
         Self {
             waypoint: None,
             step: None,
+            progress: None,
             lanes: Vec::new(),
             planned: false,
             escapes: 0,
@@ -58,6 +63,7 @@ impl ControlState {
     pub(crate) fn reset(&mut self) {
         self.waypoint = None;
         self.step = None;
+        self.progress = None;
         self.lanes.clear();
         self.planned = false;
     }
@@ -83,8 +89,9 @@ fn unfinished(robot: &Robot, q: Point) -> bool {
     }
 }
 
-/// The nearest unfinished cell centre inside `poly`.
-fn nearest_unfinished(robot: &Robot, poly: &ConvexPolygon) -> Option<Point> {
+/// The nearest unfinished cell centre inside `poly`, at least `min_dist` away.
+fn nearest_unfinished(robot: &Robot, poly: &ConvexPolygon, min_dist: f64) -> Option<Point> {
+    let min2 = min_dist * min_dist;
     let g = *robot.map.grid();
     let target = robot.map.config().target_bits;
     let p = robot.position;
@@ -98,7 +105,7 @@ fn nearest_unfinished(robot: &Robot, poly: &ConvexPolygon) -> Option<Point> {
         for i in cols {
             let x = g.center_x(i);
             let d2 = (x - p.x) * (x - p.x) + dy2;
-            if best.is_some_and(|b| d2 >= b.0) {
+            if d2 < min2 || best.is_some_and(|b| d2 >= b.0) {
                 continue;
             }
             if robot
@@ -113,8 +120,7 @@ fn nearest_unfinished(robot: &Robot, poly: &ConvexPolygon) -> Option<Point> {
     best.map(|b| b.1)
 }
 
-/// The information-surfing gradient `gain * ∂H/∂p` over the cell, and its balance
-/// `|∂H/∂p| / scale` (see `radsurf_math::control::Sensing::scale`).
+/// The information-surfing gradient `gain * ∂H/∂p` over the cell, and the objective `H_i`.
 fn surf_gradient(robot: &mut Robot, cell: &ConvexPolygon) -> (Vector, f64) {
     let p = robot.position;
     let r = robot.cfg.range_m;
@@ -168,11 +174,14 @@ fn follow_waypoint(
 /// Commits to the nearest unfinished cell of `cell` (or, when the cell is finished, of the
 /// whole region, which moves this robot toward the work left and shares it) and counts an
 /// escape.
-fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vector {
-    let target = cell.and_then(|c| nearest_unfinished(robot, c)).or_else(|| {
-        let region = robot.region.clone();
-        nearest_unfinished(robot, &region)
-    });
+fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>, min_dist: f64) -> Vector {
+    let target = cell
+        .and_then(|c| nearest_unfinished(robot, c, min_dist))
+        .or_else(|| {
+            let region = robot.region.clone();
+            nearest_unfinished(robot, &region, min_dist)
+        })
+        .or_else(|| cell.and_then(|c| nearest_unfinished(robot, c, 0.0)));
     match target {
         Some(t) => {
             robot.ctl.waypoint = Some(t);
@@ -233,13 +242,30 @@ pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vecto
                 }
                 robot.ctl.step = None;
             }
-            let (u, _balance) = match cell {
+            let (u, objective) = match cell {
                 Some(c) => surf_gradient(robot, c),
                 None => (Vector::zeros(), 0.0),
             };
             let n = u.norm();
-            if n < robot.cfg.stagnation_fraction * robot.cfg.max_speed {
-                escape(robot, cell)
+            // No progress: the information within reach has not shrunk by a tenth over the
+            // last window. Near a source the per-cell model makes the robot's own approach
+            // raise its neighbours' entropies, so the gradient stays strong while nothing
+            // gets finished; leave for the nearest unfinished cell beyond sensing range.
+            let now = robot.now;
+            let mut stuck = false;
+            match robot.ctl.progress {
+                None => robot.ctl.progress = Some((now, objective)),
+                Some((t0, h0)) if now - t0 >= PROGRESS_WINDOW_S => {
+                    stuck = objective > 0.9 * h0;
+                    robot.ctl.progress = Some((now, objective));
+                }
+                Some(_) => {}
+            }
+            if stuck {
+                robot.ctl.progress = None;
+                escape(robot, cell, robot.cfg.range_m)
+            } else if n < robot.cfg.stagnation_fraction * robot.cfg.max_speed {
+                escape(robot, cell, 0.0)
             } else {
                 // Saturated ascent: a step of a quarter of the sensing range at top speed
                 // along the gradient. The exposure a robot gathers per second does not
@@ -268,7 +294,7 @@ pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vecto
             }
             // Lanes done: clean up what is left, nearest first.
             if robot.ctl.waypoint.is_none() {
-                return escape(robot, cell);
+                return escape(robot, cell, 0.0);
             }
             Vector::zeros()
         }

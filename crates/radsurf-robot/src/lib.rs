@@ -169,6 +169,8 @@ pub struct Robot {
     refused: u64,
     /// Plan messages must go out when a newer plan arrives.
     plan_dirty: bool,
+    /// Time of the last tick.
+    now: f64,
 }
 
 fn to_wire(r: &Record) -> WireRecord {
@@ -240,6 +242,7 @@ impl Robot {
             ctl: control::ControlState::new(cfg.seed, cfg.id),
             refused: 0,
             plan_dirty: false,
+            now: 0.0,
             plan,
             cfg,
         })
@@ -497,6 +500,7 @@ impl Robot {
     /// One control step at time `now`, at `position`, with the readings since the last tick.
     pub fn on_tick(&mut self, now: f64, position: Point, readings: &[Reading]) -> Actions {
         self.position = position;
+        self.now = now;
         for rd in readings {
             let r = Record {
                 origin: self.cfg.id,
