@@ -1,0 +1,158 @@
+//! `radsurf sim` and `radsurf bench strategies` as a user runs them.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn radsurf(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_radsurf"))
+        .args(args)
+        .output()
+        .expect("run radsurf")
+}
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("radsurf-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The default scenario cut to `secs` of simulated time.
+fn short_scenario(dir: &std::path::Path, secs: f64) -> PathBuf {
+    let text = String::from_utf8(radsurf(&["scenario", "show"]).stdout)
+        .unwrap()
+        .replace("duration_s = 3600.0", &format!("duration_s = {secs}"));
+    let p = dir.join("short.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn sim_json_has_every_field_and_repeats_exactly() {
+    let dir = temp("sim");
+    let scn = short_scenario(&dir, 200.0);
+    let run = || {
+        let out = radsurf(&[
+            "sim",
+            "--scenario",
+            scn.to_str().unwrap(),
+            "--robots",
+            "2",
+            "--json",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        for k in [
+            "scenario",
+            "strategy",
+            "complete",
+            "sim_time_s",
+            "fraction_at_target",
+            "mean_entropy_bits",
+            "sources",
+            "distance_m",
+            "escapes",
+            "bytes_per_robot_per_s",
+            "wall_s",
+            "digests_agree",
+        ] {
+            assert!(v.get(k).is_some(), "missing {k}: {v}");
+        }
+        for k in [
+            "true",
+            "found",
+            "precision",
+            "recall",
+            "mean_position_error_m",
+            "mean_activity_error_pct",
+        ] {
+            assert!(v["sources"].get(k).is_some(), "missing sources.{k}: {v}");
+        }
+        v.as_object_mut().unwrap().remove("wall_s");
+        v
+    };
+    let (a, b) = (run(), run());
+    assert_eq!(a, b, "two runs of the same scenario and seed differ");
+    assert_eq!(a["sim_time_s"].as_f64(), Some(200.0));
+    assert_eq!(a["strategy"], "surf");
+    assert!(a["bytes_per_robot_per_s"].as_f64().unwrap() > 0.0);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn sim_out_writes_snapshot_and_series() {
+    let dir = temp("simout");
+    let scn = short_scenario(&dir, 120.0);
+    let out_dir = dir.join("out");
+    let out = radsurf(&[
+        "sim",
+        "--scenario",
+        scn.to_str().unwrap(),
+        "--strategy",
+        "lawnmower",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("lawnmower") && text.contains("sources:"),
+        "{text}"
+    );
+    for f in [
+        "map.json",
+        "mean.png",
+        "entropy.png",
+        "exposure.png",
+        "series.csv",
+    ] {
+        assert!(out_dir.join(f).exists(), "{f} missing");
+    }
+    let csv = std::fs::read_to_string(out_dir.join("series.csv")).unwrap();
+    assert!(csv.starts_with("t_s,fraction_at_target,mean_entropy_bits\n"));
+    assert!(csv.lines().count() >= 10);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_strategy_is_refused_clearly() {
+    let out = radsurf(&["sim", "--strategy", "teleport"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("teleport") && !err.contains("panicked"),
+        "{err}"
+    );
+}
+
+#[test]
+fn bench_strategies_writes_a_table_and_plots() {
+    let dir = temp("bench");
+    let scn = short_scenario(&dir, 60.0);
+    let out = radsurf(&[
+        "bench",
+        "strategies",
+        "--scenario",
+        scn.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let md = std::fs::read_to_string(dir.join("strategies.md")).unwrap();
+    for s in ["surf", "lawnmower", "lloyd", "random"] {
+        assert!(md.contains(&format!("| {s} |")), "{md}");
+    }
+    assert!(dir.join("fraction_default.png").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
