@@ -4,6 +4,9 @@
 //! serde format is a one-file change.
 #![deny(missing_docs)]
 
+pub mod keys;
+pub mod signing;
+
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
