@@ -9,6 +9,7 @@
 //! | `radsurf/<swarm>/query/snapshot/<id>` | a robot's queryable serving its map snapshot |
 //! | `radsurf/<swarm>/command` | signed operator commands |
 //! | `radsurf/<swarm>/plan/<id>` | plans a robot spreads to its peers |
+//! | `radsurf/<swarm>/request/<id>` | a robot's anti-entropy requests (answered on `records`) |
 
 use thiserror::Error;
 
@@ -87,6 +88,14 @@ impl Keys {
     /// Every robot's plan announcements.
     pub fn all_plans(&self) -> String {
         format!("{}/plan/*", self.root)
+    }
+    /// A robot's anti-entropy requests.
+    pub fn requests(&self, id: u32) -> String {
+        format!("{}/request/{id}", self.root)
+    }
+    /// Everything of this swarm.
+    pub fn everything(&self) -> String {
+        format!("{}/**", self.root)
     }
     /// The robot id at the end of a key expression under this swarm, if any.
     pub fn id_of(&self, key: &str) -> Option<u32> {

@@ -303,6 +303,30 @@ impl Robot {
         bounded_cell(&self.region, me, &sites)
     }
 
+    /// Restores records from disk (a restart): merges them and continues this robot's own
+    /// sequence numbers after the highest one held. Returns how many were new.
+    pub fn restore(&mut self, records: &[WireRecord]) -> usize {
+        let rs: Vec<Record> = records.iter().map(from_wire).collect();
+        let (added, errors) = self.map.merge_all(&rs);
+        self.refused += errors.len() as u64;
+        let own_max = self
+            .map
+            .range(self.cfg.id, 0, u64::MAX)
+            .map(|r| r.seq + 1)
+            .max()
+            .unwrap_or(0);
+        self.seq = self.seq.max(own_max);
+        added
+    }
+
+    /// Where this robot's last own record ended, if it has one (to resume after a restart).
+    pub fn last_position(&self) -> Option<Point> {
+        self.map
+            .range(self.cfg.id, 0, u64::MAX)
+            .max_by_key(|r| r.seq)
+            .map(|r| Point::new(r.p1[0], r.p1[1]))
+    }
+
     /// Applies an operator command as plan `version` (ignored unless newer than the plan in
     /// force). Returns whether it was adopted.
     pub fn on_command(&mut self, version: u64, cmd: &Command) -> Result<bool, RobotError> {

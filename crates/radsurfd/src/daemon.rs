@@ -1,0 +1,331 @@
+//! The daemon's one loop over a closed set of events: a tick of simulated time, a sample
+//! from the bus, a snapshot query, a journal flush, shutdown.
+
+use crate::journal::Journal;
+use anyhow::{anyhow, Context, Result};
+use radsurf_proto::keys::Keys;
+use radsurf_proto::signing::{SignedCommand, SwarmKey, Verifier};
+use radsurf_proto::{decode, encode, Message, WireRecord, MAX_BATCH};
+use radsurf_robot::{Destination, Outgoing, Reading, Robot};
+use radsurf_sim::{
+    Calibration, Detector, DriveBase, DriveCommand, DriveLimits, Scenario, SimDetector, SimDrive,
+    World,
+};
+use std::path::PathBuf;
+use std::time::Duration;
+use tokio_util::sync::CancellationToken;
+use zenoh::qos::CongestionControl;
+
+/// Everything the daemon needs to run.
+#[derive(Debug)]
+pub struct Config {
+    /// This robot's id.
+    pub robot: u32,
+    /// The scenario (its robot list must contain `robot`).
+    pub scenario: Scenario,
+    /// Swarm name.
+    pub swarm: String,
+    /// Optional Zenoh configuration file.
+    pub zenoh_config: Option<PathBuf>,
+    /// Endpoint to listen on.
+    pub listen: String,
+    /// Endpoints to connect to.
+    pub connect: Vec<String>,
+    /// Journal directory.
+    pub data_dir: PathBuf,
+    /// The swarm key, if commands are to be accepted.
+    pub key: Option<SwarmKey>,
+    /// Shared epoch of simulated time, Unix seconds.
+    pub epoch: f64,
+}
+
+/// Seconds since the Unix epoch.
+pub fn unix_now() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+enum Event {
+    Tick,
+    Bus(String, Vec<u8>),
+    Snapshot(zenoh::query::Query),
+    Flush,
+    Shutdown,
+}
+
+fn zenoh_config(c: &Config) -> Result<zenoh::Config> {
+    if let Some(p) = &c.zenoh_config {
+        return zenoh::Config::from_file(p)
+            .map_err(|e| anyhow!("zenoh config {}: {e}", p.display()));
+    }
+    let mut z = zenoh::Config::default();
+    let set = |z: &mut zenoh::Config, k: &str, v: String| {
+        z.insert_json5(k, &v)
+            .map_err(|e| anyhow!("zenoh config {k}: {e}"))
+    };
+    set(&mut z, "mode", "\"peer\"".into())?;
+    set(
+        &mut z,
+        "listen/endpoints",
+        serde_json::to_string(&[&c.listen])?,
+    )?;
+    set(
+        &mut z,
+        "connect/endpoints",
+        serde_json::to_string(&c.connect)?,
+    )?;
+    set(&mut z, "scouting/multicast/enabled", "false".into())?;
+    Ok(z)
+}
+
+/// Runs the robot until `shutdown` is cancelled.
+pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
+    let s = &c.scenario;
+    let f = &s.file;
+    let start = s
+        .robots
+        .iter()
+        .find(|r| r.id == c.robot)
+        .ok_or_else(|| anyhow!("robot {} is not in the scenario", c.robot))?;
+    let keys = Keys::new(&c.swarm)?;
+    let mut brain =
+        Robot::new(crate::robot_config(s, c.robot), start.start).map_err(|e| anyhow!("{e}"))?;
+    let (mut journal, saved, dropped) =
+        Journal::open(&c.data_dir.join(format!("robot-{}", c.robot)))?;
+    if dropped > 0 {
+        tracing::warn!(bytes = dropped, "cut a torn journal tail");
+    }
+    let restored = brain.restore(&saved);
+    let position = brain.last_position().unwrap_or(start.start);
+    tracing::info!(robot = c.robot, restored, journal = %journal.path().display(), "starting");
+    let cal = Calibration {
+        chi: f.sensor.chi,
+        standoff_m: f.sensor.standoff_m,
+        background_cps: f.sensor.background_cps,
+    };
+    let limits = DriveLimits {
+        max_speed: f.drive.max_speed_mps,
+        max_turn_rate: f.drive.max_turn_rate_rps,
+        odometry_noise: f.drive.odometry_noise_m,
+    };
+    let mut drive = SimDrive::new(
+        position,
+        limits,
+        s.region.clone(),
+        f.seed ^ restored as u64,
+        c.robot,
+    );
+    let mut detector = SimDetector::new(
+        World::new(s.sources.clone(), f.sensor.background_cps),
+        cal,
+        f.seed ^ restored as u64,
+        c.robot,
+    );
+    let mut verifier = c.key.clone().map(|k| Verifier::new(k, 300.0, 30.0));
+
+    let session = zenoh::open(zenoh_config(&c)?)
+        .await
+        .map_err(|e| anyhow!("zenoh open: {e}"))?;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(String, Vec<u8>)>();
+    let bus = session
+        .declare_subscriber(keys.everything())
+        .callback(move |sample| {
+            let _ = tx.send((
+                sample.key_expr().as_str().to_string(),
+                sample.payload().to_bytes().into_owned(),
+            ));
+        })
+        .await
+        .map_err(|e| anyhow!("subscriber: {e}"))?;
+    let snapshots = session
+        .declare_queryable(keys.snapshot_query(c.robot))
+        .await
+        .map_err(|e| anyhow!("queryable: {e}"))?;
+    let token = session
+        .liveliness()
+        .declare_token(keys.alive(c.robot))
+        .await
+        .map_err(|e| anyhow!("liveliness: {e}"))?;
+
+    let dt_sim = f.sensor.integration_s;
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(dt_sim / f.time_scale));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut flush = tokio::time::interval(Duration::from_millis(500));
+    let sim_now = |epoch: f64| (unix_now() - epoch) * f.time_scale;
+    let mut last_t = sim_now(c.epoch).max(0.0);
+    let mut command = DriveCommand::STOP;
+    let own_prefix = format!("{}/", keys.everything().trim_end_matches("/**"));
+    loop {
+        let event = tokio::select! {
+            _ = shutdown.cancelled() => Event::Shutdown,
+            _ = tick.tick() => Event::Tick,
+            _ = flush.tick() => Event::Flush,
+            Some((k, b)) = rx.recv() => Event::Bus(k, b),
+            Ok(q) = snapshots.recv_async() => Event::Snapshot(q),
+        };
+        match event {
+            Event::Shutdown => break,
+            Event::Flush => {
+                if let Err(e) = journal.flush() {
+                    tracing::error!(%e, "journal flush failed");
+                }
+            }
+            Event::Tick => {
+                let t = sim_now(c.epoch);
+                let dt = t - last_t;
+                if dt <= 0.0 {
+                    continue;
+                }
+                let motion = drive.step(command, last_t, dt);
+                last_t = t;
+                let mut readings = Vec::new();
+                for (rep, act) in motion.reported.iter().zip(&motion.actual) {
+                    if rep.duration() > 0.0 {
+                        let rd = detector.integrate(*rep, *act);
+                        readings.push(Reading {
+                            t0: rep.t0,
+                            t1: rep.t1,
+                            p0: rep.p0,
+                            p1: rep.p1,
+                            counts: rd.counts,
+                        });
+                    }
+                }
+                let actions = brain.on_tick(t, drive.position(), &readings);
+                command = DriveCommand {
+                    velocity: actions.velocity,
+                };
+                for out in &actions.messages {
+                    if let Message::Records(rs) = &out.message {
+                        journal.append(rs)?;
+                    }
+                }
+                publish(&session, &keys, c.robot, actions.messages).await;
+            }
+            Event::Bus(key, bytes) => {
+                let Some(rest) = key.strip_prefix(&own_prefix) else {
+                    continue;
+                };
+                if rest == "command" {
+                    handle_command(&mut brain, verifier.as_mut(), &bytes, sim_now(c.epoch));
+                    continue;
+                }
+                if keys.id_of(&key) == Some(c.robot)
+                    || rest.starts_with("alive/")
+                    || rest.starts_with("query/")
+                {
+                    continue;
+                }
+                let msg = match decode::<Message>(&bytes) {
+                    Ok(m) => m,
+                    Err(e) => {
+                        tracing::warn!(%key, %e, "dropped an undecodable message");
+                        continue;
+                    }
+                };
+                let before = brain.map().len();
+                let replies = brain.on_message(sim_now(c.epoch), &msg);
+                if let Message::Records(rs) = &msg {
+                    if brain.map().len() > before {
+                        journal.append(rs)?;
+                    }
+                }
+                publish(&session, &keys, c.robot, replies).await;
+            }
+            Event::Snapshot(q) => {
+                let records: Vec<WireRecord> = brain
+                    .map()
+                    .records()
+                    .map(|r| WireRecord {
+                        origin: r.origin,
+                        seq: r.seq,
+                        t0: r.t0,
+                        t1: r.t1,
+                        p0: r.p0,
+                        p1: r.p1,
+                        counts: r.counts,
+                        chi: r.chi,
+                        standoff_m: r.standoff_m,
+                        background_cps: r.background_cps,
+                    })
+                    .collect();
+                let key = keys.snapshot_query(c.robot);
+                for chunk in records.chunks(MAX_BATCH) {
+                    if let Err(e) = q
+                        .reply(key.clone(), encode(&Message::Records(chunk.to_vec())))
+                        .await
+                    {
+                        tracing::warn!(%e, "snapshot reply failed");
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    journal.flush().context("final journal flush")?;
+    drop(token);
+    drop(bus);
+    if tokio::time::timeout(Duration::from_secs(3), session.close())
+        .await
+        .is_err()
+    {
+        tracing::warn!("session close timed out");
+    }
+    tracing::info!(robot = c.robot, records = brain.map().len(), "stopped");
+    Ok(())
+}
+
+fn handle_command(brain: &mut Robot, verifier: Option<&mut Verifier>, bytes: &[u8], now: f64) {
+    let Some(v) = verifier else {
+        tracing::warn!("refused a command: this robot has no swarm key");
+        return;
+    };
+    let cmd = match decode::<SignedCommand>(bytes) {
+        Ok(c) => c,
+        Err(e) => {
+            tracing::warn!(%e, "refused an undecodable command");
+            return;
+        }
+    };
+    if let Err(e) = v.verify(&cmd, now) {
+        tracing::warn!(%e, "refused a command");
+        return;
+    }
+    match brain.on_command(cmd.plan_version, &cmd.command) {
+        Ok(true) => {
+            tracing::info!(version = cmd.plan_version, command = ?cmd.command, "adopted a new plan")
+        }
+        Ok(false) => tracing::info!(
+            version = cmd.plan_version,
+            "ignored a command older than the plan in force"
+        ),
+        Err(e) => tracing::warn!(%e, "refused an invalid command"),
+    }
+}
+
+async fn publish(session: &zenoh::Session, keys: &Keys, id: u32, messages: Vec<Outgoing>) {
+    for out in messages {
+        let (key, block) = match (&out.message, out.to) {
+            (Message::State(_), _) => (keys.state(id), false),
+            (Message::Records(_), _) => (keys.records(id), true),
+            (Message::Request { .. }, _) => (keys.requests(id), true),
+            (Message::Plan(_), Destination::Broadcast | Destination::Peer(_)) => {
+                (keys.plan(id), true)
+            }
+        };
+        let cc = if block {
+            CongestionControl::Block
+        } else {
+            CongestionControl::Drop
+        };
+        if let Err(e) = session
+            .put(key, encode(&out.message))
+            .congestion_control(cc)
+            .await
+        {
+            tracing::warn!(%e, "publish failed");
+        }
+    }
+}

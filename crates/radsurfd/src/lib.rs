@@ -1,0 +1,45 @@
+//! The robot daemon as a library: its run loop (`daemon::run(config, shutdown)`), its record
+//! journal, and the mapping from a scenario to a robot's brain configuration that the
+//! daemon and the lockstep simulator share.
+#![deny(missing_docs)]
+
+pub mod daemon;
+pub mod journal;
+
+use radsurf_sim::Scenario;
+
+/// The brain's configuration for robot `id` of a scenario.
+pub fn robot_config(s: &Scenario, id: u32) -> radsurf_robot::RobotConfig {
+    let f = &s.file;
+    radsurf_robot::RobotConfig {
+        id,
+        region: s.region.clone(),
+        cell_size: f.region.cell_size_m,
+        prior: s.prior,
+        range_m: f.sensor.range_m,
+        target_bits: f.target.entropy_bits,
+        strategy: brain_strategy(f.control.strategy),
+        gain: f.control.gain,
+        max_speed: f.drive.max_speed_mps,
+        rally: s.rally,
+        chi: f.sensor.chi,
+        standoff_m: f.sensor.standoff_m,
+        background_cps: f.sensor.background_cps,
+        radio_range_m: f.radio.range_m,
+        neighbour_timeout_s: 5.0,
+        state_period_s: 1.0,
+        request_period_s: 2.0,
+        stagnation_fraction: 0.1,
+        seed: f.seed,
+    }
+}
+
+/// The brain's strategy for a scenario's strategy.
+pub fn brain_strategy(s: radsurf_sim::Strategy) -> radsurf_robot::Strategy {
+    match s {
+        radsurf_sim::Strategy::Surf => radsurf_robot::Strategy::Surf,
+        radsurf_sim::Strategy::Lawnmower => radsurf_robot::Strategy::Lawnmower,
+        radsurf_sim::Strategy::Lloyd => radsurf_robot::Strategy::Lloyd,
+        radsurf_sim::Strategy::Random => radsurf_robot::Strategy::Random,
+    }
+}
