@@ -132,6 +132,8 @@ pub struct State {
     pub records: u64,
     /// Fraction of the region at target by its map.
     pub fraction_at_target: f64,
+    /// Stagnation escapes so far.
+    pub escapes: u64,
 }
 
 /// A request for records `[from, to)` of `origin`.
@@ -293,7 +295,7 @@ mod tests {
             let m = Message::Records(vec![r, r]);
             prop_assert_eq!(decode::<Message>(&encode(&m)).unwrap(), m);
             let mode = [Mode::Surveying, Mode::Complete, Mode::Paused, Mode::Recalled][mode as usize];
-            let s = Message::State(State { id: origin, t: x, position: [x, x], mode, plan_version: v, digest: [7; 32], versions: vec![(origin, seq)], records: k, fraction_at_target: 0.5 });
+            let s = Message::State(State { id: origin, t: x, position: [x, x], mode, plan_version: v, digest: [7; 32], versions: vec![(origin, seq)], records: k, fraction_at_target: 0.5, escapes: v });
             prop_assert_eq!(decode::<Message>(&encode(&s)).unwrap(), s);
         }
 

@@ -518,6 +518,7 @@ impl Robot {
             versions: self.map.version_vector().into_iter().collect(),
             records: stats.records as u64,
             fraction_at_target: stats.fraction_at_target,
+            escapes: self.ctl.escapes,
         }
     }
 
@@ -525,6 +526,10 @@ impl Robot {
     pub fn on_tick(&mut self, now: f64, position: Point, readings: &[Reading]) -> Actions {
         self.position = position;
         self.now = now;
+        // A robot that finished and stands at the rally point measures no more, so that the
+        // swarm's maps come to rest and agree.
+        let resting = self.mode == Mode::Complete && (position - self.cfg.rally).norm() < 1.0;
+        let readings = if resting { &[][..] } else { readings };
         for rd in readings {
             let r = Record {
                 origin: self.cfg.id,

@@ -11,9 +11,7 @@ use radsurf_map::{locate, score, FoundSource, LocateConfig, Map, MapConfig, Scor
 use radsurf_math::sensor::Performance;
 use radsurf_math::Point;
 use radsurf_proto::{encode, Command, Mode};
-use radsurf_robot::{
-    Destination, Outgoing, Reading, Robot, RobotConfig, Strategy as BrainStrategy,
-};
+use radsurf_robot::{Destination, Outgoing, Reading, Robot};
 use radsurf_sim::{
     Calibration, Detector, DriveBase, DriveCommand, DriveLimits, Radio, Scenario, SimDetector,
     SimDrive, Strategy, World,
@@ -82,41 +80,7 @@ pub struct Outcome {
     pub plan_versions: Vec<(u32, u64)>,
 }
 
-/// The brain's strategy for a scenario's strategy.
-pub fn brain_strategy(s: Strategy) -> BrainStrategy {
-    match s {
-        Strategy::Surf => BrainStrategy::Surf,
-        Strategy::Lawnmower => BrainStrategy::Lawnmower,
-        Strategy::Lloyd => BrainStrategy::Lloyd,
-        Strategy::Random => BrainStrategy::Random,
-    }
-}
-
-/// The brain's configuration for robot `id` of a scenario.
-pub fn robot_config(s: &Scenario, id: u32) -> RobotConfig {
-    let f = &s.file;
-    RobotConfig {
-        id,
-        region: s.region.clone(),
-        cell_size: f.region.cell_size_m,
-        prior: s.prior,
-        range_m: f.sensor.range_m,
-        target_bits: f.target.entropy_bits,
-        strategy: brain_strategy(f.control.strategy),
-        gain: f.control.gain,
-        max_speed: f.drive.max_speed_mps,
-        rally: s.rally,
-        chi: f.sensor.chi,
-        standoff_m: f.sensor.standoff_m,
-        background_cps: f.sensor.background_cps,
-        radio_range_m: f.radio.range_m,
-        neighbour_timeout_s: 5.0,
-        state_period_s: 1.0,
-        request_period_s: 2.0,
-        stagnation_fraction: 0.1,
-        seed: f.seed,
-    }
-}
+use radsurfd::robot_config;
 
 struct Unit {
     brain: Robot,

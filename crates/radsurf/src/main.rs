@@ -6,6 +6,7 @@ mod math_cmd;
 mod scenario_cmd;
 mod sim_cmd;
 mod survey;
+mod swarm_cmd;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -23,6 +24,9 @@ enum Command {
     /// Inspect and benchmark the mathematics.
     #[command(subcommand)]
     Math(math_cmd::MathCommand),
+    /// A local swarm: one daemon process per robot.
+    #[command(subcommand)]
+    Swarm(SwarmCommand),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -34,6 +38,12 @@ enum Command {
     /// Validate scenario files and show the embedded default.
     #[command(subcommand)]
     Scenario(scenario_cmd::ScenarioCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum SwarmCommand {
+    /// Start one radsurfd per robot on loopback, watch to a finished map, stop them, write the map.
+    Run(swarm_cmd::RunArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -50,5 +60,6 @@ fn main() -> Result<()> {
         Command::Map(cmd) => map_cmd::run(cmd),
         Command::Sim(a) => sim_cmd::run(a),
         Command::Bench(BenchCommand::Strategies(a)) => sim_cmd::strategies(a),
+        Command::Swarm(SwarmCommand::Run(a)) => swarm_cmd::run(a),
     }
 }

@@ -71,33 +71,48 @@ pub fn summary_json(o: &mut Outcome, wall_s: f64) -> serde_json::Value {
 
 /// Writes the snapshot (PNG layers with tracks and cells, map.json) and series.csv to `dir`.
 pub fn write_out(dir: &Path, s: &Scenario, o: &mut Outcome) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let snap = Snapshot::new(&s.file.name, &mut o.union, o.found.clone());
     let overlay = Overlay {
         tracks: o.tracks.clone(),
         cells: o.cells.clone(),
         robots: o.positions.clone(),
         true_sources: s.sources.iter().map(|x| x.position).collect(),
     };
+    let series: Vec<(f64, f64, f64)> = o
+        .series
+        .iter()
+        .map(|x| (x.t, x.fraction_at_target, x.mean_entropy_bits))
+        .collect();
+    write_snapshot(dir, s, &mut o.union, &o.found, &overlay, &series)
+}
+
+/// Writes `map.json`, the PNG layers and `series.csv` (time, fraction at target, mean
+/// entropy) of a map to `dir`.
+pub fn write_snapshot(
+    dir: &Path,
+    s: &Scenario,
+    map: &mut radsurf_map::Map,
+    found: &[radsurf_map::FoundSource],
+    overlay: &Overlay,
+    series: &[(f64, f64, f64)],
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let snap = Snapshot::new(&s.file.name, map, found.to_vec());
     let write = |name: &str, bytes: &[u8]| -> Result<()> {
         let p = dir.join(name);
         std::fs::write(&p, bytes).with_context(|| format!("cannot write {}", p.display()))
     };
     write("map.json", snap.to_json().as_bytes())?;
     for layer in Layer::ALL {
-        write(&format!("{}.png", layer.name()), &snap.png(layer, &overlay))?;
+        write(&format!("{}.png", layer.name()), &snap.png(layer, overlay))?;
     }
     let mut csv = String::from("t_s,fraction_at_target,mean_entropy_bits\n");
-    for x in &o.series {
-        csv.push_str(&format!(
-            "{},{},{}\n",
-            x.t, x.fraction_at_target, x.mean_entropy_bits
-        ));
+    for (t, f, h) in series {
+        csv.push_str(&format!("{t},{f},{h}\n"));
     }
     write("series.csv", csv.as_bytes())
 }
 
-fn progress(t: f64, total: f64, fraction: f64) {
+pub(crate) fn progress(t: f64, total: f64, fraction: f64) {
     use std::sync::OnceLock;
     static BAR: OnceLock<indicatif::ProgressBar> = OnceLock::new();
     let bar = BAR.get_or_init(|| {

@@ -1,0 +1,420 @@
+//! `radsurf swarm run`: one `radsurfd` process per robot on this machine, over loopback Zenoh
+//! (ports of its own choosing, no multicast), watched by an observer session until the
+//! mission completes; then the daemons are stopped and the merged map is written.
+
+use crate::sim_cmd::{self, prepare};
+use anyhow::{anyhow, bail, Context, Result};
+use clap::Args;
+use radsurf_map::{locate, score, LocateConfig, Map, MapConfig, Overlay, Record};
+use radsurf_math::sensor::Performance;
+use radsurf_math::Point;
+use radsurf_proto::keys::Keys;
+use radsurf_proto::{decode, Message, Mode, State};
+use radsurf_sim::{Scenario, Strategy};
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Arguments of `radsurf swarm run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Scenario file (default: the embedded one).
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Number of robots (default: the scenario's).
+    #[arg(long)]
+    robots: Option<usize>,
+    /// Strategy, replacing the scenario's.
+    #[arg(long)]
+    strategy: Option<Strategy>,
+    /// Simulated seconds per wall second, replacing the scenario's.
+    #[arg(long)]
+    time_scale: Option<f64>,
+    /// Where the daemons' data, logs and the final map go.
+    #[arg(long, default_value = "out/swarm")]
+    out: PathBuf,
+    /// Swarm name.
+    #[arg(long, default_value = "local")]
+    swarm: String,
+    /// Print one JSON object at the end.
+    #[arg(long)]
+    json: bool,
+}
+
+fn free_port() -> Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
+}
+
+fn unix_now() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+/// The `radsurfd` binary next to this one.
+fn daemon_binary() -> Result<PathBuf> {
+    let me = std::env::current_exe()?;
+    let p = me
+        .parent()
+        .ok_or_else(|| anyhow!("no directory for {}", me.display()))?
+        .join("radsurfd");
+    if !p.exists() {
+        bail!(
+            "{} not found: build it with `cargo build --release -p radsurfd` (or --workspace)",
+            p.display()
+        );
+    }
+    Ok(p)
+}
+
+struct Daemons {
+    children: Vec<(u32, Child)>,
+}
+
+impl Daemons {
+    fn stop(&mut self) {
+        for (_, c) in &self.children {
+            let _ = Command::new("kill")
+                .arg("-TERM")
+                .arg(c.id().to_string())
+                .status();
+        }
+        let deadline = Instant::now() + Duration::from_secs(10);
+        for (_, c) in &mut self.children {
+            while Instant::now() < deadline {
+                if let Ok(Some(_)) = c.try_wait() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        self.children.clear();
+    }
+}
+
+impl Drop for Daemons {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// What the observer saw.
+struct Observed {
+    union: Map,
+    states: BTreeMap<u32, State>,
+    complete: bool,
+    sim_time_s: f64,
+    bytes: BTreeMap<u32, u64>,
+    series: Vec<(f64, f64, f64)>,
+}
+
+/// Runs `radsurf swarm run`.
+pub fn run(a: RunArgs) -> Result<()> {
+    let mut s = prepare(a.scenario.as_deref(), a.strategy, a.robots)?;
+    if let Some(ts) = a.time_scale {
+        anyhow::ensure!(ts.is_finite() && ts > 0.0, "--time-scale must be positive");
+        s.file.time_scale = ts;
+    }
+    let keys = Keys::new(&a.swarm)?;
+    let bin = daemon_binary()?;
+    let state_dir = a.out.join("swarm");
+    std::fs::create_dir_all(&state_dir)
+        .with_context(|| format!("cannot create {}", state_dir.display()))?;
+    let scenario_file = state_dir.join("scenario.toml");
+    std::fs::write(&scenario_file, s.to_toml())?;
+    let key_file = state_dir.join("swarm.key");
+    if !key_file.exists() {
+        let key = radsurf_proto::signing::SwarmKey::from_bytes(rand::random());
+        std::fs::write(&key_file, key.to_hex())?;
+    }
+    let ports: Vec<u16> = (0..s.robots.len())
+        .map(|_| free_port())
+        .collect::<Result<_>>()?;
+    let endpoints: Vec<String> = ports.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect();
+    let epoch = unix_now() + 1.0;
+    let mut daemons = Daemons {
+        children: Vec::new(),
+    };
+    for (k, r) in s.robots.iter().enumerate() {
+        let log = std::fs::File::create(state_dir.join(format!("robot-{}.log", r.id)))?;
+        let mut cmd = Command::new(&bin);
+        cmd.arg("--robot")
+            .arg(r.id.to_string())
+            .arg("--scenario")
+            .arg(&scenario_file)
+            .arg("--swarm")
+            .arg(&a.swarm)
+            .arg("--listen")
+            .arg(&endpoints[k])
+            .arg("--data-dir")
+            .arg(&state_dir)
+            .arg("--key")
+            .arg(&key_file)
+            .arg("--epoch")
+            .arg(format!("{epoch:.6}"));
+        if k > 0 {
+            cmd.arg("--connect").arg(&endpoints[0]);
+        }
+        let child = cmd
+            .stdin(Stdio::null())
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("cannot start {}", bin.display()))?;
+        daemons.children.push((r.id, child));
+    }
+    std::fs::write(state_dir.join("endpoints"), endpoints.join("\n"))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let start = Instant::now();
+    let show = !a.json && std::io::stderr().is_terminal();
+    let mut obs = rt.block_on(observe(&s, &keys, &endpoints, epoch, show, &mut daemons))?;
+    let wall = start.elapsed().as_secs_f64();
+    daemons.stop();
+    if show {
+        eprintln!();
+    }
+    let found = locate(&mut obs.union, &LocateConfig::default());
+    let truth: Vec<(Point, f64)> = s.sources.iter().map(|x| (x.position, x.activity)).collect();
+    let sc = score(&found, &truth, 3.0);
+    let digests: Vec<&[u8; 32]> = obs.states.values().map(|st| &st.digest).collect();
+    let digests_agree = digests.len() == s.robots.len() && digests.windows(2).all(|w| w[0] == w[1]);
+    let mut tracks: BTreeMap<u32, Vec<Point>> = BTreeMap::new();
+    for r in obs.union.records() {
+        tracks
+            .entry(r.origin)
+            .or_default()
+            .push(Point::new(r.p1[0], r.p1[1]));
+    }
+    let overlay = Overlay {
+        tracks: tracks.into_values().collect(),
+        cells: Vec::new(),
+        robots: obs
+            .states
+            .values()
+            .map(|st| Point::new(st.position[0], st.position[1]))
+            .collect(),
+        true_sources: s.sources.iter().map(|x| x.position).collect(),
+    };
+    sim_cmd::write_snapshot(&a.out, &s, &mut obs.union, &found, &overlay, &obs.series)?;
+    let st = obs.union.stats();
+    let distance: f64 = obs
+        .union
+        .records()
+        .map(|r| ((r.p1[0] - r.p0[0]).powi(2) + (r.p1[1] - r.p0[1]).powi(2)).sqrt())
+        .sum();
+    let total_bytes: u64 = obs.bytes.values().sum();
+    let v = serde_json::json!({
+        "scenario": s.file.name,
+        "strategy": s.file.control.strategy.name(),
+        "robots": s.robots.len(),
+        "complete": obs.complete,
+        "sim_time_s": obs.sim_time_s,
+        "fraction_at_target": st.fraction_at_target,
+        "mean_entropy_bits": st.mean_entropy_bits,
+        "sources": sc,
+        "found": found,
+        "distance_m": distance,
+        "escapes": obs.states.values().map(|x| x.escapes).sum::<u64>(),
+        "bytes_per_robot_per_s": total_bytes as f64 / s.robots.len() as f64 / obs.sim_time_s.max(1.0),
+        "records": st.records,
+        "digests_agree": digests_agree,
+        "wall_s": wall,
+    });
+    if a.json {
+        println!("{v}");
+    } else {
+        println!(
+            "{} with {} daemon(s): {} after {:.0} s simulated, {:.1}% at target; sources {} of {} found (error {:.2} m); digests {}; map written to {}",
+            s.file.name,
+            s.robots.len(),
+            if obs.complete { "complete" } else { "not complete" },
+            obs.sim_time_s,
+            100.0 * st.fraction_at_target,
+            sc.matched,
+            sc.truth,
+            sc.mean_position_error_m,
+            if digests_agree { "agree" } else { "differ" },
+            a.out.display()
+        );
+    }
+    Ok(())
+}
+
+async fn observe(
+    s: &Scenario,
+    keys: &Keys,
+    endpoints: &[String],
+    epoch: f64,
+    show: bool,
+    daemons: &mut Daemons,
+) -> Result<Observed> {
+    let mut z = zenoh::Config::default();
+    let set = |z: &mut zenoh::Config, k: &str, v: String| {
+        z.insert_json5(k, &v)
+            .map_err(|e| anyhow!("zenoh config {k}: {e}"))
+    };
+    set(&mut z, "mode", "\"peer\"".into())?;
+    set(
+        &mut z,
+        "listen/endpoints",
+        serde_json::to_string(&[format!("tcp/127.0.0.1:{}", free_port()?)])?,
+    )?;
+    set(
+        &mut z,
+        "connect/endpoints",
+        serde_json::to_string(endpoints)?,
+    )?;
+    set(&mut z, "scouting/multicast/enabled", "false".into())?;
+    let session = zenoh::open(z)
+        .await
+        .map_err(|e| anyhow!("zenoh open: {e}"))?;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(String, Vec<u8>)>();
+    let _sub = session
+        .declare_subscriber(keys.everything())
+        .callback(move |sample| {
+            let _ = tx.send((
+                sample.key_expr().as_str().to_string(),
+                sample.payload().to_bytes().into_owned(),
+            ));
+        })
+        .await
+        .map_err(|e| anyhow!("subscriber: {e}"))?;
+    let f = &s.file;
+    let mut union = Map::new(MapConfig {
+        region: s.region.clone(),
+        cell_size: f.region.cell_size_m,
+        prior: s.prior,
+        performance: Performance::new(f.sensor.range_m)?,
+        target_bits: f.target.entropy_bits,
+    })?;
+    let mut states: BTreeMap<u32, State> = BTreeMap::new();
+    let mut bytes: BTreeMap<u32, u64> = BTreeMap::new();
+    let mut series = Vec::new();
+    let mut next_sample = 0.0;
+    let mut complete = false;
+    let mut tick = tokio::time::interval(Duration::from_millis(250));
+    let mut agreed_since: Option<Instant> = None;
+    let mut done_at: Option<Instant> = None;
+    let mut done_t = 0.0;
+    loop {
+        tokio::select! {
+            Some((key, payload)) = rx.recv() => {
+                let Some(id) = keys.id_of(&key) else { continue };
+                *bytes.entry(id).or_default() += payload.len() as u64;
+                match decode::<Message>(&payload) {
+                    Ok(Message::State(st)) => { states.insert(st.id, st); }
+                    Ok(Message::Records(rs)) => {
+                        for r in rs {
+                            let _ = union.merge(&Record { origin: r.origin, seq: r.seq, t0: r.t0, t1: r.t1, p0: r.p0, p1: r.p1, counts: r.counts, chi: r.chi, standoff_m: r.standoff_m, background_cps: r.background_cps });
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            _ = tick.tick() => {
+                let t = (unix_now() - epoch) * f.time_scale;
+                for (id, c) in &mut daemons.children {
+                    if let Ok(Some(status)) = c.try_wait() {
+                        bail!("robot {id} exited early ({status}); see its log");
+                    }
+                }
+                let st = union.stats();
+                if t >= next_sample {
+                    series.push((t.max(0.0), st.fraction_at_target, st.mean_entropy_bits));
+                    next_sample += 10.0;
+                }
+                if show {
+                    sim_cmd::progress(t.max(0.0), f.duration_s, st.fraction_at_target);
+                }
+                let all_complete = states.len() == s.robots.len() && states.values().all(|x| x.mode == Mode::Complete);
+                if all_complete && !complete && done_at.is_none() {
+                    complete = true;
+                    done_at = Some(Instant::now());
+                    done_t = t;
+                }
+                if t >= f.duration_s && done_at.is_none() {
+                    done_at = Some(Instant::now());
+                    done_t = t;
+                }
+                if let Some(d) = done_at {
+                    let agree = states.len() == s.robots.len() && states.values().map(|x| x.digest).collect::<Vec<_>>().windows(2).all(|w| w[0] == w[1]);
+                    if agree {
+                        agreed_since.get_or_insert_with(Instant::now);
+                    } else {
+                        agreed_since = None;
+                    }
+                    // Stop once the maps agree (a second of stable agreement) or after 20 s.
+                    if agreed_since.is_some_and(|a| a.elapsed() > Duration::from_secs(1)) || d.elapsed() > Duration::from_secs(20) {
+                        break Ok(finish(&session, keys, s, union, states, complete, done_t, bytes, series).await);
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn finish(
+    session: &zenoh::Session,
+    keys: &Keys,
+    s: &Scenario,
+    mut union: Map,
+    states: BTreeMap<u32, State>,
+    complete: bool,
+    sim_time_s: f64,
+    bytes: BTreeMap<u32, u64>,
+    series: Vec<(f64, f64, f64)>,
+) -> Observed {
+    // Fetch the merged map from every robot that answers (records published before the
+    // observer's subscription matched are not lost to the snapshot).
+    for r in &s.robots {
+        if let Ok(replies) = session
+            .get(keys.snapshot_query(r.id))
+            .timeout(Duration::from_secs(5))
+            .await
+        {
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.result() {
+                    if let Ok(Message::Records(rs)) =
+                        decode::<Message>(&sample.payload().to_bytes())
+                    {
+                        for w in rs {
+                            let _ = union.merge(&Record {
+                                origin: w.origin,
+                                seq: w.seq,
+                                t0: w.t0,
+                                t1: w.t1,
+                                p0: w.p0,
+                                p1: w.p1,
+                                counts: w.counts,
+                                chi: w.chi,
+                                standoff_m: w.standoff_m,
+                                background_cps: w.background_cps,
+                            });
+                        }
+                    }
+                }
+            }
+            break;
+        }
+    }
+    let _ = tokio::time::timeout(Duration::from_secs(3), session.close()).await;
+    Observed {
+        union,
+        states,
+        complete,
+        sim_time_s,
+        bytes,
+        series,
+    }
+}
