@@ -171,6 +171,9 @@ pub struct Robot {
     plan_dirty: bool,
     /// Time of the last tick.
     now: f64,
+    /// Restarted from disk and not yet told by a peer how far its own sequence numbers went:
+    /// it makes no records meanwhile, so that none reuses a number peers already hold.
+    resuming: bool,
 }
 
 fn to_wire(r: &Record) -> WireRecord {
@@ -243,6 +246,7 @@ impl Robot {
             refused: 0,
             plan_dirty: false,
             now: 0.0,
+            resuming: false,
             plan,
             cfg,
         })
@@ -316,7 +320,19 @@ impl Robot {
             .max()
             .unwrap_or(0);
         self.seq = self.seq.max(own_max);
+        self.resuming = own_max > 0;
         added
+    }
+
+    /// Whether the robot waits, after a restart, to hear from a peer before measuring.
+    pub fn resuming(&self) -> bool {
+        self.resuming
+    }
+
+    /// Stops waiting for peers after a restart (the shell calls this when none answered in
+    /// time: the journal is then the best knowledge there is).
+    pub fn end_resume(&mut self) {
+        self.resuming = false;
     }
 
     /// Where this robot's last own record ended, if it has one (to resume after a restart).
@@ -407,6 +423,11 @@ impl Robot {
                 if !(position.x.is_finite() && position.y.is_finite()) {
                     return out;
                 }
+                // A peer knows how far our own records went: never reuse those numbers.
+                if let Some(&(_, p)) = s.versions.iter().find(|(o, _)| *o == self.cfg.id) {
+                    self.seq = self.seq.max(p);
+                }
+                self.resuming = false;
                 let last_request = self
                     .neighbours
                     .get(&s.id)
@@ -529,7 +550,11 @@ impl Robot {
         // A robot that finished and stands at the rally point measures no more, so that the
         // swarm's maps come to rest and agree.
         let resting = self.mode == Mode::Complete && (position - self.cfg.rally).norm() < 1.0;
-        let readings = if resting { &[][..] } else { readings };
+        let readings = if resting || self.resuming {
+            &[][..]
+        } else {
+            readings
+        };
         for rd in readings {
             let r = Record {
                 origin: self.cfg.id,

@@ -157,6 +157,8 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     let mut last_t = sim_now(c.epoch).max(0.0);
     let mut command = DriveCommand::STOP;
     let own_prefix = format!("{}/", keys.everything().trim_end_matches("/**"));
+    // After a restart, wait this long (wall) for a peer to say how far our records went.
+    let resume_deadline = std::time::Instant::now() + Duration::from_secs(5);
     loop {
         let event = tokio::select! {
             _ = shutdown.cancelled() => Event::Shutdown,
@@ -173,6 +175,12 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                 }
             }
             Event::Tick => {
+                if brain.resuming() && std::time::Instant::now() > resume_deadline {
+                    tracing::warn!(
+                        "no peer answered after the restart; continuing from the journal"
+                    );
+                    brain.end_resume();
+                }
                 let t = sim_now(c.epoch);
                 let dt = t - last_t;
                 if dt <= 0.0 {

@@ -215,10 +215,26 @@ impl Observer {
             if pred(&self.seen.lock().unwrap()) {
                 return;
             }
-            assert!(
-                start.elapsed() < bound,
-                "timed out after {bound:?} waiting for {what}"
-            );
+            if start.elapsed() >= bound {
+                let g = self.seen.lock().unwrap();
+                let summary: Vec<String> = g
+                    .states
+                    .values()
+                    .map(|s| {
+                        format!(
+                            "robot {} {:?} records {} digest {:02x}{:02x} plan {} at {:?}",
+                            s.id,
+                            s.mode,
+                            s.records,
+                            s.digest[0],
+                            s.digest[1],
+                            s.plan_version,
+                            s.position
+                        )
+                    })
+                    .collect();
+                panic!("timed out after {bound:?} waiting for {what}; last states: {summary:?}");
+            }
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
     }
@@ -334,7 +350,13 @@ async fn a_killed_robot_loses_nothing_and_catches_up_after_restart() {
     )
     .await;
     // Every record robot 2 published before the kill is in robot 1's map.
-    let replies = obs.session.get(obs.keys.snapshot_query(1)).await.unwrap();
+    // Every batch is a reply on the same key: no consolidation, or only the last one stays.
+    let replies = obs
+        .session
+        .get(obs.keys.snapshot_query(1))
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .await
+        .unwrap();
     let mut held = BTreeSet::new();
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(sample) = reply.result() {
