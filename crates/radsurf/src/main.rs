@@ -3,6 +3,7 @@
 mod lockstep;
 mod map_cmd;
 mod math_cmd;
+mod operator;
 mod scenario_cmd;
 mod sim_cmd;
 mod survey;
@@ -30,6 +31,34 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// A table of the running swarm's robots.
+    Status {
+        #[command(flatten)]
+        dir: operator::SwarmDir,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The status table, live.
+    Watch {
+        #[command(flatten)]
+        dir: operator::SwarmDir,
+    },
+    /// Send the running swarm a signed command and wait for the robots to adopt it.
+    Retask {
+        #[command(flatten)]
+        dir: operator::SwarmDir,
+        #[command(subcommand)]
+        command: operator::Retask,
+    },
+    /// Fetch the merged map from a live robot and write its PNGs and JSON.
+    Snapshot {
+        #[command(flatten)]
+        dir: operator::SwarmDir,
+        /// Output directory.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
     /// Run a scenario's robots in one process on a virtual clock (deterministic).
     Sim(sim_cmd::SimArgs),
     /// Survey a scenario into a map, and benchmark merging.
@@ -61,5 +90,9 @@ fn main() -> Result<()> {
         Command::Sim(a) => sim_cmd::run(a),
         Command::Bench(BenchCommand::Strategies(a)) => sim_cmd::strategies(a),
         Command::Swarm(SwarmCommand::Run(a)) => swarm_cmd::run(a),
+        Command::Status { dir, json } => operator::status(dir, json),
+        Command::Watch { dir } => operator::watch(dir),
+        Command::Retask { dir, command } => operator::retask(dir, command),
+        Command::Snapshot { dir, out } => operator::snapshot(dir, out),
     }
 }

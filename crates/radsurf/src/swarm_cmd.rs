@@ -171,6 +171,8 @@ pub fn run(a: RunArgs) -> Result<()> {
         daemons.children.push((r.id, child));
     }
     std::fs::write(state_dir.join("endpoints"), endpoints.join("\n"))?;
+    std::fs::write(state_dir.join("name"), &a.swarm)?;
+    std::fs::write(state_dir.join("epoch"), format!("{epoch:.6}"))?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

@@ -396,9 +396,11 @@ async fn a_killed_robot_loses_nothing_and_catches_up_after_restart() {
 async fn a_region_retask_reaches_every_robot_even_one_that_was_down() {
     let mut swarm = Swarm::new("retask", 3);
     let obs = Observer::new(&swarm).await;
-    obs.wait_for("robot 3 to publish 20 records", Duration::from_secs(90), |g| {
-        g.published.get(&3).is_some_and(|s| s.len() >= 20)
-    })
+    obs.wait_for(
+        "robot 3 to publish 20 records",
+        Duration::from_secs(90),
+        |g| g.published.get(&3).is_some_and(|s| s.len() >= 20),
+    )
     .await;
     swarm.kill9(3);
     let key = SwarmKey::from_bytes([9; 32]);
@@ -407,15 +409,30 @@ async fn a_region_retask_reaches_every_robot_even_one_that_was_down() {
     let cmd = SignedCommand::sign(&key, [5; 16], now, 7, Command::SetRegion(left_half));
     obs.put(obs.keys.command(), encode(&cmd)).await;
     obs.wait_for("robots 1 and 2 on plan 7", Duration::from_secs(30), |g| {
-        [1u32, 2].iter().all(|i| g.states.get(i).is_some_and(|s| s.plan_version == 7))
+        [1u32, 2]
+            .iter()
+            .all(|i| g.states.get(i).is_some_and(|s| s.plan_version == 7))
     })
     .await;
     // Robot 3 was down when the command went out; it hears the plan from its peers.
     swarm.start(3);
-    obs.wait_for("robot 3 on plan 7", Duration::from_secs(60), |g| g.states.get(&3).is_some_and(|s| s.plan_version == 7)).await;
-    obs.wait_for("the new region mapped, all agreeing", Duration::from_secs(240), all_complete_and_agree(&[1, 2, 3])).await;
+    obs.wait_for("robot 3 on plan 7", Duration::from_secs(60), |g| {
+        g.states.get(&3).is_some_and(|s| s.plan_version == 7)
+    })
+    .await;
+    obs.wait_for(
+        "the new region mapped, all agreeing",
+        Duration::from_secs(240),
+        all_complete_and_agree(&[1, 2, 3]),
+    )
+    .await;
     let g = obs.seen.lock().unwrap();
     for s in g.states.values() {
-        assert!(s.position[0] <= 20.0 + 1e-6, "robot {} outside the new region at {:?}", s.id, s.position);
+        assert!(
+            s.position[0] <= 20.0 + 1e-6,
+            "robot {} outside the new region at {:?}",
+            s.id,
+            s.position
+        );
     }
 }
