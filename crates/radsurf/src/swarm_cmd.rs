@@ -105,8 +105,37 @@ impl Drop for Daemons {
     }
 }
 
+/// CPU seconds and resident megabytes of a process, from /proc (zeros where unavailable).
+fn proc_usage(pid: u32) -> (f64, f64) {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // Fields after the command name in parentheses: utime and stime are the 12th and 13th.
+    let after = stat.rsplit_once(')').map(|x| x.1).unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
+    let cpu = (ticks(11) + ticks(12)) / 100.0;
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    let rss_kb = status
+        .lines()
+        .find(|l| l.starts_with("VmRSS:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|x| x.parse::<f64>().ok())
+        .unwrap_or(0.0);
+    (cpu, rss_kb / 1024.0)
+}
+
+fn percentile(v: &[f64], q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    Some(s[((s.len() - 1) as f64 * q).round() as usize])
+}
+
 /// What the observer saw.
 struct Observed {
+    /// Wall milliseconds from a record's end (its creation) to its arrival at the observer.
+    latencies_ms: Vec<f64>,
     union: Map,
     states: BTreeMap<u32, State>,
     complete: bool,
@@ -181,6 +210,10 @@ pub fn run(a: RunArgs) -> Result<()> {
     let show = !a.json && std::io::stderr().is_terminal();
     let mut obs = rt.block_on(observe(&s, &keys, &endpoints, epoch, show, &mut daemons))?;
     let wall = start.elapsed().as_secs_f64();
+    let usage: Vec<serde_json::Value> = daemons.children.iter().map(|(id, c)| {
+        let (cpu_s, rss_mb) = proc_usage(c.id());
+        serde_json::json!({"id": id, "cpu_pct": 100.0 * cpu_s / wall.max(1e-9), "rss_mb": rss_mb})
+    }).collect();
     daemons.stop();
     if show {
         eprintln!();
@@ -230,6 +263,8 @@ pub fn run(a: RunArgs) -> Result<()> {
         "bytes_per_robot_per_s": total_bytes as f64 / s.robots.len() as f64 / obs.sim_time_s.max(1.0),
         "records": st.records,
         "digests_agree": digests_agree,
+        "record_latency_ms": {"to_observer_p50": percentile(&obs.latencies_ms, 0.5), "to_observer_p99": percentile(&obs.latencies_ms, 0.99)},
+        "daemons": usage,
         "wall_s": wall,
     });
     if a.json {
@@ -300,6 +335,7 @@ async fn observe(
         target_bits: f.target.entropy_bits,
     })?;
     let mut states: BTreeMap<u32, State> = BTreeMap::new();
+    let mut latencies: Vec<f64> = Vec::new();
     let mut bytes: BTreeMap<u32, u64> = BTreeMap::new();
     let mut series = Vec::new();
     let mut next_sample = 0.0;
@@ -316,6 +352,12 @@ async fn observe(
                 match decode::<Message>(&payload) {
                     Ok(Message::State(st)) => { states.insert(st.id, st); }
                     Ok(Message::Records(rs)) => {
+                        let now = unix_now();
+                        for r in &rs {
+                            if r.origin == id {
+                                latencies.push((now - (epoch + r.t1 / f.time_scale)) * 1000.0);
+                            }
+                        }
                         for r in rs {
                             let _ = union.merge(&Record { origin: r.origin, seq: r.seq, t0: r.t0, t1: r.t1, p0: r.p0, p1: r.p1, counts: r.counts, chi: r.chi, standoff_m: r.standoff_m, background_cps: r.background_cps });
                         }
@@ -357,7 +399,9 @@ async fn observe(
                     }
                     // Stop once the maps agree (a second of stable agreement) or after 20 s.
                     if agreed_since.is_some_and(|a| a.elapsed() > Duration::from_secs(1)) || d.elapsed() > Duration::from_secs(20) {
-                        break Ok(finish(&session, keys, s, union, states, complete, done_t, bytes, series).await);
+                        let mut o = finish(&session, keys, s, union, states, complete, done_t, bytes, series).await;
+                        o.latencies_ms = latencies;
+                        break Ok(o);
                     }
                 }
             }
@@ -412,6 +456,7 @@ async fn finish(
     }
     let _ = tokio::time::timeout(Duration::from_secs(3), session.close()).await;
     Observed {
+        latencies_ms: Vec::new(),
         union,
         states,
         complete,
