@@ -73,6 +73,14 @@ enum Command {
 enum SwarmCommand {
     /// Start one radsurfd per robot on loopback, watch to a finished map, stop them, write the map.
     Run(swarm_cmd::RunArgs),
+    /// Start the daemons and leave them running (stop them with `swarm down`).
+    Up(swarm_cmd::RunArgs),
+    /// Stop the daemons that `swarm up` started.
+    Down {
+        /// The swarm's state directory.
+        #[arg(long, default_value = "out/swarm/swarm")]
+        swarm_dir: std::path::PathBuf,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -90,6 +98,8 @@ fn main() -> Result<()> {
         Command::Sim(a) => sim_cmd::run(a),
         Command::Bench(BenchCommand::Strategies(a)) => sim_cmd::strategies(a),
         Command::Swarm(SwarmCommand::Run(a)) => swarm_cmd::run(a),
+        Command::Swarm(SwarmCommand::Up(a)) => swarm_cmd::up(a),
+        Command::Swarm(SwarmCommand::Down { swarm_dir }) => swarm_cmd::down(&swarm_dir),
         Command::Status { dir, json } => operator::status(dir, json),
         Command::Watch { dir } => operator::watch(dir),
         Command::Retask { dir, command } => operator::retask(dir, command),

@@ -18,8 +18,8 @@ use std::time::{Duration, Instant};
 /// Where to find the swarm.
 #[derive(Debug, Clone, Args)]
 pub struct SwarmDir {
-    /// The swarm's state directory (`<out>/swarm` of `radsurf swarm run`).
-    #[arg(long, default_value = "out/swarm")]
+    /// The swarm's state directory (`<out>/swarm` of `radsurf swarm run` or `swarm up`).
+    #[arg(long, default_value = "out/swarm/swarm")]
     swarm_dir: PathBuf,
 }
 

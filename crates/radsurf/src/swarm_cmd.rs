@@ -144,14 +144,14 @@ struct Observed {
     series: Vec<(f64, f64, f64)>,
 }
 
-/// Runs `radsurf swarm run`.
-pub fn run(a: RunArgs) -> Result<()> {
+/// Starts one daemon per robot; returns the scenario, the daemons, the endpoints and the epoch.
+fn launch(a: &RunArgs) -> Result<(Scenario, Daemons, Vec<String>, f64)> {
     let mut s = prepare(a.scenario.as_deref(), a.strategy, a.robots)?;
     if let Some(ts) = a.time_scale {
         anyhow::ensure!(ts.is_finite() && ts > 0.0, "--time-scale must be positive");
         s.file.time_scale = ts;
     }
-    let keys = Keys::new(&a.swarm)?;
+    Keys::new(&a.swarm)?;
     let bin = daemon_binary()?;
     let state_dir = a.out.join("swarm");
     std::fs::create_dir_all(&state_dir)
@@ -202,6 +202,70 @@ pub fn run(a: RunArgs) -> Result<()> {
     std::fs::write(state_dir.join("endpoints"), endpoints.join("\n"))?;
     std::fs::write(state_dir.join("name"), &a.swarm)?;
     std::fs::write(state_dir.join("epoch"), format!("{epoch:.6}"))?;
+    std::fs::write(
+        state_dir.join("pids"),
+        daemons
+            .children
+            .iter()
+            .map(|(_, c)| c.id().to_string())
+            .collect::<Vec<_>>()
+            .join("\n"),
+    )?;
+    Ok((s, daemons, endpoints, epoch))
+}
+
+/// Runs `radsurf swarm up`: starts the daemons and leaves them running.
+pub fn up(a: RunArgs) -> Result<()> {
+    let (s, mut daemons, endpoints, _) = launch(&a)?;
+    let n = daemons.children.len();
+    // Detach: the daemons outlive this process; `swarm down` stops them by pid.
+    daemons.children.clear();
+    println!(
+        "swarm `{}`: {n} daemon(s) of scenario `{}` on {}; state in {}",
+        a.swarm,
+        s.file.name,
+        endpoints.join(", "),
+        a.out.join("swarm").display()
+    );
+    Ok(())
+}
+
+/// Runs `radsurf swarm down`: SIGTERM to every daemon of the state directory, then waits.
+pub fn down(dir: &std::path::Path) -> Result<()> {
+    let pids_file = dir.join("pids");
+    let text = std::fs::read_to_string(&pids_file)
+        .with_context(|| format!("cannot read {} (no swarm up here?)", pids_file.display()))?;
+    let pids: Vec<u32> = text.lines().filter_map(|l| l.trim().parse().ok()).collect();
+    for p in &pids {
+        let _ = Command::new("kill")
+            .arg("-TERM")
+            .arg(p.to_string())
+            .stderr(Stdio::null())
+            .status();
+    }
+    let alive = |p: &u32| {
+        std::path::Path::new(&format!("/proc/{p}")).exists()
+            && !std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|s| s.contains(") Z "))
+    };
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while Instant::now() < deadline && pids.iter().any(alive) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    for p in pids.iter().filter(|p| alive(p)) {
+        let _ = Command::new("kill")
+            .arg("-KILL")
+            .arg(p.to_string())
+            .status();
+    }
+    std::fs::remove_file(&pids_file).ok();
+    println!("stopped {} daemon(s)", pids.len());
+    Ok(())
+}
+
+/// Runs `radsurf swarm run`.
+pub fn run(a: RunArgs) -> Result<()> {
+    let (s, mut daemons, endpoints, epoch) = launch(&a)?;
+    let keys = Keys::new(&a.swarm)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
