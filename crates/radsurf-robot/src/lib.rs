@@ -176,7 +176,8 @@ pub struct Robot {
     resuming: bool,
 }
 
-fn to_wire(r: &Record) -> WireRecord {
+/// A map record as a wire record (same fields).
+pub fn to_wire(r: &Record) -> WireRecord {
     WireRecord {
         origin: r.origin,
         seq: r.seq,
@@ -191,7 +192,8 @@ fn to_wire(r: &Record) -> WireRecord {
     }
 }
 
-fn from_wire(r: &WireRecord) -> Record {
+/// A wire record as a map record (same fields).
+pub fn from_wire(r: &WireRecord) -> Record {
     Record {
         origin: r.origin,
         seq: r.seq,

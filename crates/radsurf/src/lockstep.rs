@@ -8,7 +8,6 @@
 //! same way within the step (latency is below one step).
 
 use radsurf_map::{locate, score, FoundSource, LocateConfig, Map, MapConfig, Score};
-use radsurf_math::sensor::Performance;
 use radsurf_math::Point;
 use radsurf_proto::{encode, Command, Mode};
 use radsurf_robot::{Destination, Outgoing, Reading, Robot};
@@ -166,13 +165,7 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
             track: vec![r.start],
         });
     }
-    let mut union = Map::new(MapConfig {
-        region: s.region.clone(),
-        cell_size: f.region.cell_size_m,
-        prior: s.prior,
-        performance: Performance::new(f.sensor.range_m)?,
-        target_bits: f.target.entropy_bits,
-    })?;
+    let mut union = Map::new(radsurfd::map_config(s)?)?;
     let dt = f.sensor.integration_s;
     let mut t = 0.0;
     let mut distance = 0.0;

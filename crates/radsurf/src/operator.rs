@@ -5,8 +5,7 @@ use crate::scenario_cmd;
 use crate::sim_cmd;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
-use radsurf_map::{locate, LocateConfig, Map, MapConfig, Overlay, Record};
-use radsurf_math::sensor::Performance;
+use radsurf_map::{locate, LocateConfig, Map, Overlay};
 use radsurf_math::Point;
 use radsurf_proto::keys::Keys;
 use radsurf_proto::signing::{SignedCommand, SwarmKey};
@@ -96,19 +95,7 @@ fn unix_now() -> f64 {
 }
 
 async fn session(sw: &Swarm) -> Result<zenoh::Session> {
-    let mut z = zenoh::Config::default();
-    let set = |z: &mut zenoh::Config, k: &str, v: String| {
-        z.insert_json5(k, &v)
-            .map_err(|e| anyhow!("zenoh config {k}: {e}"))
-    };
-    set(&mut z, "mode", "\"peer\"".into())?;
-    set(&mut z, "listen/endpoints", "[\"tcp/127.0.0.1:0\"]".into())?;
-    set(
-        &mut z,
-        "connect/endpoints",
-        serde_json::to_string(&sw.endpoints)?,
-    )?;
-    set(&mut z, "scouting/multicast/enabled", "false".into())?;
+    let z = radsurfd::peer_config("tcp/127.0.0.1:0", &sw.endpoints)?;
     zenoh::open(z).await.map_err(|e| anyhow!("zenoh open: {e}"))
 }
 
@@ -300,14 +287,8 @@ pub fn retask(dir: SwarmDir, r: Retask) -> Result<()> {
 pub fn snapshot(dir: SwarmDir, out: PathBuf) -> Result<()> {
     let sw = open(&dir)?;
     let scenario = scenario_cmd::load(Some(&sw.dir.join("scenario.toml")))?;
-    let f = &scenario.file;
-    let mut map = Map::new(MapConfig {
-        region: scenario.region.clone(),
-        cell_size: f.region.cell_size_m,
-        prior: scenario.prior,
-        performance: Performance::new(f.sensor.range_m)?,
-        target_bits: f.target.entropy_bits,
-    })?;
+    let _f = &scenario.file;
+    let mut map = Map::new(radsurfd::map_config(&scenario)?)?;
     let from = runtime()?.block_on(async {
         let s = session(&sw).await?;
         let live = states(&s, &sw.keys, Duration::from_millis(2500)).await?;
@@ -327,18 +308,7 @@ pub fn snapshot(dir: SwarmDir, out: PathBuf) -> Result<()> {
                     {
                         got = true;
                         for w in rs {
-                            let _ = map.merge(&Record {
-                                origin: w.origin,
-                                seq: w.seq,
-                                t0: w.t0,
-                                t1: w.t1,
-                                p0: w.p0,
-                                p1: w.p1,
-                                counts: w.counts,
-                                chi: w.chi,
-                                standoff_m: w.standoff_m,
-                                background_cps: w.background_cps,
-                            });
+                            let _ = map.merge(&radsurf_robot::from_wire(&w));
                         }
                     }
                 }

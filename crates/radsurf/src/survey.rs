@@ -2,8 +2,7 @@
 //! the region with the simulated hardware, and all records go into one map. It exercises the
 //! detector, drive base, map, source finding and snapshot end to end without any controller.
 
-use radsurf_map::{locate, score, LocateConfig, Map, MapConfig, Overlay, Record, Score, Snapshot};
-use radsurf_math::sensor::Performance;
+use radsurf_map::{locate, score, LocateConfig, Map, Overlay, Record, Score, Snapshot};
 use radsurf_math::{Point, Vector};
 use radsurf_sim::{
     Calibration, Detector, DriveBase, DriveCommand, DriveLimits, Scenario, SimDetector, SimDrive,
@@ -67,13 +66,7 @@ pub fn run(s: &Scenario, lane: f64) -> anyhow::Result<SurveyResult> {
         max_turn_rate: f.drive.max_turn_rate_rps,
         odometry_noise: f.drive.odometry_noise_m,
     };
-    let mut map = Map::new(MapConfig {
-        region: s.region.clone(),
-        cell_size: f.region.cell_size_m,
-        prior: s.prior,
-        performance: Performance::new(f.sensor.range_m)?,
-        target_bits: f.target.entropy_bits,
-    })?;
+    let mut map = Map::new(radsurfd::map_config(s)?)?;
     let n = s.robots.len();
     let dt = f.sensor.integration_s;
     let mut tracks = Vec::new();

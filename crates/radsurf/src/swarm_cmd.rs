@@ -5,8 +5,7 @@
 use crate::sim_cmd::{self, prepare};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
-use radsurf_map::{locate, score, LocateConfig, Map, MapConfig, Overlay, Record};
-use radsurf_math::sensor::Performance;
+use radsurf_map::{locate, score, LocateConfig, Map, Overlay};
 use radsurf_math::Point;
 use radsurf_proto::keys::Keys;
 use radsurf_proto::{decode, Message, Mode, State};
@@ -359,23 +358,7 @@ async fn observe(
     show: bool,
     daemons: &mut Daemons,
 ) -> Result<Observed> {
-    let mut z = zenoh::Config::default();
-    let set = |z: &mut zenoh::Config, k: &str, v: String| {
-        z.insert_json5(k, &v)
-            .map_err(|e| anyhow!("zenoh config {k}: {e}"))
-    };
-    set(&mut z, "mode", "\"peer\"".into())?;
-    set(
-        &mut z,
-        "listen/endpoints",
-        serde_json::to_string(&[format!("tcp/127.0.0.1:{}", free_port()?)])?,
-    )?;
-    set(
-        &mut z,
-        "connect/endpoints",
-        serde_json::to_string(endpoints)?,
-    )?;
-    set(&mut z, "scouting/multicast/enabled", "false".into())?;
+    let z = radsurfd::peer_config(&format!("tcp/127.0.0.1:{}", free_port()?), endpoints)?;
     let session = zenoh::open(z)
         .await
         .map_err(|e| anyhow!("zenoh open: {e}"))?;
@@ -391,13 +374,7 @@ async fn observe(
         .await
         .map_err(|e| anyhow!("subscriber: {e}"))?;
     let f = &s.file;
-    let mut union = Map::new(MapConfig {
-        region: s.region.clone(),
-        cell_size: f.region.cell_size_m,
-        prior: s.prior,
-        performance: Performance::new(f.sensor.range_m)?,
-        target_bits: f.target.entropy_bits,
-    })?;
+    let mut union = Map::new(radsurfd::map_config(s)?)?;
     let mut states: BTreeMap<u32, State> = BTreeMap::new();
     let mut latencies: Vec<f64> = Vec::new();
     let mut bytes: BTreeMap<u32, u64> = BTreeMap::new();
@@ -423,7 +400,7 @@ async fn observe(
                             }
                         }
                         for r in rs {
-                            let _ = union.merge(&Record { origin: r.origin, seq: r.seq, t0: r.t0, t1: r.t1, p0: r.p0, p1: r.p1, counts: r.counts, chi: r.chi, standoff_m: r.standoff_m, background_cps: r.background_cps });
+                            let _ = union.merge(&radsurf_robot::from_wire(&r));
                         }
                     }
                     _ => {}
@@ -499,18 +476,7 @@ async fn finish(
                         decode::<Message>(&sample.payload().to_bytes())
                     {
                         for w in rs {
-                            let _ = union.merge(&Record {
-                                origin: w.origin,
-                                seq: w.seq,
-                                t0: w.t0,
-                                t1: w.t1,
-                                p0: w.p0,
-                                p1: w.p1,
-                                counts: w.counts,
-                                chi: w.chi,
-                                standoff_m: w.standoff_m,
-                                background_cps: w.background_cps,
-                            });
+                            let _ = union.merge(&radsurf_robot::from_wire(&w));
                         }
                     }
                 }

@@ -60,24 +60,7 @@ fn zenoh_config(c: &Config) -> Result<zenoh::Config> {
         return zenoh::Config::from_file(p)
             .map_err(|e| anyhow!("zenoh config {}: {e}", p.display()));
     }
-    let mut z = zenoh::Config::default();
-    let set = |z: &mut zenoh::Config, k: &str, v: String| {
-        z.insert_json5(k, &v)
-            .map_err(|e| anyhow!("zenoh config {k}: {e}"))
-    };
-    set(&mut z, "mode", "\"peer\"".into())?;
-    set(
-        &mut z,
-        "listen/endpoints",
-        serde_json::to_string(&[&c.listen])?,
-    )?;
-    set(
-        &mut z,
-        "connect/endpoints",
-        serde_json::to_string(&c.connect)?,
-    )?;
-    set(&mut z, "scouting/multicast/enabled", "false".into())?;
-    Ok(z)
+    crate::peer_config(&c.listen, &c.connect)
 }
 
 /// Runs the robot until `shutdown` is cancelled.
@@ -243,22 +226,8 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                 publish(&session, &keys, c.robot, replies).await;
             }
             Event::Snapshot(q) => {
-                let records: Vec<WireRecord> = brain
-                    .map()
-                    .records()
-                    .map(|r| WireRecord {
-                        origin: r.origin,
-                        seq: r.seq,
-                        t0: r.t0,
-                        t1: r.t1,
-                        p0: r.p0,
-                        p1: r.p1,
-                        counts: r.counts,
-                        chi: r.chi,
-                        standoff_m: r.standoff_m,
-                        background_cps: r.background_cps,
-                    })
-                    .collect();
+                let records: Vec<WireRecord> =
+                    brain.map().records().map(radsurf_robot::to_wire).collect();
                 let key = keys.snapshot_query(c.robot);
                 for chunk in records.chunks(MAX_BATCH) {
                     if let Err(e) = q

@@ -8,6 +8,33 @@ pub mod journal;
 
 use radsurf_sim::Scenario;
 
+/// The map configuration of a scenario (region, cells, prior, sensing range, target).
+pub fn map_config(s: &Scenario) -> anyhow::Result<radsurf_map::MapConfig> {
+    let f = &s.file;
+    Ok(radsurf_map::MapConfig {
+        region: s.region.clone(),
+        cell_size: f.region.cell_size_m,
+        prior: s.prior,
+        performance: radsurf_math::sensor::Performance::new(f.sensor.range_m)?,
+        target_bits: f.target.entropy_bits,
+    })
+}
+
+/// A Zenoh peer configuration: listen on `listen`, connect to `connect`, no multicast
+/// scouting (loopback swarms and tests must not depend on multicast).
+pub fn peer_config(listen: &str, connect: &[String]) -> anyhow::Result<zenoh::Config> {
+    let mut z = zenoh::Config::default();
+    let mut set = |k: &str, v: String| {
+        z.insert_json5(k, &v)
+            .map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"))
+    };
+    set("mode", "\"peer\"".into())?;
+    set("listen/endpoints", serde_json::to_string(&[listen])?)?;
+    set("connect/endpoints", serde_json::to_string(connect)?)?;
+    set("scouting/multicast/enabled", "false".into())?;
+    Ok(z)
+}
+
 /// The brain's configuration for robot `id` of a scenario.
 pub fn robot_config(s: &Scenario, id: u32) -> radsurf_robot::RobotConfig {
     let f = &s.file;
