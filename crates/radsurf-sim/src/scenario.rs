@@ -486,6 +486,31 @@ impl Scenario {
         self
     }
 
+    /// The detectors' calibration.
+    pub fn calibration(&self) -> crate::Calibration {
+        let s = &self.file.sensor;
+        crate::Calibration {
+            chi: s.chi,
+            standoff_m: s.standoff_m,
+            background_cps: s.background_cps,
+        }
+    }
+
+    /// The drive bases' limits.
+    pub fn drive_limits(&self) -> crate::DriveLimits {
+        let d = &self.file.drive;
+        crate::DriveLimits {
+            max_speed: d.max_speed_mps,
+            max_turn_rate: d.max_turn_rate_rps,
+            odometry_noise: d.odometry_noise_m,
+        }
+    }
+
+    /// The ground truth.
+    pub fn world(&self) -> crate::World {
+        crate::World::new(self.sources.clone(), self.file.sensor.background_cps)
+    }
+
     /// The scenario written back as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(&self.file).expect("scenario data serialises")

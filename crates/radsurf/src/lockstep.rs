@@ -12,8 +12,7 @@ use radsurf_math::Point;
 use radsurf_proto::{encode, Command, Mode};
 use radsurf_robot::{Destination, Outgoing, Reading, Robot};
 use radsurf_sim::{
-    Calibration, Detector, DriveBase, DriveCommand, DriveLimits, Radio, Scenario, SimDetector,
-    SimDrive, Strategy, World,
+    Detector, DriveBase, DriveCommand, Radio, Scenario, SimDetector, SimDrive, Strategy,
 };
 
 /// Options beyond the scenario.
@@ -135,17 +134,9 @@ fn deliver(
 /// Runs the scenario to completion or its time limit.
 pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
     let f = &s.file;
-    let cal = Calibration {
-        chi: f.sensor.chi,
-        standoff_m: f.sensor.standoff_m,
-        background_cps: f.sensor.background_cps,
-    };
-    let world = World::new(s.sources.clone(), f.sensor.background_cps);
-    let limits = DriveLimits {
-        max_speed: f.drive.max_speed_mps,
-        max_turn_rate: f.drive.max_turn_rate_rps,
-        odometry_noise: f.drive.odometry_noise_m,
-    };
+    let cal = s.calibration();
+    let world = s.world();
+    let limits = s.drive_limits();
     let radio = Radio {
         range_m: f.radio.range_m,
         loss: f.radio.loss,

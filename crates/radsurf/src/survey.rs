@@ -4,10 +4,7 @@
 
 use radsurf_map::{locate, score, LocateConfig, Map, Overlay, Record, Score, Snapshot};
 use radsurf_math::{Point, Vector};
-use radsurf_sim::{
-    Calibration, Detector, DriveBase, DriveCommand, DriveLimits, Scenario, SimDetector, SimDrive,
-    World,
-};
+use radsurf_sim::{Detector, DriveBase, DriveCommand, Scenario, SimDetector, SimDrive};
 
 /// The outcome of a survey.
 #[derive(Debug)]
@@ -55,17 +52,9 @@ fn lanes(s: &Scenario, k: usize, n: usize, lane: f64) -> Vec<Point> {
 /// Runs the survey with lanes `lane` metres apart.
 pub fn run(s: &Scenario, lane: f64) -> anyhow::Result<SurveyResult> {
     let f = &s.file;
-    let cal = Calibration {
-        chi: f.sensor.chi,
-        standoff_m: f.sensor.standoff_m,
-        background_cps: f.sensor.background_cps,
-    };
-    let world = World::new(s.sources.clone(), f.sensor.background_cps);
-    let limits = DriveLimits {
-        max_speed: f.drive.max_speed_mps,
-        max_turn_rate: f.drive.max_turn_rate_rps,
-        odometry_noise: f.drive.odometry_noise_m,
-    };
+    let cal = s.calibration();
+    let world = s.world();
+    let limits = s.drive_limits();
     let mut map = Map::new(radsurfd::map_config(s)?)?;
     let n = s.robots.len();
     let dt = f.sensor.integration_s;

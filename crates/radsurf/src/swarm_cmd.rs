@@ -362,17 +362,7 @@ async fn observe(
     let session = zenoh::open(z)
         .await
         .map_err(|e| anyhow!("zenoh open: {e}"))?;
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(String, Vec<u8>)>();
-    let _sub = session
-        .declare_subscriber(keys.everything())
-        .callback(move |sample| {
-            let _ = tx.send((
-                sample.key_expr().as_str().to_string(),
-                sample.payload().to_bytes().into_owned(),
-            ));
-        })
-        .await
-        .map_err(|e| anyhow!("subscriber: {e}"))?;
+    let (_sub, mut rx) = radsurfd::subscribe_all(&session, keys).await?;
     let f = &s.file;
     let mut union = Map::new(radsurfd::map_config(s)?)?;
     let mut states: BTreeMap<u32, State> = BTreeMap::new();

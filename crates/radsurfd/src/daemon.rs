@@ -7,10 +7,7 @@ use radsurf_proto::keys::Keys;
 use radsurf_proto::signing::{SignedCommand, SwarmKey, Verifier};
 use radsurf_proto::{decode, encode, Message, WireRecord, MAX_BATCH};
 use radsurf_robot::{Destination, Outgoing, Reading, Robot};
-use radsurf_sim::{
-    Calibration, Detector, DriveBase, DriveCommand, DriveLimits, Scenario, SimDetector, SimDrive,
-    World,
-};
+use radsurf_sim::{Detector, DriveBase, DriveCommand, Scenario, SimDetector, SimDrive};
 use std::path::PathBuf;
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
@@ -83,16 +80,8 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     let restored = brain.restore(&saved);
     let position = brain.last_position().unwrap_or(start.start);
     tracing::info!(robot = c.robot, restored, journal = %journal.path().display(), "starting");
-    let cal = Calibration {
-        chi: f.sensor.chi,
-        standoff_m: f.sensor.standoff_m,
-        background_cps: f.sensor.background_cps,
-    };
-    let limits = DriveLimits {
-        max_speed: f.drive.max_speed_mps,
-        max_turn_rate: f.drive.max_turn_rate_rps,
-        odometry_noise: f.drive.odometry_noise_m,
-    };
+    let cal = s.calibration();
+    let limits = s.drive_limits();
     let mut drive = SimDrive::new(
         position,
         limits,
@@ -100,28 +89,13 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
         f.seed ^ restored as u64,
         c.robot,
     );
-    let mut detector = SimDetector::new(
-        World::new(s.sources.clone(), f.sensor.background_cps),
-        cal,
-        f.seed ^ restored as u64,
-        c.robot,
-    );
+    let mut detector = SimDetector::new(s.world(), cal, f.seed ^ restored as u64, c.robot);
     let mut verifier = c.key.clone().map(|k| Verifier::new(k, 300.0, 30.0));
 
     let session = zenoh::open(zenoh_config(&c)?)
         .await
         .map_err(|e| anyhow!("zenoh open: {e}"))?;
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(String, Vec<u8>)>();
-    let bus = session
-        .declare_subscriber(keys.everything())
-        .callback(move |sample| {
-            let _ = tx.send((
-                sample.key_expr().as_str().to_string(),
-                sample.payload().to_bytes().into_owned(),
-            ));
-        })
-        .await
-        .map_err(|e| anyhow!("subscriber: {e}"))?;
+    let (bus, mut rx) = crate::subscribe_all(&session, &keys).await?;
     let snapshots = session
         .declare_queryable(keys.snapshot_query(c.robot))
         .await

@@ -20,6 +20,29 @@ pub fn map_config(s: &Scenario) -> anyhow::Result<radsurf_map::MapConfig> {
     })
 }
 
+/// Subscribes to everything of the swarm; samples arrive on the channel as (key, payload).
+/// The callback only enqueues, so a slow consumer never blocks Zenoh's receive path.
+pub async fn subscribe_all(
+    session: &zenoh::Session,
+    keys: &radsurf_proto::keys::Keys,
+) -> anyhow::Result<(
+    zenoh::pubsub::Subscriber<()>,
+    tokio::sync::mpsc::UnboundedReceiver<(String, Vec<u8>)>,
+)> {
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    let sub = session
+        .declare_subscriber(keys.everything())
+        .callback(move |sample| {
+            let _ = tx.send((
+                sample.key_expr().as_str().to_string(),
+                sample.payload().to_bytes().into_owned(),
+            ));
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("subscriber: {e}"))?;
+    Ok((sub, rx))
+}
+
 /// A Zenoh peer configuration: listen on `listen`, connect to `connect`, no multicast
 /// scouting (loopback swarms and tests must not depend on multicast).
 pub fn peer_config(listen: &str, connect: &[String]) -> anyhow::Result<zenoh::Config> {
