@@ -367,6 +367,7 @@ async fn observe(
     let mut union = Map::new(radsurfd::map_config(s)?)?;
     let mut states: BTreeMap<u32, State> = BTreeMap::new();
     let mut latencies: Vec<f64> = Vec::new();
+    let mut plan_version = 0u64;
     let mut bytes: BTreeMap<u32, u64> = BTreeMap::new();
     let mut series = Vec::new();
     let mut next_sample = 0.0;
@@ -382,6 +383,19 @@ async fn observe(
                 *bytes.entry(id).or_default() += payload.len() as u64;
                 match decode::<Message>(&payload) {
                     Ok(Message::State(st)) => { states.insert(st.id, st); }
+                    Ok(Message::Plan(p)) if p.version > plan_version => {
+                        // A retask: the map the observer shows follows the new region and target.
+                        let pts: Vec<Point> = p.region.iter().map(|v| Point::new(v[0], v[1])).collect();
+                        if let Ok(region) = radsurf_math::polygon::ConvexPolygon::new(&pts) {
+                            let cfg = radsurf_map::MapConfig { region, target_bits: p.target_bits, ..union.config().clone() };
+                            if let Ok(mut m) = Map::new(cfg) {
+                                let rs: Vec<_> = union.records().copied().collect();
+                                m.merge_all(&rs);
+                                union = m;
+                                plan_version = p.version;
+                            }
+                        }
+                    }
                     Ok(Message::Records(rs)) => {
                         let now = unix_now();
                         for r in &rs {
