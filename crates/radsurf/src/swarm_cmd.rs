@@ -278,6 +278,20 @@ pub fn run(a: RunArgs) -> Result<()> {
         serde_json::json!({"id": id, "cpu_pct": 100.0 * cpu_s / wall.max(1e-9), "rss_mb": rss_mb})
     }).collect();
     daemons.stop();
+    // Each daemon logs, when it stops, how long peers' records took to reach its map.
+    let peer_latency: Vec<serde_json::Value> = s
+        .robots
+        .iter()
+        .filter_map(|r| {
+            let log = std::fs::read_to_string(a.out.join("swarm").join(format!("robot-{}.log", r.id))).ok()?;
+            let line = log.lines().rev().find(|l| l.contains("latency_p50_ms"))?;
+            let field = |name: &str| -> Option<f64> {
+                let rest = line.split(&format!("{name}=")).nth(1)?;
+                rest.split(|c: char| c.is_whitespace() || c == '\u{1b}').next()?.parse().ok()
+            };
+            Some(serde_json::json!({"id": r.id, "p50_ms": field("latency_p50_ms"), "p99_ms": field("latency_p99_ms")}))
+        })
+        .collect();
     if show {
         eprintln!();
     }
@@ -328,6 +342,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         "digests_agree": digests_agree,
         "record_latency_ms": {"to_observer_p50": percentile(&obs.latencies_ms, 0.5), "to_observer_p99": percentile(&obs.latencies_ms, 0.99)},
         "daemons": usage,
+        "record_latency_to_peers_ms": peer_latency,
         "wall_s": wall,
     });
     if a.json {

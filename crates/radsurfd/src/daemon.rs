@@ -113,6 +113,8 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     let sim_now = |epoch: f64| (unix_now() - epoch) * f.time_scale;
     let mut last_t = sim_now(c.epoch).max(0.0);
     let mut command = DriveCommand::STOP;
+    // Wall milliseconds from a peer's record's creation to its merge here.
+    let mut latencies: Vec<f64> = Vec::new();
     let own_prefix = format!("{}/", keys.everything().trim_end_matches("/**"));
     // After a restart, wait this long (wall) for a peer to say how far our records went.
     let resume_deadline = std::time::Instant::now() + Duration::from_secs(5);
@@ -191,10 +193,25 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                     }
                 };
                 let before = brain.map().len();
+                // Records new to this map: how long after their creation they arrived.
+                let fresh: Vec<f64> = match &msg {
+                    Message::Records(rs) => rs
+                        .iter()
+                        .filter(|r| !brain.map().contains((r.origin, r.seq)))
+                        .map(|r| r.t1)
+                        .collect(),
+                    _ => Vec::new(),
+                };
                 let replies = brain.on_message(sim_now(c.epoch), &msg);
                 if let Message::Records(rs) = &msg {
                     if brain.map().len() > before {
                         journal.append(rs)?;
+                        let now = unix_now();
+                        latencies.extend(
+                            fresh
+                                .iter()
+                                .map(|t1| (now - (c.epoch + t1 / f.time_scale)) * 1000.0),
+                        );
                     }
                 }
                 publish(&session, &keys, c.robot, replies).await;
@@ -224,7 +241,21 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     {
         tracing::warn!("session close timed out");
     }
-    tracing::info!(robot = c.robot, records = brain.map().len(), "stopped");
+    latencies.sort_by(f64::total_cmp);
+    let pct = |q: f64| {
+        latencies
+            .get(((latencies.len().max(1) - 1) as f64 * q).round() as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    tracing::info!(
+        robot = c.robot,
+        records = brain.map().len(),
+        latency_p50_ms = pct(0.5),
+        latency_p99_ms = pct(0.99),
+        received = latencies.len(),
+        "stopped"
+    );
     Ok(())
 }
 

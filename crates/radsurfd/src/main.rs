@@ -53,6 +53,7 @@ fn main() -> Result<()> {
                 .unwrap_or_else(|_| "info,zenoh=warn".into()),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let mut scenario = match &args.scenario {
         None => radsurf_sim::Scenario::default_scenario(),
