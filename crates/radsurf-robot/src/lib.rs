@@ -309,6 +309,12 @@ impl Robot {
         bounded_cell(&self.region, me, &sites)
     }
 
+    /// Forgets a neighbour at once (its liveliness token vanished: the process died), so
+    /// that its area goes to the others without waiting for the staleness timeout.
+    pub fn forget(&mut self, id: u32) {
+        self.neighbours.remove(&id);
+    }
+
     /// Restores records from disk (a restart): merges them and continues this robot's own
     /// sequence numbers after the highest one held. Returns how many were new.
     pub fn restore(&mut self, records: &[WireRecord]) -> usize {

@@ -113,6 +113,11 @@ pub fn write_snapshot(
 }
 
 pub(crate) fn progress(t: f64, total: f64, fraction: f64) {
+    progress_alive(t, total, fraction, 0, 0);
+}
+
+/// The progress bar, with how many robots were heard lately (when `of > 0`).
+pub(crate) fn progress_alive(t: f64, total: f64, fraction: f64, alive: usize, of: usize) {
     use std::sync::OnceLock;
     static BAR: OnceLock<indicatif::ProgressBar> = OnceLock::new();
     let bar = BAR.get_or_init(|| {
@@ -121,8 +126,13 @@ pub(crate) fn progress(t: f64, total: f64, fraction: f64) {
         b
     });
     bar.set_position((fraction * 1000.0) as u64);
+    let who = if of > 0 {
+        format!(", {alive} of {of} robots alive")
+    } else {
+        String::new()
+    };
     bar.set_message(format!(
-        "{:5.1}% at target, t = {t:.0} s of {total:.0} s",
+        "{:5.1}% at target, t = {t:.0} s of {total:.0} s{who}",
         fraction * 100.0
     ));
 }

@@ -438,7 +438,8 @@ async fn observe(
                     next_sample += 10.0;
                 }
                 if show {
-                    sim_cmd::progress(t.max(0.0), f.duration_s, st.fraction_at_target);
+                    let live = states.values().filter(|x| t - x.t < 3.0 * f.time_scale).count();
+                    sim_cmd::progress_alive(t.max(0.0), f.duration_s, st.fraction_at_target, live, s.robots.len());
                 }
                 let all_complete = states.len() == s.robots.len() && states.values().all(|x| x.mode == Mode::Complete);
                 if all_complete && !complete && done_at.is_none() {

@@ -46,6 +46,7 @@ pub fn unix_now() -> f64 {
 
 enum Event {
     Tick,
+    Gone(u32),
     Bus(String, Vec<u8>),
     Snapshot(zenoh::query::Query),
     Flush,
@@ -106,6 +107,11 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
         .await
         .map_err(|e| anyhow!("liveliness: {e}"))?;
 
+    let alive = session
+        .liveliness()
+        .declare_subscriber(keys.all_alive())
+        .await
+        .map_err(|e| anyhow!("liveliness subscriber: {e}"))?;
     let dt_sim = f.sensor.integration_s;
     let mut tick = tokio::time::interval(Duration::from_secs_f64(dt_sim / f.time_scale));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -125,9 +131,19 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
             _ = flush.tick() => Event::Flush,
             Some((k, b)) = rx.recv() => Event::Bus(k, b),
             Ok(q) = snapshots.recv_async() => Event::Snapshot(q),
+            Ok(sample) = alive.recv_async() => match (sample.kind(), keys.id_of(sample.key_expr().as_str())) {
+                (zenoh::sample::SampleKind::Delete, Some(id)) => Event::Gone(id),
+                _ => Event::Flush,
+            },
         };
         match event {
             Event::Shutdown => break,
+            Event::Gone(id) => {
+                if id != c.robot {
+                    tracing::info!(robot = id, "peer gone (liveliness token dropped)");
+                    brain.forget(id);
+                }
+            }
             Event::Flush => {
                 if let Err(e) = journal.flush() {
                     tracing::error!(%e, "journal flush failed");

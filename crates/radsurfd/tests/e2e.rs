@@ -334,6 +334,18 @@ async fn a_killed_robot_loses_nothing_and_catches_up_after_restart() {
     )
     .await;
     swarm.kill9(2);
+    // Its neighbours notice through liveliness (the token vanishes with the process).
+    let start = Instant::now();
+    while !std::fs::read_to_string(swarm.log(1))
+        .unwrap_or_default()
+        .contains("peer gone")
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "robot 1 never noticed robot 2's death"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     let before: BTreeSet<u64> = obs
         .seen
         .lock()
