@@ -76,6 +76,9 @@ pub struct Outcome {
     pub series: Vec<Sample>,
     /// Which live robots follow the retask's plan version (id, version).
     pub plan_versions: Vec<(u32, u64)>,
+    /// Wall microseconds of each brain tick (merge of its readings, neighbours, Voronoi
+    /// cell, entropy refresh, control): not deterministic, reported only.
+    pub tick_us: Vec<f64>,
 }
 
 use radsurfd::robot_config;
@@ -165,6 +168,7 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
     let mut next_sample = 0.0;
     let mut retask = opts.retask.clone();
     let mut complete = false;
+    let mut tick_us: Vec<f64> = Vec::new();
     let steps = (f.duration_s / dt).ceil() as u64;
     for _ in 0..steps {
         // Hardware.
@@ -228,7 +232,9 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
                 continue;
             }
             let before = u.brain.map().prefix(u.brain.id());
+            let clock = std::time::Instant::now();
             let actions = u.brain.on_tick(t, u.drive.position(), &readings[k]);
+            tick_us.push(clock.elapsed().as_secs_f64() * 1e6);
             u.command = DriveCommand {
                 velocity: actions.velocity,
             };
@@ -326,6 +332,7 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
             .map(|u| (u.brain.id(), u.brain.plan().version))
             .collect(),
         union,
+        tick_us,
     })
 }
 

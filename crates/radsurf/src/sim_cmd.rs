@@ -65,8 +65,20 @@ pub fn summary_json(o: &mut Outcome, wall_s: f64) -> serde_json::Value {
         "digests_agree": o.digests_agree,
         "digests": o.digests.iter().map(|(id, d)| (id.to_string(), serde_json::Value::from(d.clone()))).collect::<serde_json::Map<_, _>>(),
         "plan_versions": o.plan_versions.iter().map(|(id, v)| (id.to_string(), serde_json::Value::from(*v))).collect::<serde_json::Map<_, _>>(),
+        "tick_us": tick_stats(&o.tick_us),
         "wall_s": wall_s,
     })
+}
+
+/// Mean, median and 99th percentile of per-tick wall microseconds.
+fn tick_stats(v: &[f64]) -> serde_json::Value {
+    if v.is_empty() {
+        return serde_json::Value::Null;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let q = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize];
+    serde_json::json!({"mean": s.iter().sum::<f64>() / s.len() as f64, "p50": q(0.5), "p99": q(0.99)})
 }
 
 /// Writes the snapshot (PNG layers with tracks and cells, map.json) and series.csv to `dir`.
