@@ -95,28 +95,46 @@ fn nearest_unfinished(robot: &Robot, poly: &ConvexPolygon, min_dist: f64) -> Opt
     let g = *robot.map.grid();
     let target = robot.map.config().target_bits;
     let p = robot.position;
+    // Rows nearest the robot first, and in each row outward from its column, so that the
+    // search stops as soon as nothing closer can remain (cells are large for few robots).
+    let mut rows = Vec::new();
+    g.for_each_span(poly, None, |j, cols| rows.push((j, cols)));
+    rows.sort_by(|a, b| {
+        (g.center_y(a.0) - p.y)
+            .abs()
+            .total_cmp(&(g.center_y(b.0) - p.y).abs())
+    });
     let mut best: Option<(f64, Point)> = None;
-    g.for_each_span(poly, None, |j, cols| {
+    let unfinished_at = |i: usize, j: usize| {
+        robot
+            .map
+            .cell(i, j)
+            .is_some_and(|c| c.entropy_bits > target)
+    };
+    for (j, cols) in rows {
         let y = g.center_y(j);
         let dy2 = (y - p.y) * (y - p.y);
         if best.is_some_and(|b| dy2 >= b.0) {
-            return;
+            break;
         }
-        for i in cols {
-            let x = g.center_x(i);
-            let d2 = (x - p.x) * (x - p.x) + dy2;
-            if d2 < min2 || best.is_some_and(|b| d2 >= b.0) {
-                continue;
+        let start = (((p.x - g.origin().x) / g.cell() - 0.5).round().max(0.0) as usize)
+            .clamp(cols.start, cols.end - 1);
+        let mut scan = |it: &mut dyn Iterator<Item = usize>| {
+            for i in it {
+                let x = g.center_x(i);
+                let d2 = (x - p.x) * (x - p.x) + dy2;
+                if best.is_some_and(|b| d2 >= b.0) {
+                    break;
+                }
+                if d2 >= min2 && unfinished_at(i, j) {
+                    best = Some((d2, Point::new(x, y)));
+                    break;
+                }
             }
-            if robot
-                .map
-                .cell(i, j)
-                .is_some_and(|c| c.entropy_bits > target)
-            {
-                best = Some((d2, Point::new(x, y)));
-            }
-        }
-    });
+        };
+        scan(&mut (start..cols.end));
+        scan(&mut (cols.start..start).rev());
+    }
     best.map(|b| b.1)
 }
 
