@@ -12,6 +12,26 @@ const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
 /// `1.5 * 2^52`: adding it rounds a double of magnitude below 2^51 to an integer in its low bits.
 const ROUND: f64 = 6_755_399_441_055_744.0;
 
+/// `1/k!` for `k` = 15 down to 0: the Taylor coefficients of both series below.
+const INV_FACT: [f64; 16] = [
+    1.0 / 1_307_674_368_000.0,
+    1.0 / 87_178_291_200.0,
+    1.0 / 6_227_020_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 39_916_800.0,
+    1.0 / 3_628_800.0,
+    1.0 / 362_880.0,
+    1.0 / 40_320.0,
+    1.0 / 5_040.0,
+    1.0 / 720.0,
+    1.0 / 120.0,
+    1.0 / 24.0,
+    1.0 / 6.0,
+    1.0 / 2.0,
+    1.0,
+    1.0,
+];
+
 /// `e^x`. Exact limits: `0` below -708, `+inf` above 709.78, NaN propagates.
 #[inline(always)]
 pub fn exp(x: f64) -> f64 {
@@ -35,23 +55,8 @@ pub fn exp_in_range(x: f64) -> f64 {
     let r = (x - n * LN2_HI) - n * LN2_LO;
     // Taylor series of e^r on |r| <= ln2/2, to r^13 (remainder below 1e-17 relative),
     // by Horner's rule from the top coefficient.
-    const INV_FACT: [f64; 13] = [
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        1.0 / 2.0,
-        1.0,
-        1.0,
-    ];
-    let mut p = 1.0 / 6_227_020_800.0;
-    for c in INV_FACT {
+    let mut p = INV_FACT[2];
+    for &c in &INV_FACT[3..] {
         p = c + r * p;
     }
     // 2^n by building the exponent bits; n is in the low bits of t's mantissa. Two factors
@@ -67,24 +72,8 @@ pub fn exp_in_range(x: f64) -> f64 {
 /// (remainder below 1e-16 relative): no cancellation however small `x` is.
 #[inline(always)]
 pub fn expm1_minus_x_small(x: f64) -> f64 {
-    let mut p = 1.0 / 1_307_674_368_000.0;
-    // 1/k! for k = 14 down to 2.
-    const INV_FACT: [f64; 13] = [
-        1.0 / 87_178_291_200.0,
-        1.0 / 6_227_020_800.0,
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        1.0 / 2.0,
-    ];
-    for c in INV_FACT {
+    let mut p = INV_FACT[0];
+    for &c in &INV_FACT[1..14] {
         p = c + x * p;
     }
     x * x * p

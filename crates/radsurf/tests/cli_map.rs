@@ -1,24 +1,8 @@
 //! `radsurf map survey` and `bench-merge` as a user runs them, and the source-finding goal
 //! on every shipped scenario once it has been surveyed.
 
-use std::process::Command;
-
-fn radsurf(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_radsurf"))
-        .args(args)
-        .output()
-        .expect("run radsurf")
-}
-
-fn json(args: &[&str]) -> serde_json::Value {
-    let out = radsurf(args);
-    assert!(
-        out.status.success(),
-        "radsurf {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("one JSON object")
-}
+mod common;
+use common::*;
 
 #[test]
 fn shipped_scenarios_meet_the_source_finding_goal() {

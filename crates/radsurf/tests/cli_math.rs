@@ -1,23 +1,7 @@
 //! The `radsurf math` commands as a user (or a check outside the project) runs them.
 
-use std::process::Command;
-
-fn radsurf(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_radsurf"))
-        .args(args)
-        .output()
-        .expect("run radsurf")
-}
-
-fn json(args: &[&str]) -> serde_json::Value {
-    let out = radsurf(args);
-    assert!(
-        out.status.success(),
-        "radsurf {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("one JSON object")
-}
+mod common;
+use common::*;
 
 #[test]
 fn posterior_json_has_every_layer() {

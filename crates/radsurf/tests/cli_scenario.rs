@@ -1,13 +1,7 @@
 //! `radsurf scenario check` and `show` as a user runs them.
 
-use std::process::Command;
-
-fn radsurf(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_radsurf"))
-        .args(args)
-        .output()
-        .expect("run radsurf")
-}
+mod common;
+use common::*;
 
 #[test]
 fn show_prints_a_scenario_that_check_accepts() {

@@ -1,14 +1,8 @@
 //! `radsurf sim` and `radsurf bench strategies` as a user runs them.
 
 use std::path::PathBuf;
-use std::process::Command;
-
-fn radsurf(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_radsurf"))
-        .args(args)
-        .output()
-        .expect("run radsurf")
-}
+mod common;
+use common::*;
 
 fn temp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("radsurf-{name}-{}", std::process::id()));

@@ -1,0 +1,23 @@
+//! Helpers shared by the command-line tests: run the `radsurf` binary, read its JSON.
+#![allow(dead_code)]
+
+use std::process::{Command, Output};
+
+/// Runs `radsurf` with `args`.
+pub fn radsurf(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_radsurf"))
+        .args(args)
+        .output()
+        .expect("run radsurf")
+}
+
+/// Runs `radsurf` with `args`, requires success, and parses its one JSON object.
+pub fn json(args: &[&str]) -> serde_json::Value {
+    let out = radsurf(args);
+    assert!(
+        out.status.success(),
+        "radsurf {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
+}
