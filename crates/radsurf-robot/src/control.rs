@@ -9,6 +9,13 @@ use radsurf_math::{Point, Vector};
 
 /// Window over which a surfing robot must reduce the information within reach.
 const PROGRESS_WINDOW_S: f64 = 8.0;
+/// An escape heads for the nearest cell whose information still to remove is at least this
+/// fraction of the most any cell of the robot's Voronoi cell holds. With the plain nearest
+/// unfinished cell, a robot that left a source's surroundings (whose cells the per-cell model
+/// finishes only slowly) went to the next such cell a few metres away and stayed there for
+/// half an hour of simulated time; going to the least measured part of the cell first maps
+/// the rest, and the source's surroundings are left for when they hold the most.
+const FRONTIER_FRACTION: f64 = 0.5;
 /// Length of a surfing step, as a fraction of the sensing range.
 const STEP_FRACTION: f64 = 0.25;
 
@@ -89,11 +96,31 @@ fn unfinished(robot: &Robot, q: Point) -> bool {
     }
 }
 
-/// The nearest unfinished cell centre inside `poly`, at least `min_dist` away.
-fn nearest_unfinished(robot: &Robot, poly: &ConvexPolygon, min_dist: f64) -> Option<Point> {
+/// The highest entropy of a cell inside `poly`, if it has any cell.
+fn max_entropy(robot: &Robot, poly: &ConvexPolygon) -> Option<f64> {
+    let g = *robot.map.grid();
+    let mut best: Option<f64> = None;
+    g.for_each_span(poly, None, |j, cols| {
+        for i in cols {
+            if let Some(c) = robot.map.cell(i, j) {
+                best = Some(best.map_or(c.entropy_bits, |b| b.max(c.entropy_bits)));
+            }
+        }
+    });
+    best
+}
+
+/// The nearest cell centre inside `poly` whose entropy is above `above_bits` (at least the
+/// target), at least `min_dist` away.
+fn nearest_above(
+    robot: &Robot,
+    poly: &ConvexPolygon,
+    min_dist: f64,
+    above_bits: f64,
+) -> Option<Point> {
     let min2 = min_dist * min_dist;
     let g = *robot.map.grid();
-    let target = robot.map.config().target_bits;
+    let target = above_bits.max(robot.map.config().target_bits);
     let p = robot.position;
     // Rows nearest the robot first, and in each row outward from its column, so that the
     // search stops as soon as nothing closer can remain (cells are large for few robots).
@@ -162,12 +189,7 @@ fn surf_gradient(robot: &mut Robot, cell: &ConvexPolygon) -> (Vector, f64) {
         return (Vector::zeros(), 0.0);
     };
     let s = sensing(&sub, &phi, cell, p, &robot.perf);
-    let balance = if s.scale > 0.0 {
-        s.gradient.norm() / s.scale
-    } else {
-        0.0
-    };
-    (s.gradient * robot.cfg.gain, balance)
+    (s.gradient * robot.cfg.gain, s.objective)
 }
 
 /// Heads for the committed waypoint if it is still worth it; otherwise drops it.
@@ -189,17 +211,25 @@ fn follow_waypoint(
     }
 }
 
-/// Commits to the nearest unfinished cell of `cell` (or, when the cell is finished, of the
-/// whole region, which moves this robot toward the work left and shares it) and counts an
-/// escape.
+/// Commits to the nearest cell of `cell` among those with the most information left (see
+/// [`FRONTIER_FRACTION`]), else to the nearest unfinished cell of `cell` at least `min_dist`
+/// away, else of the whole region (which moves this robot toward the work left and shares
+/// it), and counts an escape.
 fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>, min_dist: f64) -> Vector {
+    let target_bits = robot.map.config().target_bits;
+    let frontier = |robot: &Robot, poly: &ConvexPolygon| {
+        max_entropy(robot, poly).map_or(target_bits, |h| {
+            target_bits + FRONTIER_FRACTION * (h - target_bits).max(0.0)
+        })
+    };
     let target = cell
-        .and_then(|c| nearest_unfinished(robot, c, min_dist))
+        .and_then(|c| nearest_above(robot, c, min_dist, frontier(robot, c)))
+        .or_else(|| cell.and_then(|c| nearest_above(robot, c, min_dist, target_bits)))
         .or_else(|| {
             let region = robot.region.clone();
-            nearest_unfinished(robot, &region, min_dist)
+            nearest_above(robot, &region, min_dist, target_bits)
         })
-        .or_else(|| cell.and_then(|c| nearest_unfinished(robot, c, 0.0)));
+        .or_else(|| cell.and_then(|c| nearest_above(robot, c, 0.0, target_bits)));
     match target {
         Some(t) => {
             robot.ctl.waypoint = Some(t);
