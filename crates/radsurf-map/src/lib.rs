@@ -5,11 +5,13 @@
 
 pub mod export;
 mod font;
+pub mod footprint;
 pub mod locate;
 pub mod map;
 pub mod record;
 
 pub use export::{plot_fractions, Layer, Overlay, Snapshot};
+pub use footprint::{Footprint, FootprintCache};
 pub use locate::{locate, score, FoundSource, LocateConfig, Score};
 pub use map::{CellState, Map, MapConfig, MapError, MapStats, Merged};
 pub use record::{Record, RecordError, RecordKey};

@@ -12,8 +12,8 @@
 //! records touched, which keeps the fraction of the region at target and the mean entropy
 //! exact integers sums, updated incrementally.
 
+use crate::footprint::{fingerprint, Fingerprint, Footprint, FootprintCache, SCALE};
 use crate::record::{Record, RecordError, RecordKey};
-use radsurf_math::exposure::{distance_to_segment, segment_exposure};
 use radsurf_math::grid::Grid;
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::sensor::Performance;
@@ -25,8 +25,6 @@ use thiserror::Error;
 /// Cells per tile side.
 pub const TILE: usize = 32;
 const TILE_CELLS: usize = TILE * TILE;
-/// Fixed-point scale of exposure and counts: 2^32 units per unit.
-const SCALE: f64 = 4_294_967_296.0;
 
 /// The map's fixed parameters.
 #[derive(Debug, Clone)]
@@ -139,6 +137,13 @@ pub struct Map {
     digest_acc: [u64; 4],
     /// Per origin, the contiguous prefix of sequence numbers held, kept as records arrive.
     prefix: BTreeMap<u32, u64>,
+    /// Cells changed since their entropy was last computed (the sum of the tiles' `dirty`),
+    /// which bounds how many cells a refresh could bring to target.
+    dirty_cells: u64,
+    /// What footprints depend on besides the record (grid and sensing range).
+    fingerprint: Fingerprint,
+    /// Footprints shared with other maps of this process, if any.
+    footprints: Option<FootprintCache>,
 }
 
 fn quantize_bits(h: f64) -> i64 {
@@ -184,6 +189,9 @@ impl Map {
             prior_at_target,
             digest_acc: [0; 4],
             prefix: BTreeMap::new(),
+            dirty_cells: 0,
+            fingerprint: fingerprint(&grid, &config.performance),
+            footprints: None,
             config,
         })
     }
@@ -367,37 +375,49 @@ impl Map {
         h.finalize().into()
     }
 
+    /// Shares record footprints with the other maps that hold `cache` (same bits, computed
+    /// once per record for all of them).
+    pub fn share_footprints(&mut self, cache: FootprintCache) {
+        self.footprints = Some(cache);
+    }
+
+    /// The footprint memo this map shares, if any (to hand on to a map that replaces it).
+    pub fn footprint_cache(&self) -> Option<FootprintCache> {
+        self.footprints.clone()
+    }
+
     /// Adds (`sign = 1`) or removes (`-1`) a record's contribution to the cells.
     fn apply(&mut self, r: &Record, sign: i64) {
-        let perf = self.config.performance;
-        let range = perf.range();
-        let p0 = Point::new(r.p0[0], r.p0[1]);
-        let p1 = Point::new(r.p1[0], r.p1[1]);
-        let dt = r.duration();
-        let net = r.counts as f64 - r.background_cps * dt;
-        let (x0, x1) = (p0.x.min(p1.x) - range, p0.x.max(p1.x) + range);
-        let (y0, y1) = (p0.y.min(p1.y) - range, p0.y.max(p1.y) + range);
-        let cols = self.grid.columns_in(x0, x1);
-        let rows = self.grid.rows_in(y0, y1);
-        let r2 = range * range;
-        for j in rows {
-            let y = self.grid.center_y(j);
-            for i in cols.clone() {
-                let q = Point::new(self.grid.center_x(i), y);
-                let d = distance_to_segment(q, p0, p1);
-                if d * d >= r2 {
+        let (grid, perf) = (self.grid, self.config.performance);
+        let make = || Footprint::compute(r, &grid, &perf, TILE);
+        match self.footprints.clone() {
+            Some(cache) => {
+                let f = cache.get_or_insert(self.fingerprint, r, make);
+                self.add_footprint(&f, sign);
+            }
+            None => self.add_footprint(&make(), sign),
+        }
+    }
+
+    fn add_footprint(&mut self, f: &Footprint, sign: i64) {
+        let mut newly_dirty = 0u64;
+        for (key, cells) in &f.tiles {
+            let t = self.tile_of(key.0, key.1);
+            for &(k, de, dn) in cells {
+                let k = k as usize;
+                if !t.inside[k] {
                     continue;
                 }
-                let w = perf.f(d);
-                if w <= 0.0 {
-                    continue;
+                t.exposure[k] = t.exposure[k].wrapping_add(de * sign);
+                t.counts[k] = t.counts[k].wrapping_add(dn * sign);
+                if t.dirty_bits[k / 64] & (1 << (k % 64)) == 0 {
+                    t.dirty_bits[k / 64] |= 1 << (k % 64);
+                    t.dirty.push(k as u16);
+                    newly_dirty += 1;
                 }
-                let e = w * r.chi * segment_exposure(q, p0, p1, dt, r.standoff_m);
-                let de = (e * SCALE).round() as i64;
-                let dn = (w * net * SCALE).round() as i64;
-                self.add_cell(i, j, de * sign, dn * sign);
             }
         }
+        self.dirty_cells += newly_dirty;
     }
 
     fn tile_of(&mut self, tx: u32, ty: u32) -> &mut Tile {
@@ -425,49 +445,62 @@ impl Map {
         })
     }
 
-    #[inline]
-    fn add_cell(&mut self, i: usize, j: usize, de: i64, dn: i64) {
-        let (tx, ty) = ((i / TILE) as u32, (j / TILE) as u32);
-        let k = (j % TILE) * TILE + (i % TILE);
-        let t = self.tile_of(tx, ty);
-        if !t.inside[k] {
-            return;
-        }
-        t.exposure[k] = t.exposure[k].wrapping_add(de);
-        t.counts[k] = t.counts[k].wrapping_add(dn);
-        if t.dirty_bits[k / 64] & (1 << (k % 64)) == 0 {
-            t.dirty_bits[k / 64] |= 1 << (k % 64);
-            t.dirty.push(k as u16);
-        }
-    }
-
     /// Recomputes the entropy of every cell touched since the last refresh and updates the
     /// region statistics. Cheap when little changed; called by every query below.
     pub fn refresh(&mut self) {
+        if self.dirty_cells == 0 {
+            return;
+        }
+        let keys: Vec<(u32, u32)> = self.tiles.keys().copied().collect();
+        for key in keys {
+            self.refresh_tile(key);
+        }
+    }
+
+    /// Recomputes the entropy of the touched cells of the tiles that overlap a window of
+    /// cells, leaving the rest for later (a robot needs the entropies around itself every
+    /// tick, those of records heard from afar only when it looks there).
+    pub fn refresh_window(&mut self, cols: std::ops::Range<usize>, rows: std::ops::Range<usize>) {
+        if self.dirty_cells == 0 || cols.is_empty() || rows.is_empty() {
+            return;
+        }
+        for ty in rows.start / TILE..=(rows.end - 1) / TILE {
+            for tx in cols.start / TILE..=(cols.end - 1) / TILE {
+                self.refresh_tile((tx as u32, ty as u32));
+            }
+        }
+    }
+
+    fn refresh_tile(&mut self, key: (u32, u32)) {
+        let Some(t) = self.tiles.get_mut(&key) else {
+            return;
+        };
+        if t.dirty.is_empty() {
+            return;
+        }
         let prior = self.config.prior;
         let target_q = self.target_q;
         let mut d_at: i64 = 0;
         let mut d_sum: i128 = 0;
-        for t in self.tiles.values_mut() {
-            for k in t.dirty.drain(..) {
-                let k = k as usize;
-                t.dirty_bits[k / 64] &= !(1 << (k % 64));
-                let lambda = t.exposure[k] as f64 / SCALE;
-                let c = (t.counts[k] as f64 / SCALE).max(0.0);
-                let h = quantize_bits(prior.entropy_bits_unchecked(c, lambda.max(0.0)));
-                let old = t.entropy[k];
-                d_at += i64::from(h <= target_q) - i64::from(old <= target_q);
-                d_sum += i128::from(h) - i128::from(old);
-                t.entropy[k] = h;
-            }
+        self.dirty_cells -= t.dirty.len() as u64;
+        for k in t.dirty.drain(..) {
+            let k = k as usize;
+            t.dirty_bits[k / 64] &= !(1 << (k % 64));
+            let lambda = t.exposure[k] as f64 / SCALE;
+            let c = (t.counts[k] as f64 / SCALE).max(0.0);
+            let h = quantize_bits(prior.entropy_bits_unchecked(c, lambda.max(0.0)));
+            let old = t.entropy[k];
+            d_at += i64::from(h <= target_q) - i64::from(old <= target_q);
+            d_sum += i128::from(h) - i128::from(old);
+            t.entropy[k] = h;
         }
         self.at_target = (self.at_target as i64 + d_at) as u64;
         self.entropy_sum += d_sum;
     }
 
-    /// Region statistics (refreshing first).
-    pub fn stats(&mut self) -> MapStats {
-        self.refresh();
+    /// Region statistics as of the last refresh: cells changed since then count with their
+    /// old entropy. For reports that may lag a little; [`Map::stats`] is exact.
+    pub fn stats_as_refreshed(&self) -> MapStats {
         let n = self.region_cells.max(1);
         MapStats {
             region_cells: self.region_cells,
@@ -479,8 +512,19 @@ impl Map {
         }
     }
 
-    /// Whether every cell of the region is at or below the target.
+    /// Region statistics (refreshing first).
+    pub fn stats(&mut self) -> MapStats {
+        self.refresh();
+        self.stats_as_refreshed()
+    }
+
+    /// Whether every cell of the region is at or below the target. Refreshes only when the
+    /// cells changed since the last refresh could complete the region.
     pub fn complete(&mut self) -> bool {
+        // At most the changed cells can join those at target.
+        if self.at_target + self.dirty_cells < self.region_cells {
+            return false;
+        }
         let s = self.stats();
         s.at_target == s.region_cells
     }
@@ -524,7 +568,7 @@ impl Map {
         rows: std::ops::Range<usize>,
         weight: impl Fn(Point) -> f64,
     ) -> Vec<f64> {
-        self.refresh();
+        self.refresh_window(cols.clone(), rows.clone());
         let target = self.config.target_bits;
         let mut out = Vec::with_capacity(cols.len() * rows.len());
         for j in rows {

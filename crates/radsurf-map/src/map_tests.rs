@@ -138,3 +138,66 @@ proptest! {
         prop_assert_eq!(a.stats(), b.stats());
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    /// Refreshing some windows between merges (as a robot does around itself), sharing
+    /// footprints with another map, and checking completion lazily change nothing: the
+    /// statistics, cells and completion equal those of a map refreshed only at the end.
+    #[test]
+    fn partial_refreshes_and_shared_footprints_change_nothing(
+        seed in 0u64..1000,
+        windows in prop::collection::vec((0usize..50, 0usize..50, 1usize..40), 0..40),
+    ) {
+        let mut rs = track(1, 30, (5.0, 10.0 + (seed % 20) as f64), |s| (s * 7 + seed) % 40);
+        rs.extend(track(2, 30, (8.0, 30.0), |s| (s * 3 + seed) % 11));
+        let mut plain = Map::new(config(50.0)).unwrap();
+        plain.merge_all(&rs);
+        let cache = crate::FootprintCache::new(8);
+        let mut other = Map::new(config(50.0)).unwrap();
+        other.share_footprints(cache.clone());
+        let mut lazy = Map::new(config(50.0)).unwrap();
+        lazy.share_footprints(cache.clone());
+        for (k, r) in rs.iter().enumerate() {
+            other.merge(r).unwrap();
+            lazy.merge(r).unwrap();
+            if let Some(&(i, j, w)) = windows.get(k) {
+                lazy.refresh_window(i..(i + w).min(50), j..(j + w).min(50));
+                prop_assert!(!lazy.complete());
+            }
+        }
+        let (hits, _) = cache.counts();
+        prop_assert!(hits > 0, "the second map reuses the first one's footprints");
+        prop_assert_eq!(plain.cells_digest(), lazy.cells_digest());
+        prop_assert_eq!(plain.cells_digest(), other.cells_digest());
+        prop_assert_eq!(plain.stats(), lazy.stats());
+        prop_assert_eq!(plain.stats(), lazy.stats_as_refreshed());
+        for j in 0..50 {
+            for i in 0..50 {
+                prop_assert_eq!(plain.cell(i, j), lazy.cell(i, j));
+            }
+        }
+    }
+}
+
+#[test]
+fn completion_is_seen_without_a_full_refresh_only_when_it_cannot_be_true() {
+    // A tiny region finished by a record that sits on it: `complete` must notice even though
+    // nothing refreshed the map since the merge.
+    let mut m = Map::new(config(2.0)).unwrap();
+    let r = Record {
+        origin: 1,
+        seq: 0,
+        t0: 0.0,
+        t1: 200.0,
+        p0: [1.0, 1.0],
+        p1: [1.0, 1.0],
+        counts: 400,
+        chi: 1.0,
+        standoff_m: 0.5,
+        background_cps: 2.0,
+    };
+    assert!(!m.complete());
+    m.merge(&r).unwrap();
+    assert!(m.complete(), "{:?}", m.stats());
+}

@@ -85,25 +85,36 @@ impl ControlState {
 }
 
 /// Whether the map cell containing `q` still holds information (entropy above target).
-fn unfinished(robot: &Robot, q: Point) -> bool {
-    let g = robot.map.grid();
+fn unfinished(robot: &mut Robot, q: Point) -> bool {
+    let g = *robot.map.grid();
     match g.cell_of(q) {
-        Some((i, j)) => robot
-            .map
-            .cell(i, j)
-            .is_some_and(|c| c.entropy_bits > robot.map.config().target_bits),
+        Some((i, j)) => {
+            robot.map.refresh_window(i..i + 1, j..j + 1);
+            robot
+                .map
+                .cell(i, j)
+                .is_some_and(|c| c.entropy_bits > robot.map.config().target_bits)
+        }
         None => false,
     }
 }
 
-/// The highest entropy of a cell inside `poly`, if it has any cell.
+/// The highest entropy of a cell inside `poly`, if it has any cell. Stops at the first cell
+/// at the prior's entropy, which no posterior exceeds (an unmeasured cell, usually).
 fn max_entropy(robot: &Robot, poly: &ConvexPolygon) -> Option<f64> {
     let g = *robot.map.grid();
+    let ceiling = robot.map.config().prior.max_entropy_bits() - 1e-6;
     let mut best: Option<f64> = None;
     g.for_each_span(poly, None, |j, cols| {
+        if best.is_some_and(|b| b >= ceiling) {
+            return;
+        }
         for i in cols {
             if let Some(c) = robot.map.cell(i, j) {
                 best = Some(best.map_or(c.entropy_bits, |b| b.max(c.entropy_bits)));
+                if c.entropy_bits >= ceiling {
+                    return;
+                }
             }
         }
     });
@@ -216,6 +227,8 @@ fn follow_waypoint(
 /// away, else of the whole region (which moves this robot toward the work left and shares
 /// it), and counts an escape.
 fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>, min_dist: f64) -> Vector {
+    // The search looks at the whole cell: bring every entropy up to date.
+    robot.map.refresh();
     let target_bits = robot.map.config().target_bits;
     let frontier = |robot: &Robot, poly: &ConvexPolygon| {
         max_entropy(robot, poly).map_or(target_bits, |h| {
@@ -273,7 +286,6 @@ fn plan_lanes(robot: &Robot, cell: &ConvexPolygon) -> Vec<Point> {
 
 /// The velocity the strategy asks for (before saturation and region keeping).
 pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vector {
-    robot.map.refresh();
     match robot.cfg.strategy {
         Strategy::Surf => {
             if let Some(v) = follow_waypoint(robot, cell, true) {

@@ -407,6 +407,9 @@ impl Robot {
                 target_bits: plan.target_bits,
             })
             .map_err(|e| RobotError(e.to_string()))?;
+            if let Some(cache) = self.map.footprint_cache() {
+                map.share_footprints(cache);
+            }
             let records: Vec<Record> = self.map.records().copied().collect();
             map.merge_all(&records);
             self.map = map;
@@ -536,7 +539,9 @@ impl Robot {
 
     /// Our state message.
     pub fn state(&mut self, now: f64) -> State {
-        let stats = self.map.stats();
+        // As of the last refresh: the cells heard of since then are refreshed when the robot
+        // looks there or when they could complete the region.
+        let stats = self.map.stats_as_refreshed();
         State {
             id: self.cfg.id,
             t: now,

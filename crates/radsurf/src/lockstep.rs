@@ -7,7 +7,9 @@
 //! pure hash of the seed and a message counter) and handled, their replies delivered the
 //! same way within the step (latency is below one step).
 
-use radsurf_map::{locate, score, FoundSource, LocateConfig, Map, MapConfig, Score};
+use radsurf_map::{
+    locate, score, FootprintCache, FoundSource, LocateConfig, Map, MapConfig, Score,
+};
 use radsurf_math::Point;
 use radsurf_proto::{encode, Command, Mode};
 use radsurf_robot::{Destination, Outgoing, Reading, Robot};
@@ -79,6 +81,9 @@ pub struct Outcome {
     /// Wall microseconds of each brain tick (merge of its readings, neighbours, Voronoi
     /// cell, entropy refresh, control): not deterministic, reported only.
     pub tick_us: Vec<f64>,
+    /// Wall seconds of the mission itself (to completion or the limit), without the
+    /// settling afterwards and the source fit: not deterministic, reported only.
+    pub mission_wall_s: f64,
 }
 
 use radsurfd::robot_config;
@@ -159,7 +164,14 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
             track: vec![r.start],
         });
     }
+    // The robots' maps and the union merge the same records: their footprints are
+    // computed once (a few seconds of the swarm's records are kept).
+    let footprints = FootprintCache::new(16 * units.len().max(1) + 64);
+    for u in units.iter_mut() {
+        u.brain.map_mut().share_footprints(footprints.clone());
+    }
     let mut union = Map::new(radsurfd::map_config(s)?)?;
+    union.share_footprints(footprints.clone());
     let dt = f.sensor.integration_s;
     let mut t = 0.0;
     let mut distance = 0.0;
@@ -169,6 +181,7 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
     let mut retask = opts.retask.clone();
     let mut complete = false;
     let mut tick_us: Vec<f64> = Vec::new();
+    let mission_clock = std::time::Instant::now();
     let steps = (f.duration_s / dt).ceil() as u64;
     for _ in 0..steps {
         // Hardware.
@@ -218,6 +231,7 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
                         region,
                         ..union.config().clone()
                     })?;
+                    m.share_footprints(footprints.clone());
                     let rs: Vec<_> = union.records().copied().collect();
                     m.merge_all(&rs);
                     union = m;
@@ -267,6 +281,7 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
     // robots keep talking until their maps agree (records still in flight, or held by robots
     // that the radio range had kept apart, arrive hop by hop), for at most ten minutes.
     let mission_end = t;
+    let mission_wall_s = mission_clock.elapsed().as_secs_f64();
     let rally = s.rally;
     for _ in 0..(600.0 / dt).ceil() as u64 {
         let live: Vec<[u8; 32]> = units
@@ -333,6 +348,7 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
             .collect(),
         union,
         tick_us,
+        mission_wall_s,
     })
 }
 

@@ -67,6 +67,8 @@ pub fn summary_json(o: &mut Outcome, wall_s: f64) -> serde_json::Value {
         "plan_versions": o.plan_versions.iter().map(|(id, v)| (id.to_string(), serde_json::Value::from(*v))).collect::<serde_json::Map<_, _>>(),
         "tick_us": tick_stats(&o.tick_us),
         "wall_s": wall_s,
+        "mission_wall_s": o.mission_wall_s,
+        "sim_s_per_wall_s": o.sim_time_s / o.mission_wall_s.max(1e-9),
     })
 }
 
@@ -185,7 +187,7 @@ pub fn run(a: SimArgs) -> Result<()> {
             o.bytes_per_robot_per_s
         );
         println!(
-            "sources: {} true, {} found, precision {:.2}, recall {:.2}, position error {:.2} m, activity error {:.1}%; digests {}; {:.0} simulated s per wall s",
+            "sources: {} true, {} found, precision {:.2}, recall {:.2}, position error {:.2} m, activity error {:.1}%; digests {}; {:.0} simulated s per wall s in the mission",
             o.score.truth,
             o.score.found,
             o.score.precision,
@@ -193,7 +195,7 @@ pub fn run(a: SimArgs) -> Result<()> {
             o.score.mean_position_error_m,
             o.score.mean_activity_error_pct,
             if o.digests_agree { "agree" } else { "DIFFER" },
-            o.sim_time_s / wall.max(1e-9)
+            o.sim_time_s / o.mission_wall_s.max(1e-9)
         );
         if let Some(dir) = &a.out {
             println!("snapshot and series written to {}", dir.display());

@@ -65,9 +65,10 @@ fn sim_json_has_every_field_and_repeats_exactly() {
         ] {
             assert!(v["sources"].get(k).is_some(), "missing sources.{k}: {v}");
         }
-        v.as_object_mut().unwrap().remove("wall_s");
         // Timing, not results: it varies from run to run.
-        v.as_object_mut().unwrap().remove("tick_us");
+        for k in ["wall_s", "tick_us", "mission_wall_s", "sim_s_per_wall_s"] {
+            v.as_object_mut().unwrap().remove(k);
+        }
         v
     };
     let (a, b) = (run(), run());
