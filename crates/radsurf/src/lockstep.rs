@@ -28,6 +28,9 @@ pub struct Options {
     pub series_every_s: f64,
     /// Called after every step with (time, fraction at target) for progress display.
     pub progress: Option<fn(f64, f64, f64)>,
+    /// Stop at the mission's end, without the settling that lets the maps agree (for speed
+    /// measurements: the digests are then not compared).
+    pub skip_settle: bool,
 }
 
 /// One point of the time series.
@@ -283,7 +286,12 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
     let mission_end = t;
     let mission_wall_s = mission_clock.elapsed().as_secs_f64();
     let rally = s.rally;
-    for _ in 0..(600.0 / dt).ceil() as u64 {
+    let settle_steps = if opts.skip_settle {
+        0
+    } else {
+        (600.0 / dt).ceil() as u64
+    };
+    for _ in 0..settle_steps {
         let live: Vec<[u8; 32]> = units
             .iter()
             .filter(|u| u.alive)

@@ -87,6 +87,8 @@ enum SwarmCommand {
 enum BenchCommand {
     /// Every strategy on every shipped scenario: a Markdown table and fraction-at-target plots.
     Strategies(sim_cmd::StrategiesArgs),
+    /// Lockstep speed on one thread: the default scenario, and a 1 km square with 64 robots.
+    Speed(sim_cmd::SpeedArgs),
 }
 
 fn main() -> Result<()> {
@@ -97,6 +99,7 @@ fn main() -> Result<()> {
         Command::Map(cmd) => map_cmd::run(cmd),
         Command::Sim(a) => sim_cmd::run(a),
         Command::Bench(BenchCommand::Strategies(a)) => sim_cmd::strategies(a),
+        Command::Bench(BenchCommand::Speed(a)) => sim_cmd::speed(a),
         Command::Swarm(SwarmCommand::Run(a)) => swarm_cmd::run(a),
         Command::Swarm(SwarmCommand::Up(a)) => swarm_cmd::up(a),
         Command::Swarm(SwarmCommand::Down { swarm_dir }) => swarm_cmd::down(&swarm_dir),

@@ -1,4 +1,5 @@
-//! `radsurf sim`: the lockstep simulation of a scenario, and `radsurf bench strategies`.
+//! `radsurf sim`: the lockstep simulation of a scenario, and `radsurf bench strategies` and
+//! `radsurf bench speed`.
 
 use crate::lockstep::{self, Options, Outcome};
 use crate::scenario_cmd;
@@ -319,5 +320,72 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
     std::fs::write(&p, &md).with_context(|| format!("cannot write {}", p.display()))?;
     print!("{md}");
     println!("table and plots written to {}", a.out.display());
+    Ok(())
+}
+
+/// Arguments of `radsurf bench speed`.
+#[derive(Debug, Args)]
+pub struct SpeedArgs {
+    /// Simulated seconds of the 1 km square with 64 robots.
+    #[arg(long, default_value_t = 900.0)]
+    km_duration_s: f64,
+    /// Print one JSON object per run instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Lockstep speed on one thread: the default scenario to its end, and a 1 km square with 64
+/// robots for a while. Simulated seconds per wall second count the mission only.
+pub fn speed(a: SpeedArgs) -> Result<()> {
+    let default = Scenario::from_toml(radsurf_sim::DEFAULT_SCENARIO).context("default scenario")?;
+    let mut km = Scenario::from_toml(include_str!("../../../deploy/scenarios/square_km.toml"))
+        .context("shipped scenario square_km")?
+        .with_robot_count(64)?;
+    anyhow::ensure!(
+        a.km_duration_s.is_finite() && a.km_duration_s > 0.0,
+        "--km-duration-s must be a finite number > 0, got {}",
+        a.km_duration_s
+    );
+    km.file.duration_s = a.km_duration_s;
+    if !a.json {
+        println!("| scenario | robots | simulated s | mission wall s | simulated s per wall s | tick mean / p50 / p99 (us) |");
+        println!("|---|---|---|---|---|---|");
+    }
+    for s in [default, km] {
+        let o = lockstep::run(
+            &s,
+            &Options {
+                skip_settle: true,
+                ..Options::default()
+            },
+        )?;
+        let rate = o.sim_time_s / o.mission_wall_s.max(1e-9);
+        let ticks = tick_stats(&o.tick_us);
+        if a.json {
+            println!(
+                "{}",
+                serde_json::json!({
+                    "scenario": s.file.name,
+                    "robots": s.robots.len(),
+                    "sim_time_s": o.sim_time_s,
+                    "mission_wall_s": o.mission_wall_s,
+                    "sim_s_per_wall_s": rate,
+                    "tick_us": ticks,
+                })
+            );
+        } else {
+            println!(
+                "| {} | {} | {:.0} | {:.2} | {:.0} | {:.0} / {:.0} / {:.0} |",
+                s.file.name,
+                s.robots.len(),
+                o.sim_time_s,
+                o.mission_wall_s,
+                rate,
+                ticks["mean"].as_f64().unwrap_or(f64::NAN),
+                ticks["p50"].as_f64().unwrap_or(f64::NAN),
+                ticks["p99"].as_f64().unwrap_or(f64::NAN),
+            );
+        }
+    }
     Ok(())
 }
