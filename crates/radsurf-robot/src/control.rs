@@ -122,7 +122,9 @@ fn max_entropy(robot: &Robot, poly: &ConvexPolygon) -> Option<f64> {
 }
 
 /// The nearest cell centre inside `poly` whose entropy is above `above_bits` (at least the
-/// target), at least `min_dist` away.
+/// target), at least `min_dist` away. Nearest in travel time: the drive turns in place before
+/// it drives, so a cell straight ahead is nearer than one as far behind (without this, the
+/// cleanup of a patch of unfinished cells turned around at every cell).
 fn nearest_above(
     robot: &Robot,
     poly: &ConvexPolygon,
@@ -133,8 +135,19 @@ fn nearest_above(
     let g = *robot.map.grid();
     let target = above_bits.max(robot.map.config().target_bits);
     let p = robot.position;
+    let speed = robot.cfg.max_speed.max(1e-9);
+    let turn_rate = robot.cfg.max_turn_rate.max(1e-9);
+    let heading = robot.heading;
+    let cost = |dx: f64, dy: f64, d: f64| {
+        let turn = heading.map_or(0.0, |h| {
+            let e = dy.atan2(dx) - h;
+            ((e + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI)
+                .abs()
+        });
+        d / speed + turn / turn_rate
+    };
     // Rows nearest the robot first, and in each row outward from its column, so that the
-    // search stops as soon as nothing closer can remain (cells are large for few robots).
+    // search stops as soon as the distance alone costs more than the best found.
     let mut rows = Vec::new();
     g.for_each_span(poly, None, |j, cols| rows.push((j, cols)));
     rows.sort_by(|a, b| {
@@ -151,8 +164,8 @@ fn nearest_above(
     };
     for (j, cols) in rows {
         let y = g.center_y(j);
-        let dy2 = (y - p.y) * (y - p.y);
-        if best.is_some_and(|b| dy2 >= b.0) {
+        let dy = y - p.y;
+        if best.is_some_and(|b| dy.abs() / speed >= b.0) {
             break;
         }
         let start = (((p.x - g.origin().x) / g.cell() - 0.5).round().max(0.0) as usize)
@@ -160,13 +173,17 @@ fn nearest_above(
         let mut scan = |it: &mut dyn Iterator<Item = usize>| {
             for i in it {
                 let x = g.center_x(i);
-                let d2 = (x - p.x) * (x - p.x) + dy2;
-                if best.is_some_and(|b| d2 >= b.0) {
+                let dx = x - p.x;
+                let d2 = dx * dx + dy * dy;
+                let d = d2.sqrt();
+                if best.is_some_and(|b| d / speed >= b.0) {
                     break;
                 }
                 if d2 >= min2 && unfinished_at(i, j) {
-                    best = Some((d2, Point::new(x, y)));
-                    break;
+                    let c = cost(dx, dy, d);
+                    if best.is_none_or(|b| c < b.0) {
+                        best = Some((c, Point::new(x, y)));
+                    }
                 }
             }
         };

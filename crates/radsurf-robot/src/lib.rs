@@ -41,6 +41,9 @@ pub struct RobotConfig {
     pub gain: f64,
     /// Drive top speed.
     pub max_speed: f64,
+    /// Drive top turn rate, rad/s (the drive turns in place, then drives): an escape's
+    /// nearest cell is the nearest in travel time.
+    pub max_turn_rate: f64,
     /// Where to go when complete or recalled.
     pub rally: Point,
     /// Detector efficiency.
@@ -153,6 +156,8 @@ pub struct Robot {
     map: Map,
     /// Own position (from odometry).
     position: Point,
+    /// Direction of the last velocity asked of the drive, radians: where the robot faces.
+    heading: Option<f64>,
     /// Mode.
     mode: Mode,
     /// Next own sequence number.
@@ -239,6 +244,7 @@ impl Robot {
             perf,
             map,
             position: start,
+            heading: None,
             mode: Mode::Surveying,
             seq: 0,
             neighbours: BTreeMap::new(),
@@ -606,6 +612,9 @@ impl Robot {
                 self.keep_inside(v)
             }
         };
+        if velocity.norm() > 1e-9 {
+            self.heading = Some(velocity.y.atan2(velocity.x));
+        }
         let mut messages = Vec::new();
         for chunk in self.pending.chunks(MAX_BATCH) {
             messages.push(Outgoing {
@@ -671,6 +680,7 @@ mod tests {
             strategy,
             gain: 1.0,
             max_speed: 1.0,
+            max_turn_rate: 1.5,
             rally: Point::origin(),
             chi: 1.0,
             standoff_m: 0.5,

@@ -23,6 +23,9 @@ pub struct SimArgs {
     /// Number of robots (the scenario's first, then more spread along the boundary).
     #[arg(long)]
     robots: Option<usize>,
+    /// Seed of the detector noise, odometry and radio, replacing the scenario's.
+    #[arg(long)]
+    seed: Option<u64>,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -154,7 +157,10 @@ pub(crate) fn progress_alive(t: f64, total: f64, fraction: f64, alive: usize, of
 
 /// Runs `radsurf sim`.
 pub fn run(a: SimArgs) -> Result<()> {
-    let s = prepare(a.scenario.as_deref(), a.strategy, a.robots)?;
+    let mut s = prepare(a.scenario.as_deref(), a.strategy, a.robots)?;
+    if let Some(seed) = a.seed {
+        s.file.seed = seed;
+    }
     let show = !a.json && std::io::stderr().is_terminal();
     let opts = Options {
         series_every_s: 10.0,

@@ -71,6 +71,7 @@ pub fn robot_config(s: &Scenario, id: u32) -> radsurf_robot::RobotConfig {
         strategy: brain_strategy(f.control.strategy),
         gain: f.control.gain,
         max_speed: f.drive.max_speed_mps,
+        max_turn_rate: f.drive.max_turn_rate_rps,
         rally: s.rally,
         chi: f.sensor.chi,
         standoff_m: f.sensor.standoff_m,
