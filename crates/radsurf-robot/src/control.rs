@@ -398,3 +398,56 @@ pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vecto
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tests::{config, park};
+
+    #[test]
+    fn the_nearest_cell_is_the_nearest_in_travel_time() {
+        let mut r = Robot::new(config(Strategy::Surf), Point::new(30.5, 30.5)).unwrap();
+        let region = r.region.clone();
+        // Nothing measured: cells 5 m away lie all around; the one straight ahead wins.
+        for (heading, east) in [(0.0, true), (std::f64::consts::PI, false)] {
+            r.heading = Some(heading);
+            let q = nearest_above(&r, &region, 5.0, 3.0).expect("unfinished cells");
+            assert!((q - r.position).norm() >= 5.0);
+            assert!(
+                (q - r.position).norm() < 5.8,
+                "{q:?} is not among the nearest"
+            );
+            assert_eq!(q.x > r.position.x, east, "heading {heading}: {q:?}");
+            assert!((q.y - r.position.y).abs() < 1.0, "{q:?} is not ahead");
+        }
+    }
+
+    #[test]
+    fn escapes_go_to_the_least_measured_part_of_the_cell_first() {
+        let mut r = Robot::new(config(Strategy::Surf), Point::new(30.5, 30.5)).unwrap();
+        // A short look from the robot's own spot: the cells around it are measured but not
+        // finished; the far corners are untouched.
+        r.on_tick(
+            5.0,
+            Point::new(30.5, 30.5),
+            &park(Point::new(30.5, 30.5), 1, 0.0),
+        );
+        r.map.refresh();
+        let here = r.map.grid().cell_of(Point::new(33.5, 30.5)).unwrap();
+        let h = r.map.cell(here.0, here.1).unwrap().entropy_bits;
+        assert!(h > 3.0 && h < 9.0, "entropy nearby {h}");
+        let cell = r.region.clone();
+        let before = r.ctl.escapes;
+        escape(&mut r, Some(&cell), 0.0);
+        let w = r.ctl.waypoint.expect("a waypoint");
+        let (i, j) = r.map.grid().cell_of(w).unwrap();
+        let hw = r.map.cell(i, j).unwrap().entropy_bits;
+        let prior = r.map.config().prior.max_entropy_bits();
+        let threshold = 3.0 + FRONTIER_FRACTION * (prior - 3.0);
+        assert!(hw >= threshold, "went to a cell at {hw} bits, {w:?}");
+        // It passed over nearer cells that are unfinished but less uncertain.
+        let d = (w - r.position).norm();
+        assert!(d > (Point::new(33.5, 30.5) - r.position).norm(), "{w:?}");
+        assert_eq!(r.ctl.escapes, before + 1);
+    }
+}

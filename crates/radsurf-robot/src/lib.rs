@@ -669,7 +669,7 @@ impl Robot {
 mod tests {
     use super::*;
 
-    fn config(strategy: Strategy) -> RobotConfig {
+    pub(crate) fn config(strategy: Strategy) -> RobotConfig {
         RobotConfig {
             id: 1,
             region: ConvexPolygon::rectangle(Point::origin(), Point::new(60.0, 60.0)).unwrap(),
@@ -695,7 +695,7 @@ mod tests {
     }
 
     /// Readings of a detector parked at `p` for `n` seconds with background counts only.
-    fn park(p: Point, n: usize, t0: f64) -> Vec<Reading> {
+    pub(crate) fn park(p: Point, n: usize, t0: f64) -> Vec<Reading> {
         (0..n)
             .map(|k| Reading {
                 t0: t0 + k as f64,
