@@ -9,13 +9,12 @@ use radsurf_math::{Point, Vector};
 
 /// Window over which a surfing robot must reduce the information within reach.
 const PROGRESS_WINDOW_S: f64 = 8.0;
-/// An escape heads for the nearest cell whose information still to remove is at least this
-/// fraction of the most any cell of the robot's Voronoi cell holds. With the plain nearest
-/// unfinished cell, a robot that left a source's surroundings (whose cells the per-cell model
-/// finishes only slowly) went to the next such cell a few metres away and stayed there for
-/// half an hour of simulated time; going to the least measured part of the cell first maps
-/// the rest, and the source's surroundings are left for when they hold the most.
-const FRONTIER_FRACTION: f64 = 0.5;
+/// An escape heads for the nearest unfinished cell among the least measured ones: those whose
+/// exposure is at most this factor times the least exposure of an unfinished cell of the
+/// robot's Voronoi cell, plus [`LEAST_MEASURED_SLACK`].
+const LEAST_MEASURED_FACTOR: f64 = 2.0;
+/// See [`LEAST_MEASURED_FACTOR`]; seconds per square metre.
+const LEAST_MEASURED_SLACK: f64 = 1.0;
 /// Length of a surfing step, as a fraction of the sensing range.
 const STEP_FRACTION: f64 = 0.25;
 
@@ -99,21 +98,23 @@ fn unfinished(robot: &mut Robot, q: Point) -> bool {
     }
 }
 
-/// The highest entropy of a cell inside `poly`, if it has any cell. Stops at the first cell
-/// at the prior's entropy, which no posterior exceeds (an unmeasured cell, usually).
-fn max_entropy(robot: &Robot, poly: &ConvexPolygon) -> Option<f64> {
+/// The least exposure of an unfinished cell inside `poly`, if any is unfinished. Stops at
+/// the first unmeasured one (exposure zero).
+fn min_unfinished_exposure(robot: &Robot, poly: &ConvexPolygon) -> Option<f64> {
     let g = *robot.map.grid();
-    let ceiling = robot.map.config().prior.max_entropy_bits() - 1e-6;
+    let target = robot.map.config().target_bits;
     let mut best: Option<f64> = None;
     g.for_each_span(poly, None, |j, cols| {
-        if best.is_some_and(|b| b >= ceiling) {
+        if best == Some(0.0) {
             return;
         }
         for i in cols {
             if let Some(c) = robot.map.cell(i, j) {
-                best = Some(best.map_or(c.entropy_bits, |b| b.max(c.entropy_bits)));
-                if c.entropy_bits >= ceiling {
-                    return;
+                if c.entropy_bits > target && best.is_none_or(|b| c.exposure < b) {
+                    best = Some(c.exposure);
+                    if c.exposure <= 0.0 {
+                        return;
+                    }
                 }
             }
         }
@@ -130,6 +131,7 @@ fn nearest_above(
     poly: &ConvexPolygon,
     min_dist: f64,
     above_bits: f64,
+    max_exposure: f64,
 ) -> Option<Point> {
     let min2 = min_dist * min_dist;
     let g = *robot.map.grid();
@@ -160,7 +162,7 @@ fn nearest_above(
         robot
             .map
             .cell(i, j)
-            .is_some_and(|c| c.entropy_bits > target)
+            .is_some_and(|c| c.entropy_bits > target && c.exposure <= max_exposure)
     };
     for (j, cols) in rows {
         let y = g.center_y(j);
@@ -239,27 +241,28 @@ fn follow_waypoint(
     }
 }
 
-/// Commits to the nearest cell of `cell` among those with the most information left (see
-/// [`FRONTIER_FRACTION`]), else to the nearest unfinished cell of `cell` at least `min_dist`
-/// away, else of the whole region (which moves this robot toward the work left and shares
+/// Commits to the nearest unfinished cell of `cell` among the least measured ones (see
+/// [`LEAST_MEASURED_FACTOR`]), else to the nearest unfinished cell of `cell` at least
+/// `min_dist` away, else of the whole region (which moves this robot toward the work left and shares
 /// it), and counts an escape.
 fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>, min_dist: f64) -> Vector {
     // The search looks at the whole cell: bring every entropy up to date.
     robot.map.refresh();
-    let target_bits = robot.map.config().target_bits;
-    let frontier = |robot: &Robot, poly: &ConvexPolygon| {
-        max_entropy(robot, poly).map_or(target_bits, |h| {
-            target_bits + FRONTIER_FRACTION * (h - target_bits).max(0.0)
+    let t = robot.map.config().target_bits;
+    let least = |robot: &Robot, poly: &ConvexPolygon| {
+        min_unfinished_exposure(robot, poly).map_or(f64::INFINITY, |e| {
+            LEAST_MEASURED_FACTOR * e + LEAST_MEASURED_SLACK
         })
     };
+    let any = f64::INFINITY;
     let target = cell
-        .and_then(|c| nearest_above(robot, c, min_dist, frontier(robot, c)))
-        .or_else(|| cell.and_then(|c| nearest_above(robot, c, min_dist, target_bits)))
+        .and_then(|c| nearest_above(robot, c, min_dist, t, least(robot, c)))
+        .or_else(|| cell.and_then(|c| nearest_above(robot, c, min_dist, t, any)))
         .or_else(|| {
             let region = robot.region.clone();
-            nearest_above(robot, &region, min_dist, target_bits)
+            nearest_above(robot, &region, min_dist, t, any)
         })
-        .or_else(|| cell.and_then(|c| nearest_above(robot, c, 0.0, target_bits)));
+        .or_else(|| cell.and_then(|c| nearest_above(robot, c, 0.0, t, any)));
     match target {
         Some(t) => {
             robot.ctl.waypoint = Some(t);
@@ -403,6 +406,7 @@ pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vecto
 mod tests {
     use super::*;
     use crate::tests::{config, park};
+    use crate::Reading;
 
     #[test]
     fn the_nearest_cell_is_the_nearest_in_travel_time() {
@@ -411,7 +415,7 @@ mod tests {
         // Nothing measured: cells 5 m away lie all around; the one straight ahead wins.
         for (heading, east) in [(0.0, true), (std::f64::consts::PI, false)] {
             r.heading = Some(heading);
-            let q = nearest_above(&r, &region, 5.0, 3.0).expect("unfinished cells");
+            let q = nearest_above(&r, &region, 5.0, 3.0, f64::INFINITY).expect("unfinished cells");
             assert!((q - r.position).norm() >= 5.0);
             assert!(
                 (q - r.position).norm() < 5.8,
@@ -425,29 +429,29 @@ mod tests {
     #[test]
     fn escapes_go_to_the_least_measured_part_of_the_cell_first() {
         let mut r = Robot::new(config(Strategy::Surf), Point::new(30.5, 30.5)).unwrap();
-        // A short look from the robot's own spot: the cells around it are measured but not
-        // finished; the far corners are untouched.
-        r.on_tick(
-            5.0,
-            Point::new(30.5, 30.5),
-            &park(Point::new(30.5, 30.5), 1, 0.0),
-        );
+        // Thirty seconds parked where the counts are high (as beside a source): the cells a
+        // few metres away are well exposed yet unfinished, those beyond hardly measured.
+        let readings: Vec<Reading> = park(Point::new(30.5, 30.5), 30, 0.0)
+            .into_iter()
+            .map(|rd| Reading { counts: 34, ..rd })
+            .collect();
+        r.on_tick(30.0, Point::new(30.5, 30.5), &readings);
         r.map.refresh();
-        let here = r.map.grid().cell_of(Point::new(33.5, 30.5)).unwrap();
-        let h = r.map.cell(here.0, here.1).unwrap().entropy_bits;
-        assert!(h > 3.0 && h < 9.0, "entropy nearby {h}");
+        let near = r.map.grid().cell_of(Point::new(32.5, 30.5)).unwrap();
+        let near = r.map.cell(near.0, near.1).unwrap();
+        assert!(
+            near.entropy_bits > 3.0 && near.exposure > 2.0 * LEAST_MEASURED_SLACK,
+            "{near:?}"
+        );
         let cell = r.region.clone();
         let before = r.ctl.escapes;
         escape(&mut r, Some(&cell), 0.0);
         let w = r.ctl.waypoint.expect("a waypoint");
         let (i, j) = r.map.grid().cell_of(w).unwrap();
-        let hw = r.map.cell(i, j).unwrap().entropy_bits;
-        let prior = r.map.config().prior.max_entropy_bits();
-        let threshold = 3.0 + FRONTIER_FRACTION * (prior - 3.0);
-        assert!(hw >= threshold, "went to a cell at {hw} bits, {w:?}");
-        // It passed over nearer cells that are unfinished but less uncertain.
-        let d = (w - r.position).norm();
-        assert!(d > (Point::new(33.5, 30.5) - r.position).norm(), "{w:?}");
+        let at = r.map.cell(i, j).unwrap();
+        assert!(at.entropy_bits > 3.0, "{at:?}");
+        assert!(at.exposure <= LEAST_MEASURED_SLACK, "went to {w:?}: {at:?}");
+        assert!((w - r.position).norm() > 2.0, "{w:?}");
         assert_eq!(r.ctl.escapes, before + 1);
     }
 }

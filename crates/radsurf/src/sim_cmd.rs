@@ -220,6 +220,10 @@ pub struct StrategiesArgs {
     /// Scenario files (default: every shipped one).
     #[arg(long)]
     scenario: Vec<PathBuf>,
+    /// Seeds to run each scenario with, comma-separated (default: the scenario's own). With
+    /// several, the table holds means and how many runs completed.
+    #[arg(long, value_delimiter = ',')]
+    seeds: Vec<u64>,
 }
 
 /// The shipped scenarios, embedded so that the benchmark runs from any directory.
@@ -243,6 +247,57 @@ const SHIPPED: [(&str, &str); 5] = [
     ),
 ];
 
+/// What one strategy did on one scenario over the seeds.
+#[derive(Debug, Default)]
+struct Tally {
+    runs: usize,
+    complete: usize,
+    /// Σ completion time (or the limit) and Σ time to 90% at target (or the limit).
+    time_s: f64,
+    t90_s: f64,
+    /// Runs that never reached 90%.
+    t90_missed: usize,
+    fraction: f64,
+    matched: usize,
+    truth: usize,
+    position_error: f64,
+    located: usize,
+    distance_m: f64,
+    escapes: u64,
+    wall_s: f64,
+}
+
+impl Tally {
+    fn row(&self, scenario: &str, robots: usize, strategy: &str) -> String {
+        let n = self.runs.max(1) as f64;
+        let bound = |v: f64, missed: bool| {
+            if missed {
+                format!("> {:.0}", v / n)
+            } else {
+                format!("{:.0}", v / n)
+            }
+        };
+        format!(
+            "| {scenario} | {robots} | {strategy} | {} / {} | {} | {} | {:.3} | {} / {} | {} | {:.0} | {:.0} | {:.1} |\n",
+            self.complete,
+            self.runs,
+            bound(self.time_s, self.complete < self.runs),
+            bound(self.t90_s, self.t90_missed > 0),
+            self.fraction / n,
+            self.matched,
+            self.truth,
+            if self.located > 0 {
+                format!("{:.2}", self.position_error / self.located as f64)
+            } else {
+                "-".into()
+            },
+            self.distance_m / n,
+            self.escapes as f64 / n,
+            self.wall_s,
+        )
+    }
+}
+
 /// Runs every strategy on every scenario; writes the table and the plots.
 pub fn strategies(a: StrategiesArgs) -> Result<()> {
     let scenarios: Vec<Scenario> = if a.scenario.is_empty() {
@@ -258,64 +313,76 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
     };
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
-    let mut md = String::from("| scenario | robots | strategy | complete | time (s) | at target | sources found / true | position error (m) | distance (m) | escapes | wall (s) |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut md = String::from("| scenario | robots | strategy | complete | time (s) | 90% at target (s) | at target | sources found / true | position error (m) | distance (m) | escapes | wall (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for s in &scenarios {
+        let seeds = if a.seeds.is_empty() {
+            vec![s.file.seed]
+        } else {
+            a.seeds.clone()
+        };
         let mut curves = Vec::new();
         for k in Strategy::ALL {
-            let sk = s.clone().with_strategy(k);
-            let t = Instant::now();
-            let mut o = lockstep::run(
-                &sk,
-                &Options {
-                    series_every_s: 30.0,
-                    ..Options::default()
-                },
-            )?;
-            let wall = t.elapsed().as_secs_f64();
-            let st = o.union.stats();
-            md.push_str(&format!(
-                "| {} | {} | {} | {} | {} | {:.3} | {} / {} | {} | {:.0} | {} | {:.1} |\n",
-                s.file.name,
-                s.robots.len(),
-                k.name(),
-                if o.complete { "yes" } else { "no" },
-                if o.complete {
-                    format!("{:.0}", o.sim_time_s)
-                } else {
-                    format!("> {:.0}", o.sim_time_s)
-                },
-                st.fraction_at_target,
-                o.score.matched,
-                o.score.truth,
-                if o.score.matched > 0 {
-                    format!("{:.2}", o.score.mean_position_error_m)
-                } else {
-                    "-".into()
-                },
-                o.distance_m,
-                o.escapes,
-                wall
-            ));
-            curves.push((
-                k.name().to_string(),
-                o.series
+            let mut tally = Tally::default();
+            for (n, &seed) in seeds.iter().enumerate() {
+                let mut sk = s.clone().with_strategy(k);
+                sk.file.seed = seed;
+                let t = Instant::now();
+                let mut o = lockstep::run(
+                    &sk,
+                    &Options {
+                        series_every_s: 30.0,
+                        ..Options::default()
+                    },
+                )?;
+                tally.wall_s += t.elapsed().as_secs_f64();
+                let st = o.union.stats();
+                let t90 = o
+                    .series
                     .iter()
-                    .map(|x| (x.t, x.fraction_at_target))
-                    .collect(),
-            ));
-            eprintln!(
-                "{} / {}: {}",
-                s.file.name,
-                k.name(),
-                if o.complete {
-                    format!("complete at {:.0} s", o.sim_time_s)
-                } else {
-                    format!("{:.3} at target", st.fraction_at_target)
+                    .find(|x| x.fraction_at_target >= 0.9)
+                    .map(|x| x.t);
+                tally.runs += 1;
+                tally.complete += usize::from(o.complete);
+                tally.time_s += o.sim_time_s;
+                tally.t90_s += t90.unwrap_or(o.sim_time_s);
+                tally.t90_missed += usize::from(t90.is_none());
+                tally.fraction += st.fraction_at_target;
+                tally.matched += o.score.matched;
+                tally.truth += o.score.truth;
+                if o.score.matched > 0 {
+                    tally.position_error += o.score.mean_position_error_m;
+                    tally.located += 1;
                 }
-            );
+                tally.distance_m += o.distance_m;
+                tally.escapes += o.escapes;
+                if n == 0 {
+                    curves.push((
+                        k.name().to_string(),
+                        o.series
+                            .iter()
+                            .map(|x| (x.t, x.fraction_at_target))
+                            .collect(),
+                    ));
+                }
+                eprintln!(
+                    "{} / {} / seed {seed}: {}",
+                    s.file.name,
+                    k.name(),
+                    if o.complete {
+                        format!("complete at {:.0} s", o.sim_time_s)
+                    } else {
+                        format!("{:.3} at target", st.fraction_at_target)
+                    }
+                );
+            }
+            md.push_str(&tally.row(&s.file.name, s.robots.len(), k.name()));
         }
         let png = radsurf_map::plot_fractions(
-            &format!("FRACTION AT TARGET: {}", s.file.name.to_uppercase()),
+            &format!(
+                "FRACTION AT TARGET: {} (SEED {})",
+                s.file.name.to_uppercase(),
+                seeds[0]
+            ),
             "SIMULATED TIME (S)",
             &curves,
         );

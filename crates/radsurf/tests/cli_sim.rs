@@ -140,6 +140,8 @@ fn bench_strategies_writes_a_table_and_plots() {
         scn.to_str().unwrap(),
         "--out",
         dir.to_str().unwrap(),
+        "--seeds",
+        "3,4",
     ]);
     assert!(
         out.status.success(),
@@ -148,8 +150,11 @@ fn bench_strategies_writes_a_table_and_plots() {
     );
     let md = std::fs::read_to_string(dir.join("strategies.md")).unwrap();
     for s in ["surf", "lawnmower", "lloyd", "random"] {
-        assert!(md.contains(&format!("| {s} |")), "{md}");
+        // Each strategy ran twice; none completes in 60 s.
+        assert!(md.contains(&format!("| {s} | 0 / 2 |")), "{md}");
     }
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("seed 3") && err.contains("seed 4"), "{err}");
     assert!(dir.join("fraction_default.png").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
