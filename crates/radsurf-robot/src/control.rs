@@ -219,7 +219,21 @@ fn surf_gradient(robot: &mut Robot, cell: &ConvexPolygon) -> (Vector, f64) {
         return (Vector::zeros(), 0.0);
     };
     let s = sensing(&sub, &phi, cell, p, &robot.perf);
-    (s.gradient * robot.cfg.gain, s.objective)
+    (
+        s.gradient * (robot.cfg.gain * robot.cfg.max_speed / frontier_gradient(robot)),
+        s.objective,
+    )
+}
+
+/// The gradient `∂H/∂p` of a robot on a straight edge between unmeasured ground and ground at
+/// target: `2 ∫ |f'(r)| r dr (h_prior - h_target) = 1.5 R (h_prior - h_target)` (bits times
+/// metres). The law's velocity is `gain * max_speed * ∂H/∂p` over this, so that the gain is
+/// dimensionless (with gain 1 such an edge drives at top speed) and the stagnation threshold,
+/// a fraction of the top speed, means the same for any range, prior and target.
+fn frontier_gradient(robot: &Robot) -> f64 {
+    let c = robot.map.config();
+    let drop = (c.prior.max_entropy_bits() - c.target_bits).max(1e-9);
+    1.5 * robot.cfg.range_m * drop
 }
 
 /// Heads for the committed waypoint if it is still worth it; otherwise drops it.

@@ -37,7 +37,8 @@ pub struct RobotConfig {
     pub target_bits: f64,
     /// Controller.
     pub strategy: Strategy,
-    /// Gain of the gradient law.
+    /// Gain of the gradient law, dimensionless: the velocity is `gain * max_speed` times
+    /// `∂H/∂p` over the gradient on a sharp edge between unmeasured and finished ground.
     pub gain: f64,
     /// Drive top speed.
     pub max_speed: f64,
@@ -60,7 +61,8 @@ pub struct RobotConfig {
     pub state_period_s: f64,
     /// Anti-entropy requests to one neighbour at most this often.
     pub request_period_s: f64,
-    /// Below this fraction of the top speed the gradient counts as stagnant.
+    /// Below this fraction of the top speed the gradient counts as stagnant (with gain 1:
+    /// below this fraction of the gradient on a sharp edge of unmeasured ground).
     pub stagnation_fraction: f64,
     /// Seed of the random strategy.
     pub seed: u64,
@@ -689,7 +691,7 @@ mod tests {
             neighbour_timeout_s: 5.0,
             state_period_s: 1.0,
             request_period_s: 2.0,
-            stagnation_fraction: 0.1,
+            stagnation_fraction: 0.3,
             seed: 1,
         }
     }

@@ -80,7 +80,7 @@ pub fn robot_config(s: &Scenario, id: u32) -> radsurf_robot::RobotConfig {
         neighbour_timeout_s: 5.0,
         state_period_s: 1.0,
         request_period_s: 2.0,
-        stagnation_fraction: 0.1,
+        stagnation_fraction: 0.3,
         seed: f.seed,
     }
 }
