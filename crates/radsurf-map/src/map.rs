@@ -263,10 +263,11 @@ impl Map {
     /// Sequence numbers of `origin` below `upto` that are not held, as half-open ranges.
     pub fn missing(&self, origin: u32, upto: u64) -> Vec<(u64, u64)> {
         let mut out = Vec::new();
-        let mut next = 0u64;
+        // Everything below the contiguous prefix is held: look only above it.
+        let mut next = self.prefix(origin).min(upto);
         for &(_, s) in self
             .records
-            .range((origin, 0)..(origin, upto))
+            .range((origin, next)..(origin, upto))
             .map(|(k, _)| k)
         {
             if s > next {

@@ -168,8 +168,10 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
         });
     }
     // The robots' maps and the union merge the same records: their footprints are
-    // computed once (a few seconds of the swarm's records are kept).
-    let footprints = FootprintCache::new(16 * units.len().max(1) + 64);
+    // computed once. Robots that meet exchange their histories, and pass them on at the next
+    // meeting, so the memo keeps the last 512 records per robot (about 4 MB per robot; with a
+    // few seconds' worth, 64 robots on 1 km² ran at 50 simulated s per wall s, with this 68).
+    let footprints = FootprintCache::new(512 * units.len().max(1) + 1024);
     for u in units.iter_mut() {
         u.brain.map_mut().share_footprints(footprints.clone());
     }
