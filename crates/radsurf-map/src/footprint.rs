@@ -43,7 +43,7 @@ impl Footprint {
         let rows = grid.rows_in(y0, y1);
         let r2 = range * range;
         let mut tiles: Vec<((u32, u32), TileCells)> = Vec::new();
-        for j in rows {
+        for j in rows.clone() {
             let y = grid.center_y(j);
             for i in cols.clone() {
                 let q = Point::new(grid.center_x(i), y);
@@ -63,9 +63,17 @@ impl Footprint {
                 // A footprint spans a handful of tiles: a linear search beats hashing.
                 match tiles.iter_mut().rev().find(|(t, _)| *t == key) {
                     Some((_, cells)) => cells.push((k, de, dn)),
-                    None => tiles.push((key, vec![(k, de, dn)])),
+                    None => {
+                        // Room for the whole footprint in one tile: no regrowth.
+                        let mut cells = Vec::with_capacity(cols.len() * rows.len());
+                        cells.push((k, de, dn));
+                        tiles.push((key, cells));
+                    }
                 }
             }
+        }
+        for (_, cells) in &mut tiles {
+            cells.shrink_to_fit();
         }
         Self { tiles }
     }

@@ -13,7 +13,7 @@ pub mod record;
 pub use export::{plot_fractions, Layer, Overlay, Snapshot};
 pub use footprint::{Footprint, FootprintCache};
 pub use locate::{locate, score, FoundSource, LocateConfig, Score};
-pub use map::{CellState, Map, MapConfig, MapError, MapStats, Merged};
+pub use map::{CellCursor, CellState, Map, MapConfig, MapError, MapStats, Merged};
 pub use record::{Record, RecordError, RecordKey};
 #[cfg(test)]
 mod locate_tests;

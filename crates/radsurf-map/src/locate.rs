@@ -202,6 +202,44 @@ fn fit(obs: &[Obs], mut ps: Params, iterations: usize) -> (Params, f64) {
     (ps, cur)
 }
 
+/// Moves each source in turn to points around it (rings of 0.75, 1.5 and 3 m) and keeps a
+/// move that fits better, until none does. The likelihood of a source seen from a robot's
+/// stops is not unimodal: a fit started from a candidate settled 0.9 m from the source,
+/// 170 nats worse than the fit from the truth, with a position uncertainty of 0.02 m.
+fn polish(obs: &[Obs], mut ps: Params, mut cur: f64) -> (Params, f64) {
+    for _ in 0..4 {
+        let mut moved = false;
+        for s in 0..ps.len() {
+            let mut best: Option<(Params, f64)> = None;
+            for radius in [0.75, 1.5, 3.0] {
+                for k in 0..8 {
+                    let a = f64::from(k) * std::f64::consts::FRAC_PI_4;
+                    let mut trial = ps.clone();
+                    trial[s][0] += radius * a.cos();
+                    trial[s][1] += radius * a.sin();
+                    let (t, v) = fit(obs, trial, 8);
+                    if v < best.as_ref().map_or(cur, |b| b.1) {
+                        best = Some((t, v));
+                    }
+                }
+            }
+            if let Some((t, _)) = best {
+                let (t, v) = fit(obs, t, 60);
+                // Only a clear gain counts: a nat is far above the fit's own tolerance.
+                if v < cur - 1.0 {
+                    ps = t;
+                    cur = v;
+                    moved = true;
+                }
+            }
+        }
+        if !moved {
+            break;
+        }
+    }
+    (ps, cur)
+}
+
 /// Local maxima of the activity estimate `(max(0, n) + 1) / lambda` over cells with enough
 /// exposure, best first. The neighbourhood is half the sensing range, so that the noisy halo
 /// of a strong source yields few candidates and a weak source elsewhere still gets one.
@@ -371,6 +409,7 @@ pub fn locate(map: &mut Map, cfg: &LocateConfig) -> Vec<FoundSource> {
     if ps.is_empty() {
         return Vec::new();
     }
+    let (ps, _) = polish(&obs, ps, cur);
     let (ps, _) = fit(&obs, ps, 60);
     let (_, f) = fisher(&obs, &ps);
     let cov = f.clone().try_inverse();

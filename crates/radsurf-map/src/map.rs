@@ -99,6 +99,30 @@ pub struct MapStats {
     pub tiles: usize,
 }
 
+/// Reads cells of a [`Map`], looking each tile up once while consecutive reads stay in it.
+#[derive(Debug)]
+pub struct CellCursor<'a> {
+    map: &'a Map,
+    key: Option<(u32, u32)>,
+    tile: Option<&'a Tile>,
+}
+
+impl CellCursor<'_> {
+    /// Same as [`Map::cell`].
+    #[inline]
+    pub fn get(&mut self, i: usize, j: usize) -> Option<CellState> {
+        if i >= self.map.grid.nx() || j >= self.map.grid.ny() {
+            return None;
+        }
+        let key = ((i / TILE) as u32, (j / TILE) as u32);
+        if self.key != Some(key) {
+            self.key = Some(key);
+            self.tile = self.map.tiles.get(&key);
+        }
+        self.map.cell_in(self.tile, i, j)
+    }
+}
+
 /// One cell's statistics and layers.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CellState {
@@ -537,8 +561,22 @@ impl Map {
             return None;
         }
         let (tx, ty) = ((i / TILE) as u32, (j / TILE) as u32);
+        self.cell_in(self.tiles.get(&(tx, ty)), i, j)
+    }
+
+    /// A reader of cells that remembers the last tile it looked up: scans of neighbouring
+    /// cells (a row, a window) look each tile up once, not once per cell.
+    pub fn cursor(&self) -> CellCursor<'_> {
+        CellCursor {
+            map: self,
+            key: None,
+            tile: None,
+        }
+    }
+
+    fn cell_in(&self, tile: Option<&Tile>, i: usize, j: usize) -> Option<CellState> {
         let k = (j % TILE) * TILE + (i % TILE);
-        match self.tiles.get(&(tx, ty)) {
+        match tile {
             Some(t) => {
                 if !t.inside[k] {
                     return None;
@@ -572,9 +610,10 @@ impl Map {
         self.refresh_window(cols.clone(), rows.clone());
         let target = self.config.target_bits;
         let mut out = Vec::with_capacity(cols.len() * rows.len());
+        let mut cells = self.cursor();
         for j in rows {
             for i in cols.clone() {
-                let v = match self.cell(i, j) {
+                let v = match cells.get(i, j) {
                     Some(c) => (c.entropy_bits - target).max(0.0) * weight(self.grid.center(i, j)),
                     None => 0.0,
                 };

@@ -104,12 +104,13 @@ fn min_unfinished_exposure(robot: &Robot, poly: &ConvexPolygon) -> Option<f64> {
     let g = *robot.map.grid();
     let target = robot.map.config().target_bits;
     let mut best: Option<f64> = None;
+    let mut cells = robot.map.cursor();
     g.for_each_span(poly, None, |j, cols| {
         if best == Some(0.0) {
             return;
         }
         for i in cols {
-            if let Some(c) = robot.map.cell(i, j) {
+            if let Some(c) = cells.get(i, j) {
                 if c.entropy_bits > target && best.is_none_or(|b| c.exposure < b) {
                     best = Some(c.exposure);
                     if c.exposure <= 0.0 {
@@ -158,10 +159,10 @@ fn nearest_above(
             .total_cmp(&(g.center_y(b.0) - p.y).abs())
     });
     let mut best: Option<(f64, Point)> = None;
-    let unfinished_at = |i: usize, j: usize| {
-        robot
-            .map
-            .cell(i, j)
+    let mut cells = robot.map.cursor();
+    let mut unfinished_at = |i: usize, j: usize| {
+        cells
+            .get(i, j)
             .is_some_and(|c| c.entropy_bits > target && c.exposure <= max_exposure)
     };
     for (j, cols) in rows {

@@ -158,3 +158,23 @@ fn bench_strategies_writes_a_table_and_plots() {
     assert!(dir.join("fraction_default.png").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_default_scenario_single_robot_locates_the_source_within_half_a_metre() {
+    // A full hour of the embedded scenario with its one robot (seed 7). Its records once
+    // led the source fit into a local optimum 0.94 m from the source (activity 333 for 400)
+    // that claimed 0.02 m of uncertainty; the fit now tries points around each source.
+    let out = radsurf(&["sim", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let s = &v["sources"];
+    assert_eq!(s["matched"], 1, "{v}");
+    let err = s["mean_position_error_m"].as_f64().unwrap();
+    assert!(err < 0.5, "position error {err} m: {v}");
+    let act = s["mean_activity_error_pct"].as_f64().unwrap();
+    assert!(act < 5.0, "activity error {act}%: {v}");
+}
