@@ -181,21 +181,17 @@ proptest! {
 }
 
 #[test]
-fn completion_is_seen_without_a_full_refresh_only_when_it_cannot_be_true() {
+fn completion_is_noticed_without_a_refresh_in_between() {
     // A tiny region finished by a record that sits on it: `complete` must notice even though
     // nothing refreshed the map since the merge.
     let mut m = Map::new(config(2.0)).unwrap();
+    // Parked over the middle for 200 s, background counts only.
     let r = Record {
-        origin: 1,
-        seq: 0,
-        t0: 0.0,
         t1: 200.0,
         p0: [1.0, 1.0],
         p1: [1.0, 1.0],
         counts: 400,
-        chi: 1.0,
-        standoff_m: 0.5,
-        background_cps: 2.0,
+        ..track(1, 1, (1.0, 1.0), |_| 0)[0]
     };
     assert!(!m.complete());
     m.merge(&r).unwrap();
