@@ -170,6 +170,45 @@ pub struct Map {
     footprints: Option<FootprintCache>,
 }
 
+/// What refreshing some cells changed in the region statistics.
+#[derive(Debug, Default, Clone, Copy)]
+struct Refreshed {
+    /// Cells refreshed.
+    cells: u64,
+    /// Change in the number of cells at target.
+    at_target: i64,
+    /// Change in the sum of entropies, fixed point.
+    entropy_sum: i128,
+}
+
+impl Refreshed {
+    fn add(&mut self, o: Refreshed) {
+        self.cells += o.cells;
+        self.at_target += o.at_target;
+        self.entropy_sum += o.entropy_sum;
+    }
+}
+
+/// Recomputes the entropy of a tile's touched cells.
+fn refresh_cells(t: &mut Tile, prior: &Prior, target_q: i64) -> Refreshed {
+    let mut d = Refreshed {
+        cells: t.dirty.len() as u64,
+        ..Refreshed::default()
+    };
+    for k in t.dirty.drain(..) {
+        let k = k as usize;
+        t.dirty_bits[k / 64] &= !(1 << (k % 64));
+        let lambda = t.exposure[k] as f64 / SCALE;
+        let c = (t.counts[k] as f64 / SCALE).max(0.0);
+        let h = quantize_bits(prior.entropy_bits_unchecked(c, lambda.max(0.0)));
+        let old = t.entropy[k];
+        d.at_target += i64::from(h <= target_q) - i64::from(old <= target_q);
+        d.entropy_sum += i128::from(h) - i128::from(old);
+        t.entropy[k] = h;
+    }
+    d
+}
+
 fn quantize_bits(h: f64) -> i64 {
     (h * SCALE).round() as i64
 }
@@ -476,10 +515,12 @@ impl Map {
         if self.dirty_cells == 0 {
             return;
         }
-        let keys: Vec<(u32, u32)> = self.tiles.keys().copied().collect();
-        for key in keys {
-            self.refresh_tile(key);
+        let (prior, target_q) = (self.config.prior, self.target_q);
+        let mut d = Refreshed::default();
+        for t in self.tiles.values_mut() {
+            d.add(refresh_cells(t, &prior, target_q));
         }
+        self.apply_refreshed(d);
     }
 
     /// Recomputes the entropy of the touched cells of the tiles that overlap a window of
@@ -489,38 +530,22 @@ impl Map {
         if self.dirty_cells == 0 || cols.is_empty() || rows.is_empty() {
             return;
         }
+        let (prior, target_q) = (self.config.prior, self.target_q);
+        let mut d = Refreshed::default();
         for ty in rows.start / TILE..=(rows.end - 1) / TILE {
             for tx in cols.start / TILE..=(cols.end - 1) / TILE {
-                self.refresh_tile((tx as u32, ty as u32));
+                if let Some(t) = self.tiles.get_mut(&(tx as u32, ty as u32)) {
+                    d.add(refresh_cells(t, &prior, target_q));
+                }
             }
         }
+        self.apply_refreshed(d);
     }
 
-    fn refresh_tile(&mut self, key: (u32, u32)) {
-        let Some(t) = self.tiles.get_mut(&key) else {
-            return;
-        };
-        if t.dirty.is_empty() {
-            return;
-        }
-        let prior = self.config.prior;
-        let target_q = self.target_q;
-        let mut d_at: i64 = 0;
-        let mut d_sum: i128 = 0;
-        self.dirty_cells -= t.dirty.len() as u64;
-        for k in t.dirty.drain(..) {
-            let k = k as usize;
-            t.dirty_bits[k / 64] &= !(1 << (k % 64));
-            let lambda = t.exposure[k] as f64 / SCALE;
-            let c = (t.counts[k] as f64 / SCALE).max(0.0);
-            let h = quantize_bits(prior.entropy_bits_unchecked(c, lambda.max(0.0)));
-            let old = t.entropy[k];
-            d_at += i64::from(h <= target_q) - i64::from(old <= target_q);
-            d_sum += i128::from(h) - i128::from(old);
-            t.entropy[k] = h;
-        }
-        self.at_target = (self.at_target as i64 + d_at) as u64;
-        self.entropy_sum += d_sum;
+    fn apply_refreshed(&mut self, d: Refreshed) {
+        self.dirty_cells -= d.cells;
+        self.at_target = (self.at_target as i64 + d.at_target) as u64;
+        self.entropy_sum += d.entropy_sum;
     }
 
     /// Region statistics as of the last refresh: cells changed since then count with their

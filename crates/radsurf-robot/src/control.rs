@@ -123,20 +123,19 @@ fn min_unfinished_exposure(robot: &Robot, poly: &ConvexPolygon) -> Option<f64> {
     best
 }
 
-/// The nearest cell centre inside `poly` whose entropy is above `above_bits` (at least the
-/// target), at least `min_dist` away. Nearest in travel time: the drive turns in place before
+/// The nearest centre of an unfinished cell inside `poly` with exposure at most
+/// `max_exposure`, at least `min_dist` away. Nearest in travel time: the drive turns in place before
 /// it drives, so a cell straight ahead is nearer than one as far behind (without this, the
 /// cleanup of a patch of unfinished cells turned around at every cell).
-fn nearest_above(
+fn nearest_unfinished(
     robot: &Robot,
     poly: &ConvexPolygon,
     min_dist: f64,
-    above_bits: f64,
     max_exposure: f64,
 ) -> Option<Point> {
     let min2 = min_dist * min_dist;
     let g = *robot.map.grid();
-    let target = above_bits.max(robot.map.config().target_bits);
+    let target = robot.map.config().target_bits;
     let p = robot.position;
     let speed = robot.cfg.max_speed.max(1e-9);
     let turn_rate = robot.cfg.max_turn_rate.max(1e-9);
@@ -263,7 +262,6 @@ fn follow_waypoint(
 fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>, min_dist: f64) -> Vector {
     // The search looks at the whole cell: bring every entropy up to date.
     robot.map.refresh();
-    let t = robot.map.config().target_bits;
     let least = |robot: &Robot, poly: &ConvexPolygon| {
         min_unfinished_exposure(robot, poly).map_or(f64::INFINITY, |e| {
             LEAST_MEASURED_FACTOR * e + LEAST_MEASURED_SLACK
@@ -271,13 +269,13 @@ fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>, min_dist: f64) -> Vec
     };
     let any = f64::INFINITY;
     let target = cell
-        .and_then(|c| nearest_above(robot, c, min_dist, t, least(robot, c)))
-        .or_else(|| cell.and_then(|c| nearest_above(robot, c, min_dist, t, any)))
+        .and_then(|c| nearest_unfinished(robot, c, min_dist, least(robot, c)))
+        .or_else(|| cell.and_then(|c| nearest_unfinished(robot, c, min_dist, any)))
         .or_else(|| {
             let region = robot.region.clone();
-            nearest_above(robot, &region, min_dist, t, any)
+            nearest_unfinished(robot, &region, min_dist, any)
         })
-        .or_else(|| cell.and_then(|c| nearest_above(robot, c, 0.0, t, any)));
+        .or_else(|| cell.and_then(|c| nearest_unfinished(robot, c, 0.0, any)));
     match target {
         Some(t) => {
             robot.ctl.waypoint = Some(t);
@@ -430,7 +428,7 @@ mod tests {
         // Nothing measured: cells 5 m away lie all around; the one straight ahead wins.
         for (heading, east) in [(0.0, true), (std::f64::consts::PI, false)] {
             r.heading = Some(heading);
-            let q = nearest_above(&r, &region, 5.0, 3.0, f64::INFINITY).expect("unfinished cells");
+            let q = nearest_unfinished(&r, &region, 5.0, f64::INFINITY).expect("unfinished cells");
             assert!((q - r.position).norm() >= 5.0);
             assert!(
                 (q - r.position).norm() < 5.8,
