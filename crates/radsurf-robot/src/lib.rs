@@ -735,10 +735,10 @@ mod tests {
             .any(|m| matches!(m.message, Message::State(_))));
     }
 
-    #[test]
-    fn anti_entropy_fills_the_gaps_of_a_peer() {
-        let mut a = Robot::new(config(Strategy::Surf), Point::new(10.0, 10.0)).unwrap();
-        let mut b = Robot::new(
+    /// Two surfing robots, ids 1 and 2, 10 m apart.
+    fn pair() -> (Robot, Robot) {
+        let a = Robot::new(config(Strategy::Surf), Point::new(10.0, 10.0)).unwrap();
+        let b = Robot::new(
             RobotConfig {
                 id: 2,
                 ..config(Strategy::Surf)
@@ -746,6 +746,12 @@ mod tests {
             Point::new(20.0, 10.0),
         )
         .unwrap();
+        (a, b)
+    }
+
+    #[test]
+    fn anti_entropy_fills_the_gaps_of_a_peer() {
+        let (mut a, mut b) = pair();
         a.on_tick(
             10.0,
             Point::new(10.0, 10.0),
@@ -767,15 +773,7 @@ mod tests {
 
     #[test]
     fn newer_plans_replace_older_ones_and_spread() {
-        let mut a = Robot::new(config(Strategy::Surf), Point::new(10.0, 10.0)).unwrap();
-        let mut b = Robot::new(
-            RobotConfig {
-                id: 2,
-                ..config(Strategy::Surf)
-            },
-            Point::new(20.0, 10.0),
-        )
-        .unwrap();
+        let (mut a, mut b) = pair();
         assert!(a.on_command(3, &Command::Pause).unwrap());
         assert!(
             !a.on_command(2, &Command::Resume).unwrap(),

@@ -445,22 +445,12 @@ mod tests {
         let s = Scenario::default_scenario().with_robot_count(2).unwrap();
         let mut s = s;
         s.file.duration_s = 300.0;
-        let mut a = run(
-            &s,
-            &Options {
-                series_every_s: 10.0,
-                ..Options::default()
-            },
-        )
-        .unwrap();
-        let mut b = run(
-            &s,
-            &Options {
-                series_every_s: 10.0,
-                ..Options::default()
-            },
-        )
-        .unwrap();
+        let opts = Options {
+            series_every_s: 10.0,
+            ..Options::default()
+        };
+        let mut a = run(&s, &opts).unwrap();
+        let mut b = run(&s, &opts).unwrap();
         assert_eq!(a.union.digest(), b.union.digest());
         assert_eq!(a.series, b.series);
         assert_eq!(a.distance_m, b.distance_m);

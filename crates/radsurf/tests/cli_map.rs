@@ -6,21 +6,8 @@ use common::*;
 
 #[test]
 fn shipped_scenarios_meet_the_source_finding_goal() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/scenarios");
-    for name in [
-        "default",
-        "hexagon",
-        "weak_strong",
-        "close_pair",
-        "long_strip",
-    ] {
-        let v = json(&[
-            "map",
-            "survey",
-            "--scenario",
-            &format!("{dir}/{name}.toml"),
-            "--json",
-        ]);
+    for name in SHIPPED {
+        let v = json(&["map", "survey", "--scenario", &shipped(name), "--json"]);
         let s = &v["sources"];
         assert_eq!(s["recall"].as_f64(), Some(1.0), "{name}: {v}");
         assert!(s["precision"].as_f64().unwrap() >= 0.9, "{name}: {v}");

@@ -47,16 +47,8 @@ fn show_prints_a_scenario_that_check_accepts() {
 
 #[test]
 fn shipped_scenarios_check() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/scenarios");
-    for name in [
-        "default",
-        "hexagon",
-        "weak_strong",
-        "close_pair",
-        "long_strip",
-    ] {
-        let path = format!("{dir}/{name}.toml");
-        let out = radsurf(&["scenario", "check", &path]);
+    for name in SHIPPED {
+        let out = radsurf(&["scenario", "check", &shipped(name)]);
         assert!(
             out.status.success(),
             "{name}: {}",

@@ -21,3 +21,20 @@ pub fn json(args: &[&str]) -> serde_json::Value {
     );
     serde_json::from_slice(&out.stdout).expect("one JSON object")
 }
+
+/// The shipped scenarios the tests run, in `deploy/scenarios`.
+pub const SHIPPED: [&str; 5] = [
+    "default",
+    "hexagon",
+    "weak_strong",
+    "close_pair",
+    "long_strip",
+];
+
+/// The path of shipped scenario `name`.
+pub fn shipped(name: &str) -> String {
+    format!(
+        "{}/../../deploy/scenarios/{name}.toml",
+        env!("CARGO_MANIFEST_DIR")
+    )
+}
