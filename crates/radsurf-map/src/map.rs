@@ -450,6 +450,22 @@ impl Map {
         self.footprints.clone()
     }
 
+    /// A map of the same records over another region and target (a retask), sharing this
+    /// map's footprints; the cell size, prior and sensing range stay.
+    pub fn rebuilt(&self, region: ConvexPolygon, target_bits: f64) -> Result<Map, MapError> {
+        let mut map = Map::new(MapConfig {
+            region,
+            target_bits,
+            ..self.config.clone()
+        })?;
+        if let Some(cache) = self.footprint_cache() {
+            map.share_footprints(cache);
+        }
+        let records: Vec<Record> = self.records().copied().collect();
+        map.merge_all(&records);
+        Ok(map)
+    }
+
     /// Adds (`sign = 1`) or removes (`-1`) a record's contribution to the cells.
     fn apply(&mut self, r: &Record, sign: i64) {
         let (grid, perf) = (self.grid, self.config.performance);

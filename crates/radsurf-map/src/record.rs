@@ -1,6 +1,7 @@
 //! Measurement records (DESIGN.md "Measurement update"): what one robot's detector counted
 //! over one pose segment, with the calibration needed to interpret it.
 
+use radsurf_math::{Calibration, Reading};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -60,6 +61,24 @@ pub const MAX_SPEED_MPS: f64 = 100.0;
 pub const MAX_CPS: f64 = 1e9;
 
 impl Record {
+    /// The record robot `origin` makes, as its `seq`-th, of a detector's `reading` with
+    /// calibration `cal`.
+    pub fn measured(origin: u32, seq: u64, reading: &Reading, cal: Calibration) -> Self {
+        let s = reading.segment;
+        Self {
+            origin,
+            seq,
+            t0: s.t0,
+            t1: s.t1,
+            p0: [s.p0.x, s.p0.y],
+            p1: [s.p1.x, s.p1.y],
+            counts: reading.counts,
+            chi: cal.chi,
+            standoff_m: cal.standoff_m,
+            background_cps: cal.background_cps,
+        }
+    }
+
     /// The set key.
     pub fn key(&self) -> RecordKey {
         (self.origin, self.seq)

@@ -118,6 +118,18 @@ impl ConvexPolygon {
         Ok(Self { vertices })
     }
 
+    /// [`ConvexPolygon::new`] from `[x, y]` pairs, the form of scenario files, plans and
+    /// operator commands.
+    pub fn from_xy(vertices: &[[f64; 2]]) -> Result<Self, PolygonError> {
+        let pts: Vec<Point> = vertices.iter().map(|v| Point::new(v[0], v[1])).collect();
+        Self::new(&pts)
+    }
+
+    /// The vertices as `[x, y]` pairs (the inverse of [`ConvexPolygon::from_xy`]).
+    pub fn to_xy(&self) -> Vec<[f64; 2]> {
+        self.vertices.iter().map(|p| [p.x, p.y]).collect()
+    }
+
     /// An axis-aligned rectangle.
     pub fn rectangle(min: Point, max: Point) -> Result<Self, PolygonError> {
         Self::new(&[min, Point::new(max.x, min.y), max, Point::new(min.x, max.y)])

@@ -136,6 +136,24 @@ pub struct State {
     pub escapes: u64,
 }
 
+/// A daemon's telemetry, the answer of its stats queryable (`Keys::stats_query`): what
+/// crosses processes goes over the bus as data.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DaemonStats {
+    /// Robot id.
+    pub id: u32,
+    /// Records its map holds.
+    pub records: u64,
+    /// Records from peers refused as invalid.
+    pub refused: u64,
+    /// Records new to its map that arrived from peers.
+    pub peer_records: u64,
+    /// Median wall milliseconds from a peer's record's creation to its merge here.
+    pub latency_p50_ms: Option<f64>,
+    /// 99th percentile of the same.
+    pub latency_p99_ms: Option<f64>,
+}
+
 /// A request for records `[from, to)` of `origin`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Range {
@@ -259,6 +277,24 @@ mod tests {
     }
 
     #[test]
+    fn daemon_stats_golden_bytes() {
+        let bytes = encode(&DaemonStats {
+            id: 4,
+            records: 300,
+            refused: 0,
+            peer_records: 2,
+            latency_p50_ms: Some(1.5),
+            latency_p99_ms: None,
+        });
+        // Version 1; id 4; records 300 as a varint (251, then little-endian u16 300 = 44, 1);
+        // refused 0; peer_records 2; Some (1) then the f64 1.5 little-endian; None (0).
+        let mut want = vec![1, 4, 251, 44, 1, 0, 2, 1];
+        want.extend_from_slice(&1.5f64.to_le_bytes());
+        want.push(0);
+        assert_eq!(bytes, want);
+    }
+
+    #[test]
     fn garbage_is_an_error_not_a_panic() {
         assert_eq!(decode::<Message>(&[]), Err(DecodeError::Empty));
         assert_eq!(decode::<Message>(&[9, 0]), Err(DecodeError::Version(9)));
@@ -297,6 +333,12 @@ mod tests {
             let mode = [Mode::Surveying, Mode::Complete, Mode::Paused, Mode::Recalled][mode as usize];
             let s = Message::State(State { id: origin, t: x, position: [x, x], mode, plan_version: v, digest: [7; 32], versions: vec![(origin, seq)], records: k, fraction_at_target: 0.5, escapes: v });
             prop_assert_eq!(decode::<Message>(&encode(&s)).unwrap(), s);
+        }
+
+        #[test]
+        fn daemon_stats_round_trip(id in any::<u32>(), records in any::<u64>(), refused in any::<u64>(), peer in any::<u64>(), p50 in proptest::option::of(0.0f64..1e6), p99 in proptest::option::of(0.0f64..1e6)) {
+            let s = DaemonStats { id, records, refused, peer_records: peer, latency_p50_ms: p50, latency_p99_ms: p99 };
+            prop_assert_eq!(decode::<DaemonStats>(&encode(&s)).unwrap(), s);
         }
 
         #[test]

@@ -1,9 +1,10 @@
 //! The controllers: information surfing (DESIGN.md's law with the stagnation escape) and the
 //! baselines `lawnmower`, `lloyd` and `random`.
 
-use crate::Robot;
+use crate::{Robot, Strategy};
 use radsurf_math::control::sensing;
 use radsurf_math::grid::Grid;
+use radsurf_math::measurement::{splitmix64, unit_interval, SPLITMIX_GAMMA};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::{Point, Vector};
 
@@ -17,21 +18,6 @@ const LEAST_MEASURED_FACTOR: f64 = 2.0;
 const LEAST_MEASURED_SLACK: f64 = 1.0;
 /// Length of a surfing step, as a fraction of the sensing range.
 const STEP_FRACTION: f64 = 0.25;
-
-/// The controllers a robot can run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Strategy {
-    /// Gradient ascent on the information still to gain, with the nearest-unfinished-cell
-    /// escape when the gradient stagnates.
-    Surf,
-    /// Boustrophedon lanes half a sensing range apart over the robot's Voronoi cell, then the
-    /// nearest unfinished cell.
-    Lawnmower,
-    /// Coverage control with uniform density (go to the cell's centroid), then hold.
-    Lloyd,
-    /// Uniform random waypoints in the region.
-    Random,
-}
 
 /// What a controller remembers between ticks.
 #[derive(Debug, Clone)]
@@ -74,12 +60,10 @@ impl ControlState {
         self.planned = false;
     }
 
+    /// The next uniform number in `[0, 1)` of the random strategy's SplitMix64 stream.
     fn uniform(&mut self) -> f64 {
-        self.rng = self.rng.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.rng;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        self.rng = self.rng.wrapping_add(SPLITMIX_GAMMA);
+        unit_interval(splitmix64(self.rng))
     }
 }
 
@@ -236,17 +220,24 @@ fn frontier_gradient(robot: &Robot) -> f64 {
     1.5 * robot.cfg.range_m * drop
 }
 
-/// Heads for the committed waypoint if it is still worth it; otherwise drops it.
-fn follow_waypoint(
-    robot: &mut Robot,
-    cell: Option<&ConvexPolygon>,
-    must_be_unfinished: bool,
-) -> Option<Vector> {
+/// Heads for the committed escape waypoint while its map cell is unfinished and inside the
+/// robot's Voronoi cell; otherwise drops it.
+fn follow_escape(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Option<Vector> {
     let w = robot.ctl.waypoint?;
-    let in_cell = cell.is_none_or(|c| c.contains(w));
-    let keep = in_cell
-        && (!must_be_unfinished || unfinished(robot, w))
-        && (must_be_unfinished || (w - robot.position).norm() > 0.25);
+    let keep = cell.is_none_or(|c| c.contains(w)) && unfinished(robot, w);
+    follow_if(robot, w, keep)
+}
+
+/// Heads for the committed waypoint (a lane end, a random target) until within 0.25 m of
+/// it; then drops it.
+fn follow_until_reached(robot: &mut Robot) -> Option<Vector> {
+    let w = robot.ctl.waypoint?;
+    let keep = (w - robot.position).norm() > 0.25;
+    follow_if(robot, w, keep)
+}
+
+/// Heads for `w` if `keep`, else forgets the waypoint.
+fn follow_if(robot: &mut Robot, w: Point, keep: bool) -> Option<Vector> {
     if keep {
         Some(robot.towards(w))
     } else {
@@ -321,7 +312,7 @@ fn plan_lanes(robot: &Robot, cell: &ConvexPolygon) -> Vec<Point> {
 pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vector {
     match robot.cfg.strategy {
         Strategy::Surf => {
-            if let Some(v) = follow_waypoint(robot, cell, true) {
+            if let Some(v) = follow_escape(robot, cell) {
                 return v;
             }
             // Finish the step in progress before looking at the gradient again: the drive
@@ -372,7 +363,7 @@ pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vecto
             }
         }
         Strategy::Lawnmower => {
-            if let Some(v) = follow_waypoint(robot, None, false) {
+            if let Some(v) = follow_until_reached(robot) {
                 return v;
             }
             if !robot.ctl.planned {
@@ -396,7 +387,7 @@ pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vecto
             None => Vector::zeros(),
         },
         Strategy::Random => {
-            if let Some(v) = follow_waypoint(robot, None, false) {
+            if let Some(v) = follow_until_reached(robot) {
                 return v;
             }
             let (lo, hi) = robot.region.bounds();
@@ -418,7 +409,7 @@ pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vecto
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tests::{config, park};
+    use crate::test_support::{config, park};
     use crate::Reading;
 
     #[test]

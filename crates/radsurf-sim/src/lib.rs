@@ -1,17 +1,24 @@
 //! radsurf's simulated hardware: the scenario file, the ground-truth world, a Poisson
 //! detector, a non-holonomic drive base and a radio, all seeded and deterministic.
 //!
-//! The [`hardware::Detector`] and [`hardware::DriveBase`] traits are what a real robot
-//! implements instead of the simulated ones.
+//! [`hardware`] holds the interfaces a real robot implements instead of the simulated ones
+//! (the [`Detector`] and [`DriveBase`] traits and their data), with nothing simulated in it;
+//! each simulation has a module of its own: [`detector`], [`drive`], [`radio`], [`world`].
 #![deny(missing_docs)]
 
+pub mod detector;
+pub mod drive;
 pub mod hardware;
+pub mod radio;
 pub mod scenario;
 pub mod world;
 
+pub use detector::SimDetector;
+pub use drive::SimDrive;
 pub use hardware::{
-    Calibration, Detector, DriveBase, DriveCommand, DriveLimits, Motion, Radio, Reading, Segment,
-    SimDetector, SimDrive,
+    Calibration, Detector, DriveBase, DriveCommand, DriveLimits, Motion, Reading, Segment,
 };
-pub use scenario::{Scenario, ScenarioError, Source, Strategy, DEFAULT_SCENARIO};
-pub use world::World;
+pub use radio::Radio;
+pub use radsurf_math::Strategy;
+pub use scenario::{Scenario, ScenarioError, DEFAULT_SCENARIO};
+pub use world::{Source, World};

@@ -2,8 +2,9 @@
 //! plain data ([`ScenarioFile`]) and validated into a [`Scenario`] whose every field is known
 //! to be usable. Errors name the field and what is wrong.
 
+use crate::world::Source;
 use radsurf_math::polygon::ConvexPolygon;
-use radsurf_math::{Point, Prior};
+use radsurf_math::{Point, Prior, Strategy};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -33,49 +34,18 @@ fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ScenarioError
     }
 }
 
-/// The control strategies a robot can run (DESIGN.md "Baselines").
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Strategy {
-    /// Information surfing: gradient ascent on the information still to gain.
-    Surf,
-    /// Boustrophedon strips over each robot's share.
-    Lawnmower,
-    /// Coverage control with uniform density, then hold.
-    Lloyd,
-    /// Random waypoints.
-    Random,
-}
+/// The strategy as its name in the file (`surf`, `lawnmower`, `lloyd`, `random`).
+mod strategy_name {
+    use radsurf_math::Strategy;
+    use serde::{Deserialize, Deserializer, Serializer};
 
-impl Strategy {
-    /// Every strategy, in a fixed order.
-    pub const ALL: [Strategy; 4] = [
-        Strategy::Surf,
-        Strategy::Lawnmower,
-        Strategy::Lloyd,
-        Strategy::Random,
-    ];
-
-    /// The name used in scenario files and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Strategy::Surf => "surf",
-            Strategy::Lawnmower => "lawnmower",
-            Strategy::Lloyd => "lloyd",
-            Strategy::Random => "random",
-        }
+    pub fn serialize<S: Serializer>(k: &Strategy, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(k.name())
     }
-}
 
-impl std::str::FromStr for Strategy {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Strategy::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| {
-                format!("unknown strategy `{s}` (expected surf, lawnmower, lloyd or random)")
-            })
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Strategy, D::Error> {
+        let name = String::deserialize(d)?;
+        name.parse().map_err(serde::de::Error::custom)
     }
 }
 
@@ -164,7 +134,7 @@ pub struct RadioSpec {
 #[serde(deny_unknown_fields)]
 pub struct ControlSpec {
     /// Which controller the robots run.
-    #[serde(default = "surf")]
+    #[serde(default = "surf", with = "strategy_name")]
     pub strategy: Strategy,
     /// Gain of the gradient law.
     #[serde(default = "one")]
@@ -172,6 +142,18 @@ pub struct ControlSpec {
     /// Where robots go when the mission is complete or they are recalled.
     #[serde(default)]
     pub rally: [f64; 2],
+    /// Below this fraction of the top speed the surfing gradient counts as stagnant.
+    #[serde(default = "stagnation_fraction")]
+    pub stagnation_fraction: f64,
+    /// A robot announces its state this often, simulated seconds.
+    #[serde(default = "one")]
+    pub state_period_s: f64,
+    /// A neighbour not heard for this long is dropped from the Voronoi partition.
+    #[serde(default = "neighbour_timeout")]
+    pub neighbour_timeout_s: f64,
+    /// A robot asks one neighbour for missing records at most this often.
+    #[serde(default = "request_period")]
+    pub request_period_s: f64,
 }
 
 /// `[[sources]]`: ground truth, used only by the simulator and for scoring.
@@ -249,6 +231,15 @@ fn radio_range() -> f64 {
 fn latency() -> f64 {
     20.0
 }
+fn stagnation_fraction() -> f64 {
+    0.3
+}
+fn neighbour_timeout() -> f64 {
+    5.0
+}
+fn request_period() -> f64 {
+    2.0
+}
 fn surf() -> Strategy {
     Strategy::Surf
 }
@@ -257,15 +248,6 @@ fn time_scale() -> f64 {
 }
 fn duration() -> f64 {
     3600.0
-}
-
-/// A ground-truth point source.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Source {
-    /// Position on the ground.
-    pub position: Point,
-    /// Activity, counts/s at 1 m for `chi = 1`.
-    pub activity: f64,
 }
 
 /// A robot of the scenario.
@@ -354,14 +336,8 @@ impl Scenario {
         }
         finite_positive("time_scale", file.time_scale)?;
         finite_positive("duration_s", file.duration_s)?;
-        let pts: Vec<Point> = file
-            .region
-            .vertices
-            .iter()
-            .map(|v| Point::new(v[0], v[1]))
-            .collect();
-        let region =
-            ConvexPolygon::new(&pts).map_err(|e| invalid("region.vertices", e.to_string()))?;
+        let region = ConvexPolygon::from_xy(&file.region.vertices)
+            .map_err(|e| invalid("region.vertices", e.to_string()))?;
         finite_positive("region.cell_size_m", file.region.cell_size_m)?;
         let (lo, hi) = region.bounds();
         let cells = ((hi.x - lo.x) / file.region.cell_size_m).ceil()
@@ -403,7 +379,12 @@ impl Scenario {
             ));
         }
         finite_non_negative("radio.latency_ms", r.latency_ms)?;
-        finite_positive("control.gain", file.control.gain)?;
+        let c = &file.control;
+        finite_positive("control.gain", c.gain)?;
+        finite_non_negative("control.stagnation_fraction", c.stagnation_fraction)?;
+        finite_positive("control.state_period_s", c.state_period_s)?;
+        finite_positive("control.neighbour_timeout_s", c.neighbour_timeout_s)?;
+        finite_positive("control.request_period_s", c.request_period_s)?;
         let rally = point_in(&region, "control.rally", file.control.rally)?;
         let mut sources = Vec::with_capacity(file.sources.len());
         for (i, src) in file.sources.iter().enumerate() {

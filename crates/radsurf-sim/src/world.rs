@@ -1,9 +1,16 @@
 //! The ground-truth world: point sources plus background (DESIGN.md "Detector and exposure").
 
-use crate::hardware::Calibration;
-use crate::scenario::Source;
 use radsurf_math::exposure::segment_exposure;
-use radsurf_math::Point;
+use radsurf_math::{Calibration, Point};
+
+/// A ground-truth point source.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Source {
+    /// Position on the ground.
+    pub position: Point,
+    /// Activity, counts/s at 1 m for `chi = 1`.
+    pub activity: f64,
+}
 
 /// Point sources and a uniform background.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,12 +1,10 @@
 //! `radsurf`: the operator and developer command line.
 
-mod lockstep;
 mod map_cmd;
 mod math_cmd;
 mod operator;
 mod scenario_cmd;
 mod sim_cmd;
-mod survey;
 mod swarm_cmd;
 
 use anyhow::Result;
@@ -43,6 +41,9 @@ enum Command {
     Watch {
         #[command(flatten)]
         dir: operator::SwarmDir,
+        /// Stop after this many refreshes (default: until interrupted).
+        #[arg(long)]
+        updates: Option<u64>,
     },
     /// Send the running swarm a signed command and wait for the robots to adopt it.
     Retask {
@@ -104,7 +105,7 @@ fn main() -> Result<()> {
         Command::Swarm(SwarmCommand::Up(a)) => swarm_cmd::up(a),
         Command::Swarm(SwarmCommand::Down { swarm_dir }) => swarm_cmd::down(&swarm_dir),
         Command::Status { dir, json } => operator::status(dir, json),
-        Command::Watch { dir } => operator::watch(dir),
+        Command::Watch { dir, updates } => operator::watch(dir, updates),
         Command::Retask { dir, command } => operator::retask(dir, command),
         Command::Snapshot { dir, out } => operator::snapshot(dir, out),
     }

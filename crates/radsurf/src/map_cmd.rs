@@ -1,8 +1,9 @@
 //! `radsurf map ...`: a scripted survey of a scenario, and the map's merge benchmark.
 
-use crate::{scenario_cmd, survey};
+use crate::scenario_cmd;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use radsurf_harness::survey;
 use radsurf_map::{Map, MapConfig, Record};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::sensor::Performance;

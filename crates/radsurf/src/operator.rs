@@ -5,12 +5,15 @@ use crate::scenario_cmd;
 use crate::sim_cmd;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
+use radsurf_harness::map_config;
 use radsurf_map::{locate, LocateConfig, Map, Overlay};
-use radsurf_math::Point;
+use radsurf_math::polygon::ConvexPolygon;
 use radsurf_proto::keys::Keys;
 use radsurf_proto::signing::{SignedCommand, SwarmKey};
 use radsurf_proto::{decode, encode, Command, Message, State};
+use radsurfd::clock::sim_now;
 use std::collections::BTreeMap;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -87,13 +90,6 @@ fn open(dir: &SwarmDir) -> Result<Swarm> {
     })
 }
 
-fn unix_now() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
-
 async fn session(sw: &Swarm) -> Result<zenoh::Session> {
     let z = radsurfd::peer_config("tcp/127.0.0.1:0", &sw.endpoints)?;
     zenoh::open(z).await.map_err(|e| anyhow!("zenoh open: {e}"))
@@ -168,32 +164,48 @@ pub fn status(dir: SwarmDir, json: bool) -> Result<()> {
                 .map(|(s, _)| serde_json::json!({"id": s.id, "position": s.position, "mode": s.mode.name(), "plan_version": s.plan_version, "records": s.records, "fraction_at_target": s.fraction_at_target}))
                 .collect();
             println!("{}", serde_json::Value::from(v));
-        } else if sts.is_empty() {
-            println!("no robot heard in 2.5 s");
-        } else {
+        } else if !sts.is_empty() {
             print!("{}", table(&sts));
         }
         let _ = tokio::time::timeout(Duration::from_secs(3), s.close()).await;
+        if sts.is_empty() {
+            bail!("no robot heard in 2.5 s: is the swarm running?");
+        }
         Ok(())
     })
 }
 
-/// `radsurf watch`: the status table, refreshed every second until interrupted.
-pub fn watch(dir: SwarmDir) -> Result<()> {
+/// `radsurf watch`: the status table, refreshed every second until interrupted or, with
+/// `updates`, that many times. The screen is cleared between tables only on a terminal.
+pub fn watch(dir: SwarmDir, updates: Option<u64>) -> Result<()> {
     let sw = open(&dir)?;
+    let clear = std::io::stdout().is_terminal();
     runtime()?.block_on(async {
         let s = session(&sw).await?;
         let mut all = BTreeMap::new();
-        loop {
+        let mut shown = 0u64;
+        while updates.is_none_or(|n| shown < n) {
             tokio::select! {
                 _ = tokio::signal::ctrl_c() => break,
                 r = states(&s, &sw.keys, Duration::from_secs(1)) => {
                     all.extend(r?);
-                    print!("\x1b[2J\x1b[H{}", table(&all));
+                    shown += 1;
+                    if clear {
+                        print!("\x1b[2J\x1b[H");
+                    }
+                    if all.is_empty() {
+                        println!("no robot heard yet");
+                    } else {
+                        print!("{}", table(&all));
+                    }
+                    std::io::stdout().flush()?;
                 }
             }
         }
         let _ = tokio::time::timeout(Duration::from_secs(3), s.close()).await;
+        if all.is_empty() {
+            bail!("no robot heard: is the swarm running?");
+        }
         Ok(())
     })
 }
@@ -217,14 +229,12 @@ pub fn retask(dir: SwarmDir, r: Retask) -> Result<()> {
     let command = match r {
         Retask::Region { vertices } => {
             let v = parse_vertices(&vertices)?;
-            let pts: Vec<Point> = v.iter().map(|p| Point::new(p[0], p[1])).collect();
-            radsurf_math::polygon::ConvexPolygon::new(&pts).context("region")?;
+            ConvexPolygon::from_xy(&v).context("region")?;
             Command::SetRegion(v)
         }
         Retask::Focus { weight, vertices } => {
             let v = parse_vertices(&vertices)?;
-            let pts: Vec<Point> = v.iter().map(|p| Point::new(p[0], p[1])).collect();
-            radsurf_math::polygon::ConvexPolygon::new(&pts).context("focus polygon")?;
+            ConvexPolygon::from_xy(&v).context("focus polygon")?;
             anyhow::ensure!(weight.is_finite() && weight > 0.0, "--weight must be > 0");
             Command::SetFocus { polygon: v, weight }
         }
@@ -250,7 +260,7 @@ pub fn retask(dir: SwarmDir, r: Retask) -> Result<()> {
             .max()
             .unwrap_or(0)
             + 1;
-        let now = (unix_now() - sw.epoch) * scenario.file.time_scale;
+        let now = sim_now(sw.epoch, scenario.file.time_scale);
         let signed = SignedCommand::sign(&key, rand::random(), now, version, command.clone());
         s.put(sw.keys.command(), encode(&signed))
             .await
@@ -279,6 +289,9 @@ pub fn retask(dir: SwarmDir, r: Retask) -> Result<()> {
             }
         );
         let _ = tokio::time::timeout(Duration::from_secs(3), s.close()).await;
+        if !missing.is_empty() {
+            bail!("robot(s) {missing:?} did not confirm plan {version} within 20 s");
+        }
         Ok(())
     })
 }
@@ -288,7 +301,7 @@ pub fn snapshot(dir: SwarmDir, out: PathBuf) -> Result<()> {
     let sw = open(&dir)?;
     let scenario = scenario_cmd::load(Some(&sw.dir.join("scenario.toml")))?;
     let _f = &scenario.file;
-    let mut map = Map::new(radsurfd::map_config(&scenario)?)?;
+    let mut map = Map::new(map_config(&scenario)?)?;
     let from = runtime()?.block_on(async {
         let s = session(&sw).await?;
         let live = states(&s, &sw.keys, Duration::from_millis(2500)).await?;

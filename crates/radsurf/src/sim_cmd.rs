@@ -1,10 +1,10 @@
 //! `radsurf sim`: the lockstep simulation of a scenario, and `radsurf bench strategies` and
 //! `radsurf bench speed`.
 
-use crate::lockstep::{self, Options, Outcome};
 use crate::scenario_cmd;
 use anyhow::{Context, Result};
 use clap::Args;
+use radsurf_harness::lockstep::{self, Options, Outcome};
 use radsurf_map::{Layer, Overlay, Snapshot};
 use radsurf_sim::{Scenario, Strategy};
 use std::io::IsTerminal;

@@ -5,11 +5,15 @@
 use crate::sim_cmd::{self, prepare};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
+use radsurf_harness::map_config;
 use radsurf_map::{locate, score, LocateConfig, Map, Overlay};
+use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::Point;
-use radsurf_proto::keys::Keys;
-use radsurf_proto::{decode, Message, Mode, State};
+use radsurf_proto::keys::{Key, Keys};
+use radsurf_proto::{decode, DaemonStats, Message, Mode, State};
+use radsurf_robot::from_wire;
 use radsurf_sim::{Scenario, Strategy};
+use radsurfd::clock::{sim_now, unix_now};
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -46,13 +50,6 @@ fn free_port() -> Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?
         .local_addr()?
         .port())
-}
-
-fn unix_now() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
 }
 
 /// The `radsurfd` binary next to this one.
@@ -271,26 +268,19 @@ pub fn run(a: RunArgs) -> Result<()> {
         .build()?;
     let start = Instant::now();
     let show = !a.json && std::io::stderr().is_terminal();
-    let mut obs = rt.block_on(observe(&s, &keys, &endpoints, epoch, show, &mut daemons))?;
+    let (mut obs, stats) =
+        rt.block_on(observe(&s, &keys, &endpoints, epoch, show, &mut daemons))?;
     let wall = start.elapsed().as_secs_f64();
     let usage: Vec<serde_json::Value> = daemons.children.iter().map(|(id, c)| {
         let (cpu_s, rss_mb) = proc_usage(c.id());
         serde_json::json!({"id": id, "cpu_pct": 100.0 * cpu_s / wall.max(1e-9), "rss_mb": rss_mb})
     }).collect();
     daemons.stop();
-    // Each daemon logs, when it stops, how long peers' records took to reach its map.
-    let peer_latency: Vec<serde_json::Value> = s
-        .robots
+    // How long peers' records took to reach each daemon's map, as the daemons reported it
+    // on their stats queryables before they were stopped.
+    let peer_latency: Vec<serde_json::Value> = stats
         .iter()
-        .filter_map(|r| {
-            let log = std::fs::read_to_string(a.out.join("swarm").join(format!("robot-{}.log", r.id))).ok()?;
-            let line = log.lines().rev().find(|l| l.contains("latency_p50_ms"))?;
-            let field = |name: &str| -> Option<f64> {
-                let rest = line.split(&format!("{name}=")).nth(1)?;
-                rest.split(|c: char| c.is_whitespace() || c == '\u{1b}').next()?.parse().ok()
-            };
-            Some(serde_json::json!({"id": r.id, "p50_ms": field("latency_p50_ms"), "p99_ms": field("latency_p99_ms")}))
-        })
+        .map(|st| serde_json::json!({"id": st.id, "p50_ms": st.latency_p50_ms, "p99_ms": st.latency_p99_ms, "records": st.records, "peer_records": st.peer_records, "refused": st.refused}))
         .collect();
     if show {
         eprintln!();
@@ -365,6 +355,142 @@ pub fn run(a: RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// What the observer holds while the swarm runs: the union of the records it hears, the
+/// robots' last states, and the mission's progress. Its methods hold the logic; the loop in
+/// [`observe`] only feeds them.
+struct Observer<'a> {
+    /// The scenario run.
+    s: &'a Scenario,
+    /// The swarm's keys.
+    keys: &'a Keys,
+    /// The shared epoch of simulated time.
+    epoch: f64,
+    /// Everything seen so far, in its maps and counters.
+    seen: Observed,
+    /// The newest plan version heard (the union follows its region and target).
+    plan_version: u64,
+    /// Simulated time of the next series sample.
+    next_sample: f64,
+    /// When the maps were last seen to agree, continuously since then.
+    agreed_since: Option<Instant>,
+    /// When the mission ended (complete or out of time), and at what simulated time.
+    done_at: Option<(Instant, f64)>,
+}
+
+impl<'a> Observer<'a> {
+    fn new(s: &'a Scenario, keys: &'a Keys, epoch: f64) -> Result<Self> {
+        Ok(Self {
+            s,
+            keys,
+            epoch,
+            seen: Observed {
+                latencies_ms: Vec::new(),
+                union: Map::new(map_config(s)?)?,
+                states: BTreeMap::new(),
+                complete: false,
+                sim_time_s: 0.0,
+                bytes: BTreeMap::new(),
+                series: Vec::new(),
+            },
+            plan_version: 0,
+            next_sample: 0.0,
+            agreed_since: None,
+            done_at: None,
+        })
+    }
+
+    /// A sample heard on the bus.
+    fn on_sample(&mut self, key: &str, payload: &[u8]) {
+        let Some(id) = self.keys.parse(key).and_then(Key::robot) else {
+            return;
+        };
+        *self.seen.bytes.entry(id).or_default() += payload.len() as u64;
+        match decode::<Message>(payload) {
+            Ok(Message::State(st)) => {
+                self.seen.states.insert(st.id, st);
+            }
+            Ok(Message::Plan(p)) if p.version > self.plan_version => {
+                // A retask: the map the observer shows follows the new region and target.
+                if let Ok(region) = ConvexPolygon::from_xy(&p.region) {
+                    if let Ok(m) = self.seen.union.rebuilt(region, p.target_bits) {
+                        self.seen.union = m;
+                        self.plan_version = p.version;
+                    }
+                }
+            }
+            Ok(Message::Records(rs)) => {
+                let now = unix_now();
+                let scale = self.s.file.time_scale;
+                for r in &rs {
+                    if r.origin == id {
+                        self.seen
+                            .latencies_ms
+                            .push((now - (self.epoch + r.t1 / scale)) * 1000.0);
+                    }
+                    let _ = self.seen.union.merge(&from_wire(r));
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// Whether every robot has been heard and all their digests are equal.
+    fn digests_agree(&self) -> bool {
+        let st = &self.seen.states;
+        st.len() == self.s.robots.len()
+            && st
+                .values()
+                .map(|x| x.digest)
+                .collect::<Vec<_>>()
+                .windows(2)
+                .all(|w| w[0] == w[1])
+    }
+
+    /// A periodic look at simulated time `t`: samples the series, shows progress, notes the
+    /// mission's end. Returns true once the observer should stop: the mission is over and
+    /// the maps have agreed for a second, or 20 s have passed since its end.
+    fn on_tick(&mut self, t: f64, show: bool) -> bool {
+        let f = &self.s.file;
+        let n = self.s.robots.len();
+        let st = self.seen.union.stats();
+        if t >= self.next_sample {
+            self.seen
+                .series
+                .push((t.max(0.0), st.fraction_at_target, st.mean_entropy_bits));
+            self.next_sample += 10.0;
+        }
+        if show {
+            let live = self
+                .seen
+                .states
+                .values()
+                .filter(|x| t - x.t < 3.0 * f.time_scale)
+                .count();
+            sim_cmd::progress_alive(t.max(0.0), f.duration_s, st.fraction_at_target, live, n);
+        }
+        let states = &self.seen.states;
+        let all_complete = states.len() == n && states.values().all(|x| x.mode == Mode::Complete);
+        if self.done_at.is_none() && (all_complete || t >= f.duration_s) {
+            self.seen.complete = all_complete;
+            self.done_at = Some((Instant::now(), t));
+        }
+        let Some((at, t_done)) = self.done_at else {
+            return false;
+        };
+        self.seen.sim_time_s = t_done;
+        if self.digests_agree() {
+            self.agreed_since.get_or_insert_with(Instant::now);
+        } else {
+            self.agreed_since = None;
+        }
+        self.agreed_since
+            .is_some_and(|a| a.elapsed() > Duration::from_secs(1))
+            || at.elapsed() > Duration::from_secs(20)
+    }
+}
+
+/// Watches the swarm until the mission is over and the maps agree (see
+/// [`Observer::on_tick`]), then fetches the merged map and every daemon's telemetry.
 async fn observe(
     s: &Scenario,
     keys: &Keys,
@@ -372,118 +498,39 @@ async fn observe(
     epoch: f64,
     show: bool,
     daemons: &mut Daemons,
-) -> Result<Observed> {
+) -> Result<(Observed, Vec<DaemonStats>)> {
     let z = radsurfd::peer_config(&format!("tcp/127.0.0.1:{}", free_port()?), endpoints)?;
     let session = zenoh::open(z)
         .await
         .map_err(|e| anyhow!("zenoh open: {e}"))?;
     let (_sub, mut rx) = radsurfd::subscribe_all(&session, keys).await?;
-    let f = &s.file;
-    let mut union = Map::new(radsurfd::map_config(s)?)?;
-    let mut states: BTreeMap<u32, State> = BTreeMap::new();
-    let mut latencies: Vec<f64> = Vec::new();
-    let mut plan_version = 0u64;
-    let mut bytes: BTreeMap<u32, u64> = BTreeMap::new();
-    let mut series = Vec::new();
-    let mut next_sample = 0.0;
-    let mut complete = false;
+    let mut obs = Observer::new(s, keys, epoch)?;
     let mut tick = tokio::time::interval(Duration::from_millis(250));
-    let mut agreed_since: Option<Instant> = None;
-    let mut done_at: Option<Instant> = None;
-    let mut done_t = 0.0;
     loop {
         tokio::select! {
-            Some((key, payload)) = rx.recv() => {
-                let Some(id) = keys.id_of(&key) else { continue };
-                *bytes.entry(id).or_default() += payload.len() as u64;
-                match decode::<Message>(&payload) {
-                    Ok(Message::State(st)) => { states.insert(st.id, st); }
-                    Ok(Message::Plan(p)) if p.version > plan_version => {
-                        // A retask: the map the observer shows follows the new region and target.
-                        let pts: Vec<Point> = p.region.iter().map(|v| Point::new(v[0], v[1])).collect();
-                        if let Ok(region) = radsurf_math::polygon::ConvexPolygon::new(&pts) {
-                            let cfg = radsurf_map::MapConfig { region, target_bits: p.target_bits, ..union.config().clone() };
-                            if let Ok(mut m) = Map::new(cfg) {
-                                let rs: Vec<_> = union.records().copied().collect();
-                                m.merge_all(&rs);
-                                union = m;
-                                plan_version = p.version;
-                            }
-                        }
-                    }
-                    Ok(Message::Records(rs)) => {
-                        let now = unix_now();
-                        for r in &rs {
-                            if r.origin == id {
-                                latencies.push((now - (epoch + r.t1 / f.time_scale)) * 1000.0);
-                            }
-                        }
-                        for r in rs {
-                            let _ = union.merge(&radsurf_robot::from_wire(&r));
-                        }
-                    }
-                    _ => {}
-                }
-            }
+            Some((key, payload)) = rx.recv() => obs.on_sample(&key, &payload),
             _ = tick.tick() => {
-                let t = (unix_now() - epoch) * f.time_scale;
                 for (id, c) in &mut daemons.children {
                     if let Ok(Some(status)) = c.try_wait() {
                         bail!("robot {id} exited early ({status}); see its log");
                     }
                 }
-                let st = union.stats();
-                if t >= next_sample {
-                    series.push((t.max(0.0), st.fraction_at_target, st.mean_entropy_bits));
-                    next_sample += 10.0;
-                }
-                if show {
-                    let live = states.values().filter(|x| t - x.t < 3.0 * f.time_scale).count();
-                    sim_cmd::progress_alive(t.max(0.0), f.duration_s, st.fraction_at_target, live, s.robots.len());
-                }
-                let all_complete = states.len() == s.robots.len() && states.values().all(|x| x.mode == Mode::Complete);
-                if all_complete && !complete && done_at.is_none() {
-                    complete = true;
-                    done_at = Some(Instant::now());
-                    done_t = t;
-                }
-                if t >= f.duration_s && done_at.is_none() {
-                    done_at = Some(Instant::now());
-                    done_t = t;
-                }
-                if let Some(d) = done_at {
-                    let agree = states.len() == s.robots.len() && states.values().map(|x| x.digest).collect::<Vec<_>>().windows(2).all(|w| w[0] == w[1]);
-                    if agree {
-                        agreed_since.get_or_insert_with(Instant::now);
-                    } else {
-                        agreed_since = None;
-                    }
-                    // Stop once the maps agree (a second of stable agreement) or after 20 s.
-                    if agreed_since.is_some_and(|a| a.elapsed() > Duration::from_secs(1)) || d.elapsed() > Duration::from_secs(20) {
-                        let mut o = finish(&session, keys, s, union, states, complete, done_t, bytes, series).await;
-                        o.latencies_ms = latencies;
-                        break Ok(o);
-                    }
+                if obs.on_tick(sim_now(epoch, s.file.time_scale), show) {
+                    break;
                 }
             }
         }
     }
+    let mut seen = obs.seen;
+    fetch_snapshot(&session, keys, s, &mut seen.union).await;
+    let stats = fetch_stats(&session, keys, s).await;
+    let _ = tokio::time::timeout(Duration::from_secs(3), session.close()).await;
+    Ok((seen, stats))
 }
 
-#[allow(clippy::too_many_arguments)]
-async fn finish(
-    session: &zenoh::Session,
-    keys: &Keys,
-    s: &Scenario,
-    mut union: Map,
-    states: BTreeMap<u32, State>,
-    complete: bool,
-    sim_time_s: f64,
-    bytes: BTreeMap<u32, u64>,
-    series: Vec<(f64, f64, f64)>,
-) -> Observed {
-    // Fetch the merged map from every robot that answers (records published before the
-    // observer's subscription matched are not lost to the snapshot).
+/// Merges the map of the first robot that answers its snapshot query (records published
+/// before the observer's subscription matched are not lost to the snapshot).
+async fn fetch_snapshot(session: &zenoh::Session, keys: &Keys, s: &Scenario, union: &mut Map) {
     for r in &s.robots {
         if let Ok(replies) = session
             .get(keys.snapshot_query(r.id))
@@ -496,7 +543,7 @@ async fn finish(
                         decode::<Message>(&sample.payload().to_bytes())
                     {
                         for w in rs {
-                            let _ = union.merge(&radsurf_robot::from_wire(&w));
+                            let _ = union.merge(&from_wire(&w));
                         }
                     }
                 }
@@ -504,14 +551,27 @@ async fn finish(
             break;
         }
     }
-    let _ = tokio::time::timeout(Duration::from_secs(3), session.close()).await;
-    Observed {
-        latencies_ms: Vec::new(),
-        union,
-        states,
-        complete,
-        sim_time_s,
-        bytes,
-        series,
+}
+
+/// Every daemon's telemetry, from its stats queryable (those that answer within 5 s).
+async fn fetch_stats(session: &zenoh::Session, keys: &Keys, s: &Scenario) -> Vec<DaemonStats> {
+    let mut out = Vec::new();
+    for r in &s.robots {
+        let Ok(replies) = session
+            .get(keys.stats_query(r.id))
+            .timeout(Duration::from_secs(5))
+            .await
+        else {
+            continue;
+        };
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                match decode::<DaemonStats>(&sample.payload().to_bytes()) {
+                    Ok(st) => out.push(st),
+                    Err(e) => eprintln!("robot {}: undecodable stats: {e}", r.id),
+                }
+            }
+        }
     }
+    out
 }

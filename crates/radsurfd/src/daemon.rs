@@ -1,13 +1,16 @@
-//! The daemon's one loop over a closed set of events: a tick of simulated time, a sample
-//! from the bus, a snapshot query, a journal flush, shutdown.
+//! The daemon's one loop over a closed set of events: a tick of simulated time, a peer
+//! joining or gone, a sample from the bus, a snapshot or stats query, a journal flush,
+//! shutdown.
 
+use crate::clock::unix_now;
 use crate::journal::Journal;
 use anyhow::{anyhow, Context, Result};
-use radsurf_proto::keys::Keys;
+use radsurf_harness::{robot_config, SimHardware};
+use radsurf_proto::keys::{Key, Keys};
 use radsurf_proto::signing::{SignedCommand, SwarmKey, Verifier};
-use radsurf_proto::{decode, encode, Message, WireRecord, MAX_BATCH};
-use radsurf_robot::{Destination, Outgoing, Reading, Robot};
-use radsurf_sim::{Detector, DriveBase, DriveCommand, Scenario, SimDetector, SimDrive};
+use radsurf_proto::{decode, encode, DaemonStats, Message, WireRecord, MAX_BATCH};
+use radsurf_robot::{Destination, Outgoing, Robot};
+use radsurf_sim::{DriveBase, DriveCommand, Scenario};
 use std::path::PathBuf;
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
@@ -36,21 +39,55 @@ pub struct Config {
     pub epoch: f64,
 }
 
-/// Seconds since the Unix epoch.
-pub fn unix_now() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
+/// Everything the loop reacts to.
+enum Event {
+    /// Time to step the hardware and tick the brain.
+    Tick,
+    /// A robot's liveliness token appeared.
+    Joined(u32),
+    /// A robot's liveliness token vanished: the process died or left.
+    Gone(u32),
+    /// A sample on one of the swarm's keys.
+    Bus(Key, Vec<u8>),
+    /// A sample on a key of the swarm that no one builds (logged, dropped).
+    Stranger(String),
+    /// Someone asks for every record this robot holds.
+    Snapshot(zenoh::query::Query),
+    /// Someone asks for this daemon's telemetry.
+    Stats(zenoh::query::Query),
+    /// Time to flush the journal to disk.
+    Flush,
+    /// Stop.
+    Shutdown,
 }
 
-enum Event {
-    Tick,
-    Gone(u32),
-    Bus(String, Vec<u8>),
-    Snapshot(zenoh::query::Query),
-    Flush,
-    Shutdown,
+/// Wall milliseconds from peers' records' creation to their merge here.
+#[derive(Debug, Default)]
+struct Latencies {
+    /// Every sample so far, unsorted.
+    ms: Vec<f64>,
+}
+
+impl Latencies {
+    /// The `q` quantile, if any sample was taken.
+    fn quantile(&self, q: f64) -> Option<f64> {
+        let mut s = self.ms.clone();
+        s.sort_by(f64::total_cmp);
+        let i = ((s.len().checked_sub(1)?) as f64 * q).round() as usize;
+        s.get(i).copied()
+    }
+
+    /// The daemon's telemetry message.
+    fn stats(&self, brain: &Robot) -> DaemonStats {
+        DaemonStats {
+            id: brain.id(),
+            records: brain.map().len() as u64,
+            refused: brain.refused(),
+            peer_records: self.ms.len() as u64,
+            latency_p50_ms: self.quantile(0.5),
+            latency_p99_ms: self.quantile(0.99),
+        }
+    }
 }
 
 fn zenoh_config(c: &Config) -> Result<zenoh::Config> {
@@ -72,7 +109,7 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
         .ok_or_else(|| anyhow!("robot {} is not in the scenario", c.robot))?;
     let keys = Keys::new(&c.swarm)?;
     let mut brain =
-        Robot::new(crate::robot_config(s, c.robot), start.start).map_err(|e| anyhow!("{e}"))?;
+        Robot::new(robot_config(s, c.robot), start.start).map_err(|e| anyhow!("{e}"))?;
     let (mut journal, saved, dropped) =
         Journal::open(&c.data_dir.join(format!("robot-{}", c.robot)))?;
     if dropped > 0 {
@@ -81,16 +118,8 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     let restored = brain.restore(&saved);
     let position = brain.last_position().unwrap_or(start.start);
     tracing::info!(robot = c.robot, restored, journal = %journal.path().display(), "starting");
-    let cal = s.calibration();
-    let limits = s.drive_limits();
-    let mut drive = SimDrive::new(
-        position,
-        limits,
-        s.region.clone(),
-        f.seed ^ restored as u64,
-        c.robot,
-    );
-    let mut detector = SimDetector::new(s.world(), cal, f.seed ^ restored as u64, c.robot);
+    // A restarted robot draws fresh noise: its old streams would repeat the counts it made.
+    let mut hw = SimHardware::new(s, c.robot, position, f.seed ^ restored as u64);
     let mut verifier = c.key.clone().map(|k| Verifier::new(k, 300.0, 30.0));
 
     let session = zenoh::open(zenoh_config(&c)?)
@@ -99,6 +128,10 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     let (bus, mut rx) = crate::subscribe_all(&session, &keys).await?;
     let snapshots = session
         .declare_queryable(keys.snapshot_query(c.robot))
+        .await
+        .map_err(|e| anyhow!("queryable: {e}"))?;
+    let stats_queries = session
+        .declare_queryable(keys.stats_query(c.robot))
         .await
         .map_err(|e| anyhow!("queryable: {e}"))?;
     let token = session
@@ -116,12 +149,10 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     let mut tick = tokio::time::interval(Duration::from_secs_f64(dt_sim / f.time_scale));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut flush = tokio::time::interval(Duration::from_millis(500));
-    let sim_now = |epoch: f64| (unix_now() - epoch) * f.time_scale;
+    let sim_now = |epoch: f64| crate::clock::sim_now(epoch, f.time_scale);
     let mut last_t = sim_now(c.epoch).max(0.0);
     let mut command = DriveCommand::STOP;
-    // Wall milliseconds from a peer's record's creation to its merge here.
-    let mut latencies: Vec<f64> = Vec::new();
-    let own_prefix = format!("{}/", keys.everything().trim_end_matches("/**"));
+    let mut latencies = Latencies::default();
     // After a restart, wait this long (wall) for a peer to say how far our records went.
     let resume_deadline = std::time::Instant::now() + Duration::from_secs(5);
     loop {
@@ -129,21 +160,35 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
             _ = shutdown.cancelled() => Event::Shutdown,
             _ = tick.tick() => Event::Tick,
             _ = flush.tick() => Event::Flush,
-            Some((k, b)) = rx.recv() => Event::Bus(k, b),
-            Ok(q) = snapshots.recv_async() => Event::Snapshot(q),
-            Ok(sample) = alive.recv_async() => match (sample.kind(), keys.id_of(sample.key_expr().as_str())) {
-                (zenoh::sample::SampleKind::Delete, Some(id)) => Event::Gone(id),
-                _ => Event::Flush,
+            Some((k, b)) = rx.recv() => match keys.parse(&k) {
+                Some(key) => Event::Bus(key, b),
+                None => Event::Stranger(k),
             },
+            Ok(q) = snapshots.recv_async() => Event::Snapshot(q),
+            Ok(q) = stats_queries.recv_async() => Event::Stats(q),
+            Ok(sample) = alive.recv_async() => {
+                let k = sample.key_expr().as_str();
+                match (sample.kind(), keys.parse(k)) {
+                    (zenoh::sample::SampleKind::Delete, Some(Key::Alive(id))) => Event::Gone(id),
+                    (zenoh::sample::SampleKind::Put, Some(Key::Alive(id))) => Event::Joined(id),
+                    _ => Event::Stranger(k.to_string()),
+                }
+            }
         };
         match event {
             Event::Shutdown => break,
+            Event::Joined(id) => {
+                if id != c.robot {
+                    tracing::info!(robot = id, "peer joined");
+                }
+            }
             Event::Gone(id) => {
                 if id != c.robot {
                     tracing::info!(robot = id, "peer gone (liveliness token dropped)");
                     brain.forget(id);
                 }
             }
+            Event::Stranger(key) => tracing::debug!(%key, "dropped a sample on an unknown key"),
             Event::Flush => {
                 if let Err(e) = journal.flush() {
                     tracing::error!(%e, "journal flush failed");
@@ -161,22 +206,9 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                 if dt <= 0.0 {
                     continue;
                 }
-                let motion = drive.step(command, last_t, dt);
+                let sensed = hw.sense(command, last_t, dt);
                 last_t = t;
-                let mut readings = Vec::new();
-                for (rep, act) in motion.reported.iter().zip(&motion.actual) {
-                    if rep.duration() > 0.0 {
-                        let rd = detector.integrate(*rep, *act);
-                        readings.push(Reading {
-                            t0: rep.t0,
-                            t1: rep.t1,
-                            p0: rep.p0,
-                            p1: rep.p1,
-                            counts: rd.counts,
-                        });
-                    }
-                }
-                let actions = brain.on_tick(t, drive.position(), &readings);
+                let actions = brain.on_tick(t, hw.drive.position(), &sensed.readings);
                 command = DriveCommand {
                     velocity: actions.velocity,
                 };
@@ -187,24 +219,16 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                 }
                 publish(&session, &keys, c.robot, actions.messages).await;
             }
+            Event::Bus(Key::Command, bytes) => {
+                handle_command(&mut brain, verifier.as_mut(), &bytes, sim_now(c.epoch));
+            }
+            Event::Bus(Key::Alive(_) | Key::SnapshotQuery(_) | Key::StatsQuery(_), _) => {}
+            Event::Bus(key, _) if key.robot() == Some(c.robot) => {}
             Event::Bus(key, bytes) => {
-                let Some(rest) = key.strip_prefix(&own_prefix) else {
-                    continue;
-                };
-                if rest == "command" {
-                    handle_command(&mut brain, verifier.as_mut(), &bytes, sim_now(c.epoch));
-                    continue;
-                }
-                if keys.id_of(&key) == Some(c.robot)
-                    || rest.starts_with("alive/")
-                    || rest.starts_with("query/")
-                {
-                    continue;
-                }
                 let msg = match decode::<Message>(&bytes) {
                     Ok(m) => m,
                     Err(e) => {
-                        tracing::warn!(%key, %e, "dropped an undecodable message");
+                        tracing::warn!(?key, %e, "dropped an undecodable message");
                         continue;
                     }
                 };
@@ -223,7 +247,7 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                     if brain.map().len() > before {
                         journal.append(rs)?;
                         let now = unix_now();
-                        latencies.extend(
+                        latencies.ms.extend(
                             fresh
                                 .iter()
                                 .map(|t1| (now - (c.epoch + t1 / f.time_scale)) * 1000.0),
@@ -246,6 +270,12 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                     }
                 }
             }
+            Event::Stats(q) => {
+                let reply = encode(&latencies.stats(&brain));
+                if let Err(e) = q.reply(keys.stats_query(c.robot), reply).await {
+                    tracing::warn!(%e, "stats reply failed");
+                }
+            }
         }
     }
     journal.flush().context("final journal flush")?;
@@ -257,19 +287,13 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     {
         tracing::warn!("session close timed out");
     }
-    latencies.sort_by(f64::total_cmp);
-    let pct = |q: f64| {
-        latencies
-            .get(((latencies.len().max(1) - 1) as f64 * q).round() as usize)
-            .copied()
-            .unwrap_or(f64::NAN)
-    };
+    let st = latencies.stats(&brain);
     tracing::info!(
         robot = c.robot,
-        records = brain.map().len(),
-        latency_p50_ms = pct(0.5),
-        latency_p99_ms = pct(0.99),
-        received = latencies.len(),
+        records = st.records,
+        latency_p50_ms = ?st.latency_p50_ms,
+        latency_p99_ms = ?st.latency_p99_ms,
+        received = st.peer_records,
         "stopped"
     );
     Ok(())

@@ -1,24 +1,11 @@
 //! The robot daemon as a library: its run loop (`daemon::run(config, shutdown)`), its record
-//! journal, and the mapping from a scenario to a robot's brain configuration that the
-//! daemon and the lockstep simulator share.
+//! journal, the wall clock of simulated time, and the Zenoh setup that the daemon and the
+//! operator's commands share. The scenario-to-configuration mapping is `radsurf-harness`'s.
 #![deny(missing_docs)]
 
+pub mod clock;
 pub mod daemon;
 pub mod journal;
-
-use radsurf_sim::Scenario;
-
-/// The map configuration of a scenario (region, cells, prior, sensing range, target).
-pub fn map_config(s: &Scenario) -> anyhow::Result<radsurf_map::MapConfig> {
-    let f = &s.file;
-    Ok(radsurf_map::MapConfig {
-        region: s.region.clone(),
-        cell_size: f.region.cell_size_m,
-        prior: s.prior,
-        performance: radsurf_math::sensor::Performance::new(f.sensor.range_m)?,
-        target_bits: f.target.entropy_bits,
-    })
-}
 
 /// Subscribes to everything of the swarm; samples arrive on the channel as (key, payload).
 /// The callback only enqueues, so a slow consumer never blocks Zenoh's receive path.
@@ -56,41 +43,4 @@ pub fn peer_config(listen: &str, connect: &[String]) -> anyhow::Result<zenoh::Co
     set("connect/endpoints", serde_json::to_string(connect)?)?;
     set("scouting/multicast/enabled", "false".into())?;
     Ok(z)
-}
-
-/// The brain's configuration for robot `id` of a scenario.
-pub fn robot_config(s: &Scenario, id: u32) -> radsurf_robot::RobotConfig {
-    let f = &s.file;
-    radsurf_robot::RobotConfig {
-        id,
-        region: s.region.clone(),
-        cell_size: f.region.cell_size_m,
-        prior: s.prior,
-        range_m: f.sensor.range_m,
-        target_bits: f.target.entropy_bits,
-        strategy: brain_strategy(f.control.strategy),
-        gain: f.control.gain,
-        max_speed: f.drive.max_speed_mps,
-        max_turn_rate: f.drive.max_turn_rate_rps,
-        rally: s.rally,
-        chi: f.sensor.chi,
-        standoff_m: f.sensor.standoff_m,
-        background_cps: f.sensor.background_cps,
-        radio_range_m: f.radio.range_m,
-        neighbour_timeout_s: 5.0,
-        state_period_s: 1.0,
-        request_period_s: 2.0,
-        stagnation_fraction: 0.3,
-        seed: f.seed,
-    }
-}
-
-/// The brain's strategy for a scenario's strategy.
-pub fn brain_strategy(s: radsurf_sim::Strategy) -> radsurf_robot::Strategy {
-    match s {
-        radsurf_sim::Strategy::Surf => radsurf_robot::Strategy::Surf,
-        radsurf_sim::Strategy::Lawnmower => radsurf_robot::Strategy::Lawnmower,
-        radsurf_sim::Strategy::Lloyd => radsurf_robot::Strategy::Lloyd,
-        radsurf_sim::Strategy::Random => radsurf_robot::Strategy::Random,
-    }
 }

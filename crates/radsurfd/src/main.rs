@@ -74,7 +74,7 @@ fn main() -> Result<()> {
         )?),
         None => None,
     };
-    let epoch = args.epoch.unwrap_or_else(daemon::unix_now);
+    let epoch = args.epoch.unwrap_or_else(radsurfd::clock::unix_now);
     let config = daemon::Config {
         robot: args.robot,
         scenario,

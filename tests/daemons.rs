@@ -1,36 +1,18 @@
 //! End to end: real `radsurfd` processes on loopback, watched by a Zenoh session of the
 //! test's own. Every wait is on a condition with a generous bound, never a fixed sleep.
 
-use radsurf_proto::keys::Keys;
+use radsurf_proto::keys::{Key, Keys};
 use radsurf_proto::signing::{SignedCommand, SwarmKey};
 use radsurf_proto::{decode, encode, Command, Message, Mode, State};
+use radsurf_system_tests::{bin, free_port, scenario, unix_now};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
 use std::process::{Child, Command as Proc, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-const SCENARIO: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../../deploy/scenarios/quick.toml"
-);
 /// The quick scenario's time scale: simulated seconds per wall second.
 const TIME_SCALE: f64 = 100.0;
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn unix_now() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64()
-}
 
 struct Swarm {
     dir: PathBuf,
@@ -73,14 +55,14 @@ impl Swarm {
             .open(self.log(id))
             .unwrap();
         let k = (id - 1) as usize;
-        let mut cmd = Proc::new(env!("CARGO_BIN_EXE_radsurfd"));
+        let mut cmd = Proc::new(bin("radsurfd"));
         cmd.args([
             "--robot",
             &id.to_string(),
             "--robots",
             &self.robots.to_string(),
         ]);
-        cmd.args(["--scenario", SCENARIO, "--swarm", &self.swarm]);
+        cmd.args(["--scenario", &scenario("quick"), "--swarm", &self.swarm]);
         cmd.args(["--listen", &format!("tcp/127.0.0.1:{}", self.ports[k])]);
         for (j, p) in self.ports.iter().enumerate() {
             if j != k {
@@ -189,7 +171,7 @@ impl Observer {
                         g.states.insert(st.id, st);
                     }
                     Message::Records(rs) => {
-                        if let Some(id) = k2.id_of(&key) {
+                        if let Some(Key::Records(id)) = k2.parse(&key) {
                             for r in rs.iter().filter(|r| r.origin == id) {
                                 g.published.entry(id).or_default().insert(r.seq);
                             }

@@ -7,15 +7,14 @@
 //! pure hash of the seed and a message counter) and handled, their replies delivered the
 //! same way within the step (latency is below one step).
 
-use radsurf_map::{
-    locate, score, FootprintCache, FoundSource, LocateConfig, Map, MapConfig, Score,
-};
-use radsurf_math::Point;
+use crate::config::{self, SimHardware};
+use crate::HarnessError;
+use radsurf_map::{locate, score, FootprintCache, FoundSource, LocateConfig, Map, Score};
+use radsurf_math::polygon::ConvexPolygon;
+use radsurf_math::{Point, Reading, Strategy};
 use radsurf_proto::{encode, Command, Mode};
-use radsurf_robot::{Destination, Outgoing, Reading, Robot};
-use radsurf_sim::{
-    Detector, DriveBase, DriveCommand, Radio, Scenario, SimDetector, SimDrive, Strategy,
-};
+use radsurf_robot::{Destination, Outgoing, Robot};
+use radsurf_sim::{DriveBase, DriveCommand, Radio, Scenario};
 
 /// Options beyond the scenario.
 #[derive(Debug, Clone, Default)]
@@ -89,15 +88,19 @@ pub struct Outcome {
     pub mission_wall_s: f64,
 }
 
-use radsurfd::robot_config;
-
+/// One simulated robot: its brain and hardware, and what the run records of it.
 struct Unit {
+    /// The brain, the same code as in the daemon.
     brain: Robot,
-    drive: SimDrive,
-    detector: SimDetector,
+    /// Its simulated drive and detector.
+    hw: SimHardware,
+    /// The velocity its last tick asked for, followed over the next step.
     command: DriveCommand,
+    /// False once removed (power loss): no more ticks, no more messages.
     alive: bool,
+    /// Encoded bytes it sent.
     bytes: u64,
+    /// Its true positions, for drawing.
     track: Vec<Point>,
 }
 
@@ -116,7 +119,7 @@ fn deliver(
         let mut replies = Vec::new();
         for (from, out) in outbox.drain(..) {
             units[from].bytes += encode(&out.message).len() as u64;
-            let from_pos = units[from].drive.actual_position();
+            let from_pos = units[from].hw.drive.actual_position();
             let targets: Vec<usize> = match out.to {
                 Destination::Broadcast => (0..units.len()).filter(|&k| k != from).collect(),
                 Destination::Peer(id) => units
@@ -129,7 +132,7 @@ fn deliver(
                 *counter += 1;
                 if !units[k].alive
                     || radio
-                        .deliver(from_pos, units[k].drive.actual_position(), *counter)
+                        .deliver(from_pos, units[k].hw.drive.actual_position(), *counter)
                         .is_none()
                 {
                     continue;
@@ -143,24 +146,15 @@ fn deliver(
 }
 
 /// Runs the scenario to completion or its time limit.
-pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
+pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     let f = &s.file;
-    let cal = s.calibration();
-    let world = s.world();
-    let limits = s.drive_limits();
-    let radio = Radio {
-        range_m: f.radio.range_m,
-        loss: f.radio.loss,
-        latency_s: f.radio.latency_ms / 1000.0,
-        seed: f.seed,
-    };
+    let radio = config::radio(s);
     let mut units: Vec<Unit> = Vec::with_capacity(s.robots.len());
     for r in &s.robots {
         units.push(Unit {
-            brain: Robot::new(robot_config(s, r.id), r.start)
-                .map_err(|e| anyhow::anyhow!("robot {}: {e}", r.id))?,
-            drive: SimDrive::new(r.start, limits, s.region.clone(), f.seed, r.id),
-            detector: SimDetector::new(world.clone(), cal, f.seed, r.id),
+            brain: Robot::new(config::robot_config(s, r.id), r.start)
+                .map_err(|source| HarnessError::Robot { id: r.id, source })?,
+            hw: SimHardware::new(s, r.id, r.start, f.seed),
             command: DriveCommand::STOP,
             alive: true,
             bytes: 0,
@@ -175,7 +169,7 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
     for u in units.iter_mut() {
         u.brain.map_mut().share_footprints(footprints.clone());
     }
-    let mut union = Map::new(radsurfd::map_config(s)?)?;
+    let mut union = Map::new(config::map_config(s)?)?;
     union.share_footprints(footprints.clone());
     let dt = f.sensor.integration_s;
     let mut t = 0.0;
@@ -194,22 +188,12 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
         for u in units.iter_mut() {
             let mut rs = Vec::new();
             if u.alive {
-                let motion = u.drive.step(u.command, t, dt);
-                for (rep, act) in motion.reported.iter().zip(&motion.actual) {
-                    if rep.duration() <= 0.0 {
-                        continue;
-                    }
-                    let rd = u.detector.integrate(*rep, *act);
+                let sensed = u.hw.sense(u.command, t, dt);
+                for act in &sensed.actual {
                     distance += act.length();
-                    rs.push(Reading {
-                        t0: rep.t0,
-                        t1: rep.t1,
-                        p0: rep.p0,
-                        p1: rep.p1,
-                        counts: rd.counts,
-                    });
                 }
-                u.track.push(u.drive.actual_position());
+                rs = sensed.readings;
+                u.track.push(u.hw.drive.actual_position());
             }
             readings.push(rs);
         }
@@ -224,22 +208,12 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
         if let Some((at, cmd)) = &retask {
             if t >= *at {
                 for u in units.iter_mut().filter(|u| u.alive) {
-                    u.brain
-                        .on_command(1, cmd)
-                        .map_err(|e| anyhow::anyhow!("retask: {e}"))?;
+                    u.brain.on_command(1, cmd).map_err(HarnessError::Retask)?;
                 }
                 // The union map follows the new region too.
                 if let Command::SetRegion(v) = cmd {
-                    let pts: Vec<Point> = v.iter().map(|p| Point::new(p[0], p[1])).collect();
-                    let region = radsurf_math::polygon::ConvexPolygon::new(&pts)?;
-                    let mut m = Map::new(MapConfig {
-                        region,
-                        ..union.config().clone()
-                    })?;
-                    m.share_footprints(footprints.clone());
-                    let rs: Vec<_> = union.records().copied().collect();
-                    m.merge_all(&rs);
-                    union = m;
+                    let target = union.config().target_bits;
+                    union = union.rebuilt(ConvexPolygon::from_xy(v)?, target)?;
                 }
                 retask = None;
             }
@@ -252,7 +226,7 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
             }
             let before = u.brain.map().prefix(u.brain.id());
             let clock = std::time::Instant::now();
-            let actions = u.brain.on_tick(t, u.drive.position(), &readings[k]);
+            let actions = u.brain.on_tick(t, u.hw.drive.position(), &readings[k]);
             tick_us.push(clock.elapsed().as_secs_f64() * 1e6);
             u.command = DriveCommand {
                 velocity: actions.velocity,
@@ -307,15 +281,15 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
             if !u.alive {
                 continue;
             }
-            let to = rally - u.drive.actual_position();
+            let to = rally - u.hw.drive.actual_position();
             let v = if to.norm() > f.drive.max_speed_mps {
                 to * (f.drive.max_speed_mps / to.norm())
             } else {
                 to
             };
-            u.drive.step(DriveCommand { velocity: v }, t, dt);
-            u.track.push(u.drive.actual_position());
-            let actions = u.brain.on_tick(t + dt, u.drive.position(), &[]);
+            u.hw.drive.step(DriveCommand { velocity: v }, t, dt);
+            u.track.push(u.hw.drive.actual_position());
+            let actions = u.brain.on_tick(t + dt, u.hw.drive.position(), &[]);
             outbox.extend(actions.messages.into_iter().map(|m| (k, m)));
         }
         t += dt;
@@ -350,7 +324,7 @@ pub fn run(s: &Scenario, opts: &Options) -> anyhow::Result<Outcome> {
             .filter_map(|u| u.brain.cell())
             .map(|c| c.vertices().to_vec())
             .collect(),
-        positions: live.iter().map(|u| u.drive.actual_position()).collect(),
+        positions: live.iter().map(|u| u.hw.drive.actual_position()).collect(),
         series,
         plan_versions: live
             .iter()

@@ -2,9 +2,11 @@
 //! the region with the simulated hardware, and all records go into one map. It exercises the
 //! detector, drive base, map, source finding and snapshot end to end without any controller.
 
+use crate::config::{self, SimHardware};
+use crate::HarnessError;
 use radsurf_map::{locate, score, LocateConfig, Map, Overlay, Record, Score, Snapshot};
 use radsurf_math::{Point, Vector};
-use radsurf_sim::{Detector, DriveBase, DriveCommand, Scenario, SimDetector, SimDrive};
+use radsurf_sim::{DriveBase, DriveCommand, Scenario};
 
 /// The outcome of a survey.
 #[derive(Debug)]
@@ -50,52 +52,33 @@ fn lanes(s: &Scenario, k: usize, n: usize, lane: f64) -> Vec<Point> {
 }
 
 /// Runs the survey with lanes `lane` metres apart.
-pub fn run(s: &Scenario, lane: f64) -> anyhow::Result<SurveyResult> {
+pub fn run(s: &Scenario, lane: f64) -> Result<SurveyResult, HarnessError> {
     let f = &s.file;
     let cal = s.calibration();
-    let world = s.world();
-    let limits = s.drive_limits();
-    let mut map = Map::new(radsurfd::map_config(s)?)?;
+    let mut map = Map::new(config::map_config(s)?)?;
     let n = s.robots.len();
     let dt = f.sensor.integration_s;
     let mut tracks = Vec::new();
     let mut sim_time: f64 = 0.0;
     let mut distance = 0.0;
     for (k, r) in s.robots.iter().enumerate() {
-        let mut drive = SimDrive::new(r.start, limits, s.region.clone(), f.seed, r.id);
-        let mut det = SimDetector::new(world.clone(), cal, f.seed, r.id);
+        let mut hw = SimHardware::new(s, r.id, r.start, f.seed);
         let mut seq = 0u64;
         let mut t = 0.0;
         let mut track = vec![r.start];
         for wp in lanes(s, k, n, lane) {
-            while (wp - drive.position()).norm() > 1e-6 && t < f.duration_s {
-                let to = wp - drive.position();
+            while (wp - hw.drive.position()).norm() > 1e-6 && t < f.duration_s {
+                let to = wp - hw.drive.position();
                 // Arrive exactly: command the speed that reaches the waypoint in one step.
                 let v: Vector = to / dt;
-                let motion = drive.step(DriveCommand { velocity: v }, t, dt);
-                for (rep, act) in motion.reported.iter().zip(&motion.actual) {
-                    if rep.duration() <= 0.0 {
-                        continue;
-                    }
-                    let rd = det.integrate(*rep, *act);
-                    let rec = Record {
-                        origin: r.id,
-                        seq,
-                        t0: rep.t0,
-                        t1: rep.t1,
-                        p0: [rep.p0.x, rep.p0.y],
-                        p1: [rep.p1.x, rep.p1.y],
-                        counts: rd.counts,
-                        chi: cal.chi,
-                        standoff_m: cal.standoff_m,
-                        background_cps: cal.background_cps,
-                    };
-                    map.merge(&rec)?;
+                let sensed = hw.sense(DriveCommand { velocity: v }, t, dt);
+                for (rd, act) in sensed.readings.iter().zip(&sensed.actual) {
+                    map.merge(&Record::measured(r.id, seq, rd, cal))?;
                     seq += 1;
-                    distance += rep.length();
+                    distance += act.length();
                 }
                 t += dt;
-                track.push(drive.position());
+                track.push(hw.drive.position());
             }
         }
         sim_time = sim_time.max(t);

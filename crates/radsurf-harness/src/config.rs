@@ -1,0 +1,86 @@
+//! A scenario to the configurations that every shell builds the same way: the brain's, the
+//! map's, the radio model's, and a robot's simulated hardware.
+
+use crate::sense::{sense, Sensed};
+use crate::HarnessError;
+use radsurf_map::MapConfig;
+use radsurf_math::sensor::Performance;
+use radsurf_math::Point;
+use radsurf_robot::{RobotConfig, Timings};
+use radsurf_sim::{DriveCommand, Radio, Scenario, SimDetector, SimDrive};
+
+/// The map configuration of a scenario (region, cells, prior, sensing range, target).
+pub fn map_config(s: &Scenario) -> Result<MapConfig, HarnessError> {
+    let f = &s.file;
+    Ok(MapConfig {
+        region: s.region.clone(),
+        cell_size: f.region.cell_size_m,
+        prior: s.prior,
+        performance: Performance::new(f.sensor.range_m)?,
+        target_bits: f.target.entropy_bits,
+    })
+}
+
+/// The brain's configuration for robot `id` of a scenario.
+pub fn robot_config(s: &Scenario, id: u32) -> RobotConfig {
+    let f = &s.file;
+    let c = &f.control;
+    RobotConfig {
+        id,
+        region: s.region.clone(),
+        cell_size: f.region.cell_size_m,
+        prior: s.prior,
+        range_m: f.sensor.range_m,
+        target_bits: f.target.entropy_bits,
+        strategy: c.strategy,
+        gain: c.gain,
+        max_speed: f.drive.max_speed_mps,
+        max_turn_rate: f.drive.max_turn_rate_rps,
+        rally: s.rally,
+        calibration: s.calibration(),
+        radio_range_m: f.radio.range_m,
+        timings: Timings {
+            state_period_s: c.state_period_s,
+            neighbour_timeout_s: c.neighbour_timeout_s,
+            request_period_s: c.request_period_s,
+        },
+        stagnation_fraction: c.stagnation_fraction,
+        seed: f.seed,
+    }
+}
+
+/// The scenario's radio model.
+pub fn radio(s: &Scenario) -> Radio {
+    let r = &s.file.radio;
+    Radio {
+        range_m: r.range_m,
+        loss: r.loss,
+        latency_s: r.latency_ms / 1000.0,
+        seed: s.file.seed,
+    }
+}
+
+/// One robot's simulated hardware: its drive base and its detector.
+#[derive(Debug, Clone)]
+pub struct SimHardware {
+    /// The drive base, started at the robot's position.
+    pub drive: SimDrive,
+    /// The detector in the scenario's world.
+    pub detector: SimDetector,
+}
+
+impl SimHardware {
+    /// Robot `id`'s hardware at `start`, its random streams seeded by `seed` (the
+    /// scenario's, or another for a restarted daemon).
+    pub fn new(s: &Scenario, id: u32, start: Point, seed: u64) -> Self {
+        Self {
+            drive: SimDrive::new(start, s.drive_limits(), s.region.clone(), seed, id),
+            detector: SimDetector::new(s.world(), s.calibration(), seed, id),
+        }
+    }
+
+    /// One sensing step: see [`sense`].
+    pub fn sense(&mut self, command: DriveCommand, t: f64, dt: f64) -> Sensed {
+        sense(&mut self.drive, &mut self.detector, command, t, dt)
+    }
+}

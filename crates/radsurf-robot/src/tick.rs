@@ -1,0 +1,144 @@
+//! The tick: readings become own records, stale neighbours go, the mode follows the plan
+//! and the map, and the controller asks for a velocity, saturated and kept in the region.
+
+use crate::wire::to_wire;
+use crate::{control, Actions, Destination, Outgoing, Robot};
+use radsurf_map::Record;
+use radsurf_math::{Point, Reading, Vector};
+use radsurf_proto::{Message, Mode, MAX_BATCH};
+
+impl Robot {
+    /// One control step at time `now`, at `position`, with the readings since the last tick.
+    pub fn on_tick(&mut self, now: f64, position: Point, readings: &[Reading]) -> Actions {
+        self.position = position;
+        self.now = now;
+        // A robot that finished and stands at the rally point measures no more, so that the
+        // swarm's maps come to rest and agree.
+        let resting = self.mode == Mode::Complete && (position - self.cfg.rally).norm() < 1.0;
+        let readings = if resting || self.resuming {
+            &[][..]
+        } else {
+            readings
+        };
+        for rd in readings {
+            let r = Record::measured(self.cfg.id, self.seq, rd, self.cfg.calibration);
+            if self.map.merge(&r).is_ok() {
+                self.seq += 1;
+                self.pending.push(to_wire(&r));
+            }
+        }
+        let timeout = self.cfg.timings.neighbour_timeout_s;
+        self.neighbours.retain(|_, n| now - n.heard <= timeout);
+        self.mode = if self.plan.recalled {
+            Mode::Recalled
+        } else if self.plan.paused {
+            Mode::Paused
+        } else if self.map.complete() {
+            Mode::Complete
+        } else {
+            Mode::Surveying
+        };
+        let velocity = match self.mode {
+            Mode::Paused => Vector::zeros(),
+            Mode::Recalled | Mode::Complete => self.towards(self.cfg.rally),
+            Mode::Surveying => {
+                let cell = self.cell();
+                let v = control::velocity(self, cell.as_ref());
+                self.keep_inside(v)
+            }
+        };
+        if velocity.norm() > 1e-9 {
+            self.heading = Some(velocity.y.atan2(velocity.x));
+        }
+        let mut messages = Vec::new();
+        for chunk in self.pending.chunks(MAX_BATCH) {
+            messages.push(Outgoing {
+                to: Destination::Broadcast,
+                message: Message::Records(chunk.to_vec()),
+            });
+        }
+        self.pending.clear();
+        if now - self.last_state >= self.cfg.timings.state_period_s {
+            self.last_state = now;
+            let s = self.state(now);
+            messages.push(Outgoing {
+                to: Destination::Broadcast,
+                message: Message::State(s),
+            });
+        }
+        if self.plan_dirty {
+            self.plan_dirty = false;
+            messages.push(Outgoing {
+                to: Destination::Broadcast,
+                message: Message::Plan(self.plan.clone()),
+            });
+        }
+        Actions { velocity, messages }
+    }
+
+    /// Velocity to a point at top speed (slowing to arrive exactly).
+    pub(crate) fn towards(&self, target: Point) -> Vector {
+        let d = target - self.position;
+        let n = d.norm();
+        if n < 1e-9 {
+            Vector::zeros()
+        } else {
+            d * (self.cfg.max_speed.min(n) / n)
+        }
+    }
+
+    /// Saturates to the top speed and keeps one second of travel inside the region.
+    fn keep_inside(&self, v: Vector) -> Vector {
+        let n = v.norm();
+        let v = if n > self.cfg.max_speed {
+            v * (self.cfg.max_speed / n)
+        } else {
+            v
+        };
+        let end = self.region.project(self.position + v);
+        end - self.position
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::test_support::{config, park};
+    use crate::{Robot, Strategy};
+    use radsurf_math::Point;
+    use radsurf_proto::{Command, Message, Mode};
+
+    #[test]
+    fn surfing_moves_toward_the_information_left() {
+        let mut r = Robot::new(config(Strategy::Surf), Point::new(30.0, 30.0)).unwrap();
+        // Measure long enough west of the robot that the west is finished; the east is not.
+        let mut rs = Vec::new();
+        for (k, y) in [22.0, 26.0, 30.0, 34.0, 38.0].into_iter().enumerate() {
+            rs.extend(park(Point::new(24.0, y), 30, 30.0 * k as f64));
+        }
+        let a = r.on_tick(200.0, Point::new(30.0, 30.0), &rs);
+        assert!(
+            a.velocity.x > 0.5 * a.velocity.norm(),
+            "velocity {:?} does not point east",
+            a.velocity
+        );
+        assert!(a.velocity.norm() <= 1.0 + 1e-12);
+        // It announced its records and its state.
+        assert!(a
+            .messages
+            .iter()
+            .any(|m| matches!(m.message, Message::Records(_))));
+        assert!(a
+            .messages
+            .iter()
+            .any(|m| matches!(m.message, Message::State(_))));
+    }
+
+    #[test]
+    fn recall_sends_the_robot_to_the_rally_point() {
+        let mut r = Robot::new(config(Strategy::Lawnmower), Point::new(30.0, 30.0)).unwrap();
+        r.on_command(1, &Command::Recall).unwrap();
+        let a = r.on_tick(1.0, Point::new(30.0, 30.0), &[]);
+        assert_eq!(r.mode(), Mode::Recalled);
+        assert!(a.velocity.x < 0.0 && a.velocity.y < 0.0);
+    }
+}

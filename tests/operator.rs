@@ -1,0 +1,237 @@
+//! The operator's commands as a user types them, against real daemons: `swarm run` end to
+//! end, and `swarm up`, `status`, `watch`, `retask` (every kind), `snapshot`, `swarm down`.
+//! Each is checked for what a user sees: the exit status, the fields printed, the files
+//! written. Every wait is on a condition with a generous bound.
+
+use radsurf_system_tests::{radsurf, scenario, show, wait_until, Scratch};
+use std::time::Duration;
+
+/// The map files every snapshot writes.
+const FILES: [&str; 7] = [
+    "map.json",
+    "mean.png",
+    "std.png",
+    "entropy.png",
+    "information.png",
+    "exposure.png",
+    "series.csv",
+];
+
+fn assert_snapshot_files(dir: &std::path::Path) {
+    for f in FILES {
+        let p = dir.join(f);
+        let len = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 0, "{} missing or empty", p.display());
+    }
+    let png = std::fs::read(dir.join("mean.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "mean.png is no PNG");
+    let map: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("map.json")).unwrap()).expect("map.json");
+    assert!(map["nx"].as_u64().is_some_and(|n| n > 0), "{}", map["nx"]);
+    assert!(map["layers"]["mean"].is_array());
+}
+
+#[test]
+fn swarm_run_maps_the_quick_scenario_with_three_daemons() {
+    let dir = Scratch::new("swarm-run");
+    let swarm = format!("sysrun{}", std::process::id());
+    let out = radsurf(&[
+        "swarm",
+        "run",
+        "--scenario",
+        &scenario("quick"),
+        "--robots",
+        "3",
+        "--out",
+        &dir.join("out"),
+        "--swarm",
+        &swarm,
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", show(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    assert_eq!(v["robots"], 3, "{v}");
+    assert_eq!(v["complete"], true, "{v}");
+    assert_eq!(v["digests_agree"], true, "{v}");
+    assert_eq!(v["sources"]["matched"], 1, "{v}");
+    assert!(
+        v["sources"]["mean_position_error_m"].as_f64().unwrap() < 1.0,
+        "{v}"
+    );
+    assert!(v["fraction_at_target"].as_f64().unwrap() >= 0.999, "{v}");
+    // Every daemon answered its stats queryable before it was stopped: its peers' records
+    // reached it, with a latency.
+    let peers = v["record_latency_to_peers_ms"].as_array().expect("a list");
+    assert_eq!(peers.len(), 3, "{v}");
+    for p in peers {
+        assert!(p["peer_records"].as_u64().is_some_and(|n| n > 0), "{p}");
+        assert!(p["p50_ms"].as_f64().is_some_and(|x| x >= 0.0), "{p}");
+        assert!(p["p99_ms"].as_f64() >= p["p50_ms"].as_f64(), "{p}");
+    }
+    assert_snapshot_files(&dir.0.join("out"));
+    // The daemons are gone: nothing is left listening for this swarm.
+    let status = radsurf(&["status", "--swarm-dir", &dir.join("out/swarm")]);
+    assert!(!status.status.success(), "{}", show(&status));
+}
+
+/// Stops the swarm when the test ends, however it ends.
+struct Down(String);
+
+impl Drop for Down {
+    fn drop(&mut self) {
+        let _ = radsurf(&["swarm", "down", "--swarm-dir", &self.0]);
+    }
+}
+
+/// `status --json` of the swarm, once every one of `n` robots is in it.
+fn status_of(dir: &str, n: usize) -> Vec<serde_json::Value> {
+    wait_until(
+        &format!("{n} robots in `status --json`"),
+        Duration::from_secs(90),
+        || {
+            let o = radsurf(&["status", "--swarm-dir", dir, "--json"]);
+            let v: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
+            let a = v.as_array()?.clone();
+            (o.status.success() && a.len() == n).then_some(a)
+        },
+        || show(&radsurf(&["status", "--swarm-dir", dir, "--json"])),
+    )
+}
+
+fn retask(dir: &str, args: &[&str]) -> std::process::Output {
+    let mut all = vec!["retask", "--swarm-dir", dir];
+    all.extend_from_slice(args);
+    radsurf(&all)
+}
+
+#[test]
+fn operator_commands_against_a_running_swarm() {
+    let scratch = Scratch::new("operator");
+    let out_dir = scratch.join("out");
+    let dir = scratch.join("out/swarm");
+    let swarm = format!("sysops{}", std::process::id());
+    let up = radsurf(&[
+        "swarm",
+        "up",
+        "--scenario",
+        &scenario("quick"),
+        "--robots",
+        "3",
+        "--time-scale",
+        "20",
+        "--out",
+        &out_dir,
+        "--swarm",
+        &swarm,
+    ]);
+    let _down = Down(dir.clone());
+    assert!(up.status.success(), "{}", show(&up));
+    assert!(
+        String::from_utf8_lossy(&up.stdout).contains("3 daemon(s)"),
+        "{}",
+        show(&up)
+    );
+
+    // status: every robot with its fields, as JSON and as a table.
+    let robots = status_of(&dir, 3);
+    for (k, r) in robots.iter().enumerate() {
+        assert_eq!(r["id"], k as u64 + 1, "{r}");
+        assert!(
+            r["position"].as_array().is_some_and(|p| p.len() == 2),
+            "{r}"
+        );
+        for field in ["mode", "plan_version", "records", "fraction_at_target"] {
+            assert!(!r[field].is_null(), "{field} missing in {r}");
+        }
+    }
+    let table = radsurf(&["status", "--swarm-dir", &dir]);
+    assert!(table.status.success(), "{}", show(&table));
+    let text = String::from_utf8_lossy(&table.stdout);
+    assert!(text.starts_with("robot  position"), "{text}");
+    assert_eq!(text.lines().count(), 4, "{text}");
+
+    // watch, bounded: the table twice, then a clean exit.
+    let w = radsurf(&["watch", "--swarm-dir", &dir, "--updates", "2"]);
+    assert!(w.status.success(), "{}", show(&w));
+    let text = String::from_utf8_lossy(&w.stdout);
+    assert_eq!(text.matches("robot  position").count(), 2, "{text}");
+    assert!(!text.contains('\x1b'), "escape codes on a pipe: {text:?}");
+
+    // retask, every kind: each is confirmed by all three robots.
+    let kinds: [&[&str]; 8] = [
+        &["region", "0,0", "30,0", "30,40", "0,40"],
+        &["focus", "--weight", "3", "0,0", "10,0", "10,10", "0,10"],
+        &["clear-focus"],
+        &["target", "3.5"],
+        &["pause"],
+        &["resume"],
+        &["recall"],
+        &["release"],
+    ];
+    for (k, args) in kinds.iter().enumerate() {
+        let o = retask(&dir, args);
+        assert!(o.status.success(), "retask {args:?}: {}", show(&o));
+        let said = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            said.contains(&format!("sent as plan {}", k + 1))
+                && said.contains("adopted by robot(s) [1, 2, 3]"),
+            "retask {args:?}: {said}"
+        );
+        // What the robots do shows in their state.
+        let want = match args[0] {
+            "pause" => Some("paused"),
+            "recall" => Some("recalled"),
+            _ => None,
+        };
+        if let Some(mode) = want {
+            wait_until(
+                &format!("every robot {mode}"),
+                Duration::from_secs(30),
+                || {
+                    let rs = status_of(&dir, 3);
+                    rs.iter().all(|r| r["mode"] == mode).then_some(())
+                },
+                || format!("{:?}", status_of(&dir, 3)),
+            );
+        }
+    }
+    // A bad retask is refused before anything is sent, with a reason.
+    let bad = retask(&dir, &["region", "0,0", "10,10", "0,10", "10,0"]);
+    assert!(!bad.status.success(), "{}", show(&bad));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("region"), "{err}");
+    let bad = retask(&dir, &["region", "0,0", "x", "1,1"]);
+    assert!(!bad.status.success(), "{}", show(&bad));
+    for r in status_of(&dir, 3) {
+        assert_eq!(r["plan_version"], 8, "{r}");
+    }
+
+    // snapshot: the merged map of a live robot, written out.
+    let snap = scratch.join("snap");
+    let o = radsurf(&["snapshot", "--swarm-dir", &dir, "--out", &snap]);
+    assert!(o.status.success(), "{}", show(&o));
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        said.contains("snapshot of robot") && said.contains("records"),
+        "{said}"
+    );
+    assert_snapshot_files(std::path::Path::new(&snap));
+
+    // swarm down stops them all; afterwards no robot answers.
+    let o = radsurf(&["swarm", "down", "--swarm-dir", &dir]);
+    assert!(o.status.success(), "{}", show(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("stopped 3 daemon(s)"),
+        "{}",
+        show(&o)
+    );
+    let o = radsurf(&["status", "--swarm-dir", &dir]);
+    assert!(!o.status.success(), "{}", show(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("no robot heard"),
+        "{}",
+        show(&o)
+    );
+    let o = radsurf(&["snapshot", "--swarm-dir", &dir, "--out", &snap]);
+    assert!(!o.status.success(), "{}", show(&o));
+}

@@ -1,0 +1,119 @@
+//! Helpers of radsurf's system tests: where the binaries are, scratch directories, free
+//! loopback ports, bounded waits. The tests in this package run the real `radsurfd` and
+//! `radsurf` binaries as separate processes, as a user would.
+#![deny(missing_docs)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+/// The path of workspace binary `name` (`radsurf` or `radsurfd`), built by the same
+/// `cargo test` run: the binaries sit in the profile directory above this test's own
+/// executable (`target/<profile>/deps/<test>`). `cargo test --workspace` builds them because
+/// their packages have integration tests of their own; a missing one is a clear failure.
+pub fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("the test's own path");
+    let profile_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("the test runs from target/<profile>/deps");
+    let p = profile_dir.join(name);
+    assert!(
+        p.exists(),
+        "{} is not built: run the system tests with `cargo test --workspace` (or build it with \
+         `cargo build --profile test -p {name}` first)",
+        p.display()
+    );
+    p
+}
+
+/// Runs `radsurf` with `args` and returns what it did.
+pub fn radsurf(args: &[&str]) -> Output {
+    Command::new(bin("radsurf"))
+        .args(args)
+        .output()
+        .expect("run radsurf")
+}
+
+/// A scratch directory, removed when dropped.
+#[derive(Debug)]
+pub struct Scratch(pub PathBuf);
+
+impl Scratch {
+    /// A fresh, empty directory for test `name` of this process.
+    pub fn new(name: &str) -> Self {
+        let d = std::env::temp_dir().join(format!("radsurf-{name}-{}", std::process::id()));
+        std::fs::remove_dir_all(&d).ok();
+        std::fs::create_dir_all(&d).expect("create a scratch directory");
+        Self(d)
+    }
+
+    /// A path inside it, as a string for command lines.
+    pub fn join(&self, name: &str) -> String {
+        self.0.join(name).display().to_string()
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.0).ok();
+    }
+}
+
+/// A loopback TCP port free at the time of the call.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free loopback port")
+        .port()
+}
+
+/// Seconds since the Unix epoch.
+pub fn unix_now() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("a clock after 1970")
+        .as_secs_f64()
+}
+
+/// The path of shipped scenario `name` in `deploy/scenarios`.
+pub fn scenario(name: &str) -> String {
+    format!(
+        "{}/../deploy/scenarios/{name}.toml",
+        env!("CARGO_MANIFEST_DIR")
+    )
+}
+
+/// Polls `probe` every 100 ms until it returns `Some`, or panics after `bound` with `what`
+/// and the last thing `describe` says. Never a fixed sleep: the bound is generous and the
+/// wait ends as soon as the condition holds.
+pub fn wait_until<T>(
+    what: &str,
+    bound: Duration,
+    mut probe: impl FnMut() -> Option<T>,
+    describe: impl Fn() -> String,
+) -> T {
+    let start = Instant::now();
+    loop {
+        if let Some(v) = probe() {
+            return v;
+        }
+        if start.elapsed() >= bound {
+            panic!(
+                "timed out after {bound:?} waiting for {what}; {}",
+                describe()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Stdout and stderr of a finished command, for failure messages.
+pub fn show(o: &Output) -> String {
+    format!(
+        "exit {:?}\n--- stdout\n{}\n--- stderr\n{}",
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
