@@ -84,3 +84,25 @@ impl SimHardware {
         sense(&mut self.drive, &mut self.detector, command, t, dt)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_scenario_sets_the_brains_parameters() {
+        let mut s = Scenario::default_scenario();
+        s.file.control.request_period_s = 4.0;
+        s.file.control.stagnation_fraction = 0.2;
+        let c = robot_config(&s, 1);
+        assert_eq!(c.timings.request_period_s, 4.0);
+        assert_eq!(c.timings.state_period_s, 1.0);
+        assert_eq!(c.timings.neighbour_timeout_s, 5.0);
+        assert_eq!(c.stagnation_fraction, 0.2);
+        assert_eq!(c.calibration, s.calibration());
+        assert_eq!(c.strategy, s.file.control.strategy);
+        let m = map_config(&s).unwrap();
+        assert_eq!(m.region, s.region);
+        assert_eq!(radio(&s).latency_s, s.file.radio.latency_ms / 1000.0);
+    }
+}

@@ -4,37 +4,36 @@
 use radsurf_map::Record;
 use radsurf_proto::WireRecord;
 
-/// A map record as a wire record (same fields).
-pub fn to_wire(r: &Record) -> WireRecord {
-    WireRecord {
-        origin: r.origin,
-        seq: r.seq,
-        t0: r.t0,
-        t1: r.t1,
-        p0: r.p0,
-        p1: r.p1,
-        counts: r.counts,
-        chi: r.chi,
-        standoff_m: r.standoff_m,
-        background_cps: r.background_cps,
-    }
+/// A conversion between the two record types, from the one list of their shared fields (a
+/// field added to one and not the other is a compile error here).
+macro_rules! same_fields {
+    ($(#[$doc:meta])* $name:ident: $from:ty => $to:ident) => {
+        $(#[$doc])*
+        pub fn $name(r: &$from) -> $to {
+            $to {
+                origin: r.origin,
+                seq: r.seq,
+                t0: r.t0,
+                t1: r.t1,
+                p0: r.p0,
+                p1: r.p1,
+                counts: r.counts,
+                chi: r.chi,
+                standoff_m: r.standoff_m,
+                background_cps: r.background_cps,
+            }
+        }
+    };
 }
 
-/// A wire record as a map record (same fields).
-pub fn from_wire(r: &WireRecord) -> Record {
-    Record {
-        origin: r.origin,
-        seq: r.seq,
-        t0: r.t0,
-        t1: r.t1,
-        p0: r.p0,
-        p1: r.p1,
-        counts: r.counts,
-        chi: r.chi,
-        standoff_m: r.standoff_m,
-        background_cps: r.background_cps,
-    }
-}
+same_fields!(
+    /// A map record as a wire record (same fields).
+    to_wire: Record => WireRecord
+);
+same_fields!(
+    /// A wire record as a map record (same fields).
+    from_wire: WireRecord => Record
+);
 
 #[cfg(test)]
 mod tests {

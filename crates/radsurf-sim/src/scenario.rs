@@ -535,6 +535,41 @@ mod tests {
     }
 
     #[test]
+    fn the_brains_clocks_are_validated_by_name() {
+        for (field, value) in [
+            ("state_period_s", "0.0"),
+            ("neighbour_timeout_s", "-1.0"),
+            ("request_period_s", "inf"),
+            ("stagnation_fraction", "nan"),
+        ] {
+            let r = with(|t| {
+                *t = t.replacen(
+                    "rally = [0.0, 0.0]",
+                    &format!("rally = [0.0, 0.0]\n{field} = {value}"),
+                    1,
+                )
+            });
+            assert_eq!(field_of(r), format!("control.{field}"));
+        }
+        let s = with(|t| {
+            *t = t.replacen(
+                "rally = [0.0, 0.0]",
+                "rally = [0.0, 0.0]\nrequest_period_s = 4.0",
+                1,
+            )
+        })
+        .unwrap();
+        assert_eq!(s.file.control.request_period_s, 4.0);
+        assert_eq!(s.file.control.state_period_s, 1.0);
+        // A strategy that does not exist is refused by name.
+        let r = with(|t| *t = t.replacen("strategy = \"surf\"", "strategy = \"sweep\"", 1));
+        assert!(
+            matches!(&r, Err(ScenarioError::Parse(m)) if m.contains("sweep")),
+            "{r:?}"
+        );
+    }
+
+    #[test]
     fn default_scenario_is_valid_and_round_trips() {
         let s = Scenario::default_scenario();
         assert_eq!(s.file.name, "default");
