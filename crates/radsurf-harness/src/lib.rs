@@ -5,12 +5,14 @@
 //!   every shell;
 //! - [`lockstep`]: the deterministic simulator, every brain in one process on a virtual
 //!   clock;
-//! - [`survey`]: the scripted survey (boustrophedon lanes, no controller).
+//! - [`survey`]: the scripted survey (boustrophedon lanes, no controller);
+//! - [`joint`]: the joint (model-driven) map of a scenario and its score against the truth.
 //!
 //! The daemon (`radsurfd`) uses [`config`] and [`sense`] around the same brain.
 #![deny(missing_docs)]
 
 pub mod config;
+pub mod joint;
 pub mod lockstep;
 pub mod sense;
 pub mod survey;
@@ -50,4 +52,7 @@ pub enum HarnessError {
     /// A surveyed record was refused by the map.
     #[error("survey: {0}")]
     Record(#[from] RecordError),
+    /// The joint map cannot be solved.
+    #[error("{0}")]
+    Joint(#[from] radsurf_map::JointError),
 }

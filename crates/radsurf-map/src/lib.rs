@@ -3,15 +3,19 @@
 //! finding, scoring against ground truth, and snapshot export.
 #![deny(missing_docs)]
 
+pub mod csv;
 pub mod export;
 mod font;
 pub mod footprint;
+pub mod joint;
 pub mod locate;
 pub mod map;
 pub mod record;
 
+pub use csv::{records_from_csv, CsvError};
 pub use export::{plot_fractions, Layer, Overlay, Snapshot};
 pub use footprint::{Footprint, FootprintCache};
+pub use joint::{CellPosterior, JointConfig, JointError, Reconstruction};
 pub use locate::{locate, score, FoundSource, LocateConfig, Score};
 pub use map::{CellCursor, CellState, Map, MapConfig, MapError, MapStats, Merged};
 pub use record::{Record, RecordError, RecordKey};

@@ -2,7 +2,7 @@
 //! plain data ([`ScenarioFile`]) and validated into a [`Scenario`] whose every field is known
 //! to be usable. Errors name the field and what is wrong.
 
-use crate::world::Source;
+use crate::world::{Area, Source};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::{Point, Prior, Strategy};
 use serde::{Deserialize, Serialize};
@@ -74,8 +74,18 @@ pub struct PriorSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TargetSpec {
-    /// The mission is complete when every cell of the region is at or below this entropy.
+    /// The mission is complete when every cell of the region is at or below this entropy
+    /// (the cell model).
     pub entropy_bits: f64,
+    /// The joint model: ground is cleared where P(activity > this) < 5%, cps at 1 m.
+    #[serde(default = "detection_limit")]
+    pub detection_limit_cps: f64,
+    /// The joint model: each found source localised to this standard deviation, metres.
+    #[serde(default = "half")]
+    pub position_sd_m: f64,
+    /// The joint model: and its activity to this fraction.
+    #[serde(default = "activity_rel_sd")]
+    pub activity_rel_sd: f64,
 }
 
 /// `[sensor]`.
@@ -166,6 +176,57 @@ pub struct SourceSpec {
     pub activity: f64,
 }
 
+/// `[[areas]]`: ground truth of extended contamination.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AreaSpec {
+    /// Convex polygon.
+    pub vertices: Vec<[f64; 2]>,
+    /// Surface activity, cps at 1 m per square metre.
+    pub surface_activity: f64,
+}
+
+/// Which map the robots build (`[map] model`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum MapModel {
+    /// The seed's per-cell model.
+    #[default]
+    Cell,
+    /// The joint reconstruction of the activity field.
+    Joint,
+}
+
+impl MapModel {
+    /// The name in scenario files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            MapModel::Cell => "cell",
+            MapModel::Joint => "joint",
+        }
+    }
+}
+
+impl std::str::FromStr for MapModel {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "cell" => Ok(MapModel::Cell),
+            "joint" => Ok(MapModel::Joint),
+            _ => Err(format!("unknown map model `{s}` (expected cell or joint)")),
+        }
+    }
+}
+
+/// `[map]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct MapSpec {
+    /// The map model.
+    #[serde(default)]
+    pub model: MapModel,
+}
+
 /// `[[robots]]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -205,9 +266,15 @@ pub struct ScenarioFile {
     pub radio: RadioSpec,
     /// The controller.
     pub control: ControlSpec,
+    /// The map the robots build.
+    #[serde(default)]
+    pub map: MapSpec,
     /// Ground-truth sources.
     #[serde(default)]
     pub sources: Vec<SourceSpec>,
+    /// Ground-truth areas of extended contamination.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub areas: Vec<AreaSpec>,
     /// The robots.
     #[serde(default)]
     pub robots: Vec<RobotSpec>,
@@ -230,6 +297,12 @@ fn radio_range() -> f64 {
 }
 fn latency() -> f64 {
     20.0
+}
+fn detection_limit() -> f64 {
+    40.0
+}
+fn activity_rel_sd() -> f64 {
+    0.1
 }
 fn stagnation_fraction() -> f64 {
     0.3
@@ -270,6 +343,8 @@ pub struct Scenario {
     pub prior: Prior,
     /// Ground-truth sources.
     pub sources: Vec<Source>,
+    /// Ground-truth areas.
+    pub areas: Vec<Area>,
     /// The robots, in file order.
     pub robots: Vec<RobotStart>,
     /// The rally point, inside the region.
@@ -360,6 +435,10 @@ impl Scenario {
                 ),
             ));
         }
+        let t = &file.target;
+        finite_positive("target.detection_limit_cps", t.detection_limit_cps)?;
+        finite_positive("target.position_sd_m", t.position_sd_m)?;
+        finite_positive("target.activity_rel_sd", t.activity_rel_sd)?;
         let s = &file.sensor;
         finite_positive("sensor.chi", s.chi)?;
         finite_positive("sensor.standoff_m", s.standoff_m)?;
@@ -395,6 +474,16 @@ impl Scenario {
                 activity: src.activity,
             });
         }
+        let mut areas = Vec::with_capacity(file.areas.len());
+        for (i, a) in file.areas.iter().enumerate() {
+            let polygon = ConvexPolygon::from_xy(&a.vertices)
+                .map_err(|e| invalid(format!("areas[{i}].vertices"), e.to_string()))?;
+            finite_positive(&format!("areas[{i}].surface_activity"), a.surface_activity)?;
+            areas.push(Area {
+                polygon,
+                surface_activity: a.surface_activity,
+            });
+        }
         if file.robots.is_empty() {
             return Err(invalid("robots", "at least one robot is needed"));
         }
@@ -417,6 +506,7 @@ impl Scenario {
             region,
             prior,
             sources,
+            areas,
             robots,
             rally,
         })
@@ -489,7 +579,11 @@ impl Scenario {
 
     /// The ground truth.
     pub fn world(&self) -> crate::World {
-        crate::World::new(self.sources.clone(), self.file.sensor.background_cps)
+        crate::World::with_areas(
+            self.sources.clone(),
+            self.areas.clone(),
+            self.file.sensor.background_cps,
+        )
     }
 
     /// The scenario written back as TOML.
@@ -532,6 +626,47 @@ mod tests {
             Err(ScenarioError::Invalid { field, .. }) => field,
             other => panic!("expected an invalid field, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn the_joint_models_fields_are_validated_by_name() {
+        let edit = |from: &'static str, to: &'static str| {
+            move |t: &mut String| *t = t.replacen(from, to, 1)
+        };
+        let r = with(edit(
+            "entropy_bits = 3.0",
+            "entropy_bits = 3.0\ndetection_limit_cps = 0.0",
+        ));
+        assert_eq!(field_of(r), "target.detection_limit_cps");
+        let r = with(edit(
+            "entropy_bits = 3.0",
+            "entropy_bits = 3.0\nposition_sd_m = -1.0",
+        ));
+        assert_eq!(field_of(r), "target.position_sd_m");
+        let r = with(edit(
+            "entropy_bits = 3.0",
+            "entropy_bits = 3.0\nactivity_rel_sd = nan",
+        ));
+        assert_eq!(field_of(r), "target.activity_rel_sd");
+        let bowtie = "\n[[areas]]\nvertices = [[0.0, 0.0], [10.0, 10.0], [10.0, 0.0], [0.0, 10.0]]\nsurface_activity = 2.0\n";
+        let r = with(|t| t.push_str(bowtie));
+        assert_eq!(field_of(r), "areas[0].vertices");
+        let neg = "\n[[areas]]\nvertices = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]\nsurface_activity = -2.0\n";
+        let r = with(|t| t.push_str(neg));
+        assert_eq!(field_of(r), "areas[0].surface_activity");
+        let ok = "\n[map]\nmodel = \"joint\"\n[[areas]]\nvertices = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]\nsurface_activity = 2.0\n";
+        let s = with(|t| t.push_str(ok)).unwrap();
+        assert_eq!(s.file.map.model, MapModel::Joint);
+        assert_eq!(s.areas.len(), 1);
+        assert_eq!(s.file.target.detection_limit_cps, 40.0);
+        // And back through TOML.
+        let again = Scenario::from_toml(&s.to_toml()).unwrap();
+        assert_eq!(again.file, s.file);
+        let r = with(|t| t.push_str("\n[map]\nmodel = \"voxel\"\n"));
+        assert!(
+            matches!(&r, Err(ScenarioError::Parse(m)) if m.contains("voxel")),
+            "{r:?}"
+        );
     }
 
     #[test]

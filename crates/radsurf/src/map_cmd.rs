@@ -3,7 +3,7 @@
 use crate::scenario_cmd;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use radsurf_harness::survey;
+use radsurf_harness::{joint, survey};
 use radsurf_map::{Map, MapConfig, Record};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::sensor::Performance;
@@ -20,6 +20,29 @@ pub enum MapCommand {
     /// Records merged per second (R = 10 m, 1 m cells) and the memory of a partly visited
     /// 1 km x 1 km map.
     BenchMerge(BenchArgs),
+    /// The canonical joint solve of records read from a CSV (the columns
+    /// `shared/peers/mlem_numpy_peer.py --records-csv` writes), scored against the
+    /// scenario's truth.
+    Reconstruct(ReconstructArgs),
+}
+
+/// Arguments of `radsurf map reconstruct`.
+#[derive(Debug, Args)]
+pub struct ReconstructArgs {
+    /// Scenario file: region, cells, detector, prior, and the truth to score against
+    /// (default: the embedded one).
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// The records, CSV: origin,seq,t0,t1,x0,y0,x1,y1,counts.
+    #[arg(long)]
+    records: PathBuf,
+    /// Write `reconstruction.json` (every cell's activity, upper 95% bound, P(a > limit),
+    /// predicted count rate, cleared) here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Arguments of `radsurf map survey`.
@@ -55,7 +78,87 @@ pub fn run(cmd: MapCommand) -> Result<()> {
     match cmd {
         MapCommand::Survey(a) => survey_cmd(a),
         MapCommand::BenchMerge(a) => bench(a),
+        MapCommand::Reconstruct(a) => reconstruct(a),
     }
+}
+
+fn reconstruct(a: ReconstructArgs) -> Result<()> {
+    let s = scenario_cmd::load(a.scenario.as_deref())?;
+    let text = std::fs::read_to_string(&a.records)
+        .with_context(|| format!("cannot read {}", a.records.display()))?;
+    let records = radsurf_map::records_from_csv(&text, s.calibration())
+        .with_context(|| format!("invalid records {}", a.records.display()))?;
+    anyhow::ensure!(
+        !records.is_empty(),
+        "{} holds no record",
+        a.records.display()
+    );
+    let t = Instant::now();
+    let r = joint::reconstruct(&s, &records)?;
+    let solve_s = t.elapsed().as_secs_f64();
+    let sc = joint::score(&s, &r);
+    let limit = s.file.target.detection_limit_cps;
+    let cleared = r.cells().filter(|c| c.2.p_above < 0.05).count();
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let g = *r.grid();
+        let cells: Vec<serde_json::Value> = r
+            .cells()
+            .map(|(i, j, c)| {
+                let q = g.center(i, j);
+                serde_json::json!({"i": i, "j": j, "x": q.x, "y": q.y, "activity": c.activity, "activity_upper95": c.upper95, "p_above_limit": c.p_above, "entropy_bits": c.entropy_bits, "exposure": c.exposure, "count_rate": r.count_rate(q), "cleared": c.p_above < 0.05})
+            })
+            .collect();
+        let v = serde_json::json!({"scenario": s.file.name, "origin": [g.origin().x, g.origin().y], "cell_size_m": g.cell(), "nx": g.nx(), "ny": g.ny(), "detection_limit_cps": limit, "cells": cells});
+        let p = dir.join("reconstruction.json");
+        std::fs::write(&p, v.to_string())
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    let v = serde_json::json!({
+        "scenario": s.file.name,
+        "model": "joint",
+        "records": records.len(),
+        "cells": r.cells().count(),
+        "nonzeros": r.nonzeros,
+        "reach_m": r.config().reach_m,
+        "sweeps": r.sweeps,
+        "converged": r.converged,
+        "solve_s": solve_s,
+        "total_activity": r.total_activity(),
+        "cleared_cells": cleared,
+        "detection_limit_cps": limit,
+        "phantom_activity_fraction": sc.phantom_activity_fraction,
+        "count_rate_rel_rmse": sc.count_rate_rel_rmse,
+        "sources": sc.sources,
+        "areas": sc.areas,
+    });
+    if a.json {
+        println!("{v}");
+    } else {
+        println!(
+            "{} records, {} cells ({} model entries, reach {:.1} m): {} sweeps{} in {:.3} s; total activity {:.1}; phantom {:.3}; count-rate rel. RMSE {:.3}; {} of {} cells cleared at {} cps",
+            records.len(),
+            r.cells().count(),
+            r.nonzeros,
+            r.config().reach_m,
+            r.sweeps,
+            if r.converged { "" } else { " (not converged)" },
+            solve_s,
+            r.total_activity(),
+            sc.phantom_activity_fraction,
+            sc.count_rate_rel_rmse,
+            cleared,
+            r.cells().count(),
+            limit
+        );
+        for x in &sc.sources {
+            println!(
+                "source {:?} ({:.0} cps): {:.1} cps within 3 m, centroid {:.2} m off",
+                x.position, x.activity, x.activity_within_3m, x.centroid_error_m
+            );
+        }
+    }
+    Ok(())
 }
 
 fn survey_cmd(a: SurveyArgs) -> Result<()> {
