@@ -20,6 +20,15 @@ pub fn joint_config(s: &Scenario) -> Result<JointConfig, HarnessError> {
 
 /// The canonical joint solve of `records` over the scenario's region and grid.
 pub fn reconstruct(s: &Scenario, records: &[Record]) -> Result<Reconstruction, HarnessError> {
+    reconstruct_with(s, records, &joint_config(s)?)
+}
+
+/// [`reconstruct`] with other settings.
+pub fn reconstruct_with(
+    s: &Scenario,
+    records: &[Record],
+    cfg: &JointConfig,
+) -> Result<Reconstruction, HarnessError> {
     let map = radsurf_map::Map::new(crate::config::map_config(s)?)?;
     let mut sorted = records.to_vec();
     sorted.sort_by_key(Record::key);
@@ -27,7 +36,7 @@ pub fn reconstruct(s: &Scenario, records: &[Record]) -> Result<Reconstruction, H
         &sorted,
         map.grid(),
         &s.region,
-        &joint_config(s)?,
+        cfg,
         s.file.target.detection_limit_cps,
     )?)
 }

@@ -21,11 +21,14 @@
 //! records compute the same bits.
 //!
 //! **Uncertainty.** For each cell, the one-dimensional posterior of `a_j` given the others
-//! at their estimates: the cell's exact data log-likelihood replaced by its second-order
-//! expansion at the estimate, times the prior, on the prior's interval, integrated on nodes
-//! uniform in `ln(a + eps)` (fine near zero, where the prior peaks, and coarse far up). From
-//! it: the mean, the upper 95% bound, `P(a_j > L)` and the entropy. This ignores the
-//! correlation between neighbouring cells (their marginal posteriors are wider).
+//! at their estimates, under the flat prior on `[0, alpha_max]` (see [`cell_posterior`] for
+//! why not the sparsity prior): the cell's data log-likelihood as a single offset Poisson
+//! term matched to the exact sum's first three derivatives at the estimate, integrated on
+//! nodes uniform in `ln(a + eps)`. From it: the mean, the upper 95% bound, `P(a_j > L)` and
+//! the entropy. This ignores the correlation between neighbouring cells: where the records
+//! cannot tell two cells apart (a weak source far from a lane and a weaker one on it), the
+//! marginal posteriors are wider than these conditional ones, and ground can be called
+//! cleared that a closer pass would not clear.
 
 use crate::record::Record;
 use radsurf_math::exposure::{distance_to_segment, segment_exposure};
@@ -86,7 +89,7 @@ impl JointConfig {
         }
         Ok(Self {
             reach_m: Self::reach_for(alpha_max, chi, standoff_m, background_cps),
-            nu: 1.0,
+            nu: 4.0,
             eps: 1.0,
             alpha_max,
             max_sweeps: 60,
@@ -203,19 +206,32 @@ fn build(
             }
         });
     }
-    // Stable by cell: records stay in their (canonical) order within a cell.
-    trip.sort_by_key(|t| t.0);
+    // Grouped by cell with a counting sort (records stay in their canonical order within
+    // a cell).
+    let total = grid.nx() * grid.ny();
+    let mut count = vec![0usize; total + 1];
+    for t in &trip {
+        count[t.0 as usize + 1] += 1;
+    }
+    for g in 0..total {
+        count[g + 1] += count[g];
+    }
+    let mut rows = vec![0u32; trip.len()];
+    let mut vals = vec![0.0f64; trip.len()];
+    let mut fill = count.clone();
+    for &(cell, r, a) in &trip {
+        let at = &mut fill[cell as usize];
+        rows[*at] = r;
+        vals[*at] = a;
+        *at += 1;
+    }
     let mut cells = Vec::new();
     let mut start = Vec::new();
-    let mut rows = Vec::with_capacity(trip.len());
-    let mut vals = Vec::with_capacity(trip.len());
-    for (k, &(cell, r, a)) in trip.iter().enumerate() {
-        if k == 0 || trip[k - 1].0 != cell {
-            cells.push(cell as usize);
-            start.push(rows.len());
+    for g in 0..total {
+        if count[g + 1] > count[g] {
+            cells.push(g);
+            start.push(count[g]);
         }
-        rows.push(r);
-        vals.push(a);
     }
     start.push(rows.len());
     (cells, Columns { start, rows, vals })
@@ -234,6 +250,21 @@ fn derivatives(col: (&[u32], &[f64]), mu: &[f64], k: &[f64], a_now: f64, a: f64)
         h += v * v * q / m;
     }
     (g, h)
+}
+
+/// Data term of one cell at its estimate `a` (others fixed): gradient, curvature and third
+/// derivative, `(sum A (k/m - 1), sum A^2 k / m^2, 2 sum A^3 k / m^3)`.
+fn derivatives3(col: (&[u32], &[f64]), mu: &[f64], k: &[f64]) -> (f64, f64, f64) {
+    let (mut g, mut h, mut t) = (0.0, 0.0, 0.0);
+    for (&r, &v) in col.0.iter().zip(col.1) {
+        let m = mu[r as usize];
+        let q = k[r as usize] / m;
+        g += v * (q - 1.0);
+        let c = v * v * q / m;
+        h += c;
+        t += 2.0 * c * v / m;
+    }
+    (g, h, t)
 }
 
 /// `ell(c) - ell(0)` of one cell's data term, exactly.
@@ -358,9 +389,9 @@ impl Reconstruction {
         let posterior = (0..n)
             .map(|j| {
                 let c = col(j);
-                let (g, h) = derivatives(c, &mu, &k, a[j], a[j]);
+                let (g, h, t) = derivatives3(c, &mu, &k);
                 let s: f64 = c.1.iter().sum();
-                cell_posterior(a[j], g, h, s, cfg, detection_limit)
+                cell_posterior(a[j], DataTerm::fit(a[j], g, h, t, s), cfg, detection_limit)
             })
             .collect();
         let first = records.first();
@@ -456,7 +487,7 @@ impl Reconstruction {
 
 /// Sweeps over which the sparsity prior grows to its full strength.
 const CONTINUATION: usize = 8;
-/// Most sweeps over the active cells between two full sweeps.
+/// Most Newton steps on the active cells between two full sweeps.
 const ACTIVE_SWEEPS: usize = 50;
 
 /// The coordinate-ascent state: activities and expected counts.
@@ -535,18 +566,78 @@ impl Solver<'_> {
 /// Nodes of the one-dimensional posterior.
 const NODES: usize = 192;
 
-/// The posterior summary of one cell from its estimate `a`, the data term's gradient `g`
-/// and curvature `h` at `a` (`ell(x) ~ g (x - a) - h (x - a)^2 / 2`), its exposure `s`.
-fn cell_posterior(a: f64, g: f64, h: f64, s: f64, cfg: &JointConfig, limit: f64) -> CellPosterior {
-    let (nu, eps, amax) = (cfg.nu, cfg.eps, cfg.alpha_max);
-    // The posterior's reach: ten of its scales above the estimate, where the quadratic's
-    // scale is 1/sqrt(h) (no counts at all: the exposure's 1/s), within the prior.
+/// One cell's data log-likelihood as a function of its activity (the others fixed), in the
+/// form of a single Poisson term with an offset: `ell(x) = kappa ln(x + delta) - lambda x`,
+/// matched to the exact sum's first three derivatives at the estimate. Exact when every
+/// record sees the cell with the same offset-to-exposure ratio, and close otherwise; unlike
+/// a quadratic, it keeps the Poisson likelihood's long upper tail.
+#[derive(Debug, Clone, Copy)]
+struct DataTerm {
+    /// Count-like weight.
+    kappa: f64,
+    /// Offset, cps at 1 m (the others' share of the expected counts over the exposure).
+    delta: f64,
+    /// Exposure-like rate.
+    lambda: f64,
+    /// Curvature at the estimate (for the posterior's scale).
+    curvature: f64,
+    /// Exposure `sum_r A_rj`.
+    exposure: f64,
+}
+
+impl DataTerm {
+    /// From the estimate `a` and the derivatives `g`, `h`, `t` at it (`h`, `t` as positive
+    /// magnitudes), and the exposure `s`.
+    fn fit(a: f64, g: f64, h: f64, t: f64, s: f64) -> Self {
+        if h > 0.0 && t > 0.0 {
+            // Second derivative -kappa / (x + delta)^2 = -h, third 2 kappa / (x + delta)^3 = t.
+            let xd = 2.0 * h / t;
+            let kappa = h * xd * xd;
+            Self {
+                kappa,
+                delta: xd - a,
+                lambda: kappa / xd - g,
+                curvature: h,
+                exposure: s,
+            }
+        } else {
+            // No counts at all: the likelihood is exp(-s x).
+            Self {
+                kappa: 0.0,
+                delta: 1.0,
+                lambda: s,
+                curvature: 0.0,
+                exposure: s,
+            }
+        }
+    }
+
+    /// `ell(x) - ell(a)`.
+    fn relative(&self, x: f64, a: f64) -> f64 {
+        let log = if self.kappa > 0.0 {
+            self.kappa * ((x - a) / (a + self.delta)).ln_1p()
+        } else {
+            0.0
+        };
+        log - self.lambda * (x - a)
+    }
+}
+
+/// The posterior summary of one cell from its estimate `a` and its data term `d`, under the
+/// flat prior on `[0, alpha_max]`: the sparsity prior decides the estimate, but bounds it had
+/// pulled toward zero would clear ground that holds activity (on one cell of 50 cps its upper
+/// 95% bound covered the truth 91 times in 100; with the flat prior, 95).
+fn cell_posterior(a: f64, d: DataTerm, cfg: &JointConfig, limit: f64) -> CellPosterior {
+    let (eps, amax) = (cfg.eps, cfg.alpha_max);
+    let (h, s) = (d.curvature, d.exposure);
+    // The posterior's reach: fifteen of its scales above the estimate, where the scale is
+    // 1/sqrt(h) (no counts at all: the exposure's 1/s), within the prior.
     let scale = if h > 0.0 {
         1.0 / h.sqrt()
     } else {
         1.0 / s.max(1e-12)
     };
-    let hi = (a + 10.0 * scale).min(amax).max(a.min(amax));
+    let hi = (a + 15.0 * scale).min(amax).max(a.min(amax));
     let (u0, u1) = (eps.ln(), (hi + eps).ln());
     let du = (u1 - u0) / (NODES - 1) as f64;
     let mut xs = [0.0; NODES];
@@ -554,64 +645,56 @@ fn cell_posterior(a: f64, g: f64, h: f64, s: f64, cfg: &JointConfig, limit: f64)
     let mut top = f64::NEG_INFINITY;
     for n in 0..NODES {
         let x = ((u0 + du * n as f64).exp() - eps).max(0.0);
-        let d = x - a;
-        // Density in u = ln(x + eps): p(x) (x + eps).
-        let l = g * d - 0.5 * h * d * d - nu * (x / eps).ln_1p() + (x + eps).ln();
+        // Log density in u = ln(x + eps): ln p(x) + ln(x + eps).
+        let l = d.relative(x, a) + (x + eps).ln();
         xs[n] = x;
         lw[n] = l;
         top = top.max(l);
     }
-    // Trapezoid weights in u.
-    let w: Vec<f64> = (0..NODES)
-        .map(|n| {
-            let t = if n == 0 || n == NODES - 1 { 0.5 } else { 1.0 };
-            t * du * (lw[n] - top).exp()
-        })
-        .collect();
-    let z: f64 = w.iter().sum();
-    let mean = xs.iter().zip(&w).map(|(x, w)| x * w).sum::<f64>() / z;
-    let mut cdf = 0.0;
-    let mut upper95 = hi;
-    let mut p_below = 0.0;
-    let mut crossed = false;
-    for n in 0..NODES {
-        let prev = cdf;
-        cdf += w[n] / z;
-        if !crossed && cdf >= 0.95 {
-            // Interpolate within the node's share.
-            let f = if cdf > prev {
-                (0.95 - prev) / (cdf - prev)
-            } else {
-                1.0
-            };
-            let x_prev = if n == 0 { 0.0 } else { xs[n - 1] };
-            upper95 = x_prev + f * (xs[n] - x_prev);
-            crossed = true;
-        }
-        if xs[n] <= limit {
-            p_below = cdf;
-        }
+    // The density in u at the nodes, and its integral by the trapezoid rule.
+    let f: Vec<f64> = lw.iter().map(|l| (l - top).exp()).collect();
+    let mut cdf = vec![0.0; NODES];
+    for n in 1..NODES {
+        cdf[n] = cdf[n - 1] + 0.5 * (f[n - 1] + f[n]) * du;
     }
-    let p_above = if hi <= limit {
-        0.0
-    } else {
-        (1.0 - p_below).clamp(0.0, 1.0)
+    let z = cdf[NODES - 1];
+    // The activity at which the distribution function reaches `q` (linear in u between
+    // nodes), and the distribution function at activity `x`.
+    let quantile = |q: f64| -> f64 {
+        let target = q * z;
+        match cdf.iter().position(|&c| c >= target) {
+            None => hi,
+            Some(0) => 0.0,
+            Some(n) => {
+                let t = (target - cdf[n - 1]) / (cdf[n] - cdf[n - 1]).max(f64::MIN_POSITIVE);
+                ((u0 + du * (n as f64 - 1.0 + t)).exp() - eps).max(0.0)
+            }
+        }
     };
-    // Entropy of the density in x: -sum p(x) ln p(x) dx, with p(x) dx = w / z and
-    // p(x) = w / z / (dx), dx = (x + eps) du.
+    let dist = |x: f64| -> f64 {
+        if x >= hi {
+            return 1.0;
+        }
+        let pos = (((x + eps).ln() - u0) / du).max(0.0);
+        let n = (pos.floor() as usize).min(NODES - 2);
+        let t = pos - n as f64;
+        (cdf[n] + t * (cdf[n + 1] - cdf[n])) / z
+    };
+    let mut mean = 0.0;
     let mut ent = 0.0;
     for n in 0..NODES {
-        let pw = w[n] / z;
-        if pw > 0.0 {
-            let dens = pw / ((xs[n] + eps) * du * if n == 0 || n == NODES - 1 { 0.5 } else { 1.0 });
-            ent -= pw * dens.ln();
+        let w = if n == 0 || n == NODES - 1 { 0.5 } else { 1.0 } * du * f[n] / z;
+        mean += w * xs[n];
+        if f[n] > 0.0 {
+            // p(x) = f / z / (x + eps): the entropy -E[ln p(x)].
+            ent -= w * (f[n] / z / (xs[n] + eps)).ln();
         }
     }
     CellPosterior {
         activity: a,
         mean,
-        upper95,
-        p_above,
+        upper95: quantile(0.95),
+        p_above: (1.0 - dist(limit)).clamp(0.0, 1.0),
         entropy_bits: ent / std::f64::consts::LN_2,
         exposure: s,
     }
@@ -652,7 +735,7 @@ mod tests {
     }
 
     /// Lanes `spacing` apart over a square of `side`, one record per metre at 1 m/s.
-    fn lanes(side: f64, spacing: f64, counts: impl Fn(Point, Point) -> u64) -> Vec<Record> {
+    fn lanes(side: f64, spacing: f64, mut counts: impl FnMut(Point, Point) -> u64) -> Vec<Record> {
         let mut out = Vec::new();
         let mut y = spacing / 2.0;
         let mut seq = 0;
@@ -684,5 +767,141 @@ mod tests {
             "{near} near the source, {mirror} at its mirror image, total {}",
             r.total_activity()
         );
+    }
+
+    /// Poisson counts of mean `mean` from `rng`.
+    fn poisson(rng: &mut rand::rngs::StdRng, mean: f64) -> u64 {
+        use rand_distr::Distribution;
+        rand_distr::Poisson::new(mean).map_or(0, |p| p.sample(rng) as u64)
+    }
+
+    #[test]
+    fn a_noiseless_field_of_several_cells_is_recovered() {
+        let (grid, region) = square(40.0);
+        let truth = [
+            (Point::new(8.5, 30.5), 80.0),
+            (Point::new(25.5, 12.5), 150.0),
+            (Point::new(31.5, 27.5), 300.0),
+        ];
+        let rs = lanes(40.0, 4.0, |p0, p1| {
+            expected(&truth, p0, p1, 1.0).round() as u64
+        });
+        let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
+        let r = Reconstruction::solve(&rs, &grid, &region, &cfg, 40.0).unwrap();
+        assert!(r.converged, "{} sweeps", r.sweeps);
+        let mut near = 0.0;
+        for (p, a) in truth {
+            let got = r.activity_within(p, 1.5);
+            assert!((got - a).abs() < 0.1 * a, "{got} for {a} at {p:?}");
+            near += got;
+        }
+        let total = r.total_activity();
+        assert!(
+            total - near < 0.02 * 530.0,
+            "{} of {total} away from the cells",
+            total - near
+        );
+        // The cells holding them are not cleared; ground far from them is.
+        for (p, _) in truth {
+            let (i, j) = grid.cell_of(p).unwrap();
+            let hot = (0..3)
+                .flat_map(|d| [(i + d - 1, j), (i, j + d - 1)])
+                .any(|(a, b)| r.cell(a, b).is_some_and(|c| c.p_above > 0.5));
+            assert!(hot, "no cell at {p:?} above the limit");
+        }
+        let far = r.cell(2, 2).unwrap();
+        assert!(far.p_above < 0.05 && far.upper95 < 40.0, "{far:?}");
+    }
+
+    #[test]
+    fn a_noisy_point_source_is_located_and_weighed() {
+        use rand::SeedableRng;
+        let (grid, region) = square(40.0);
+        let truth = [(Point::new(18.5, 21.5), 300.0)];
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let rs = lanes(40.0, 5.0, |p0, p1| {
+            poisson(&mut rng, expected(&truth, p0, p1, 1.0))
+        });
+        let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
+        let r = Reconstruction::solve(&rs, &grid, &region, &cfg, 40.0).unwrap();
+        let got = r.activity_within(truth[0].0, 3.0);
+        assert!(
+            (got - 300.0).abs() < 30.0,
+            "{got} within 3 m, total {}, sweeps {} converged {} top {:?}",
+            r.total_activity(),
+            r.sweeps,
+            r.converged,
+            r.cells()
+                .filter(|c| c.2.activity > 1.0)
+                .map(|c| (c.0, c.1, c.2.activity))
+                .collect::<Vec<_>>()
+        );
+        let phantom = r.phantom_fraction(&[(truth[0].0, 300.0)], 3.0);
+        assert!(phantom < 0.05, "phantom {phantom}");
+    }
+
+    #[test]
+    fn the_solve_depends_on_the_set_of_records_not_their_order() {
+        use crate::map::{Map, MapConfig};
+        use rand::seq::SliceRandom;
+        use rand::SeedableRng;
+        let (grid, region) = square(30.0);
+        let truth = [(Point::new(12.5, 16.5), 200.0)];
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let rs = lanes(30.0, 6.0, |p0, p1| {
+            poisson(&mut rng, expected(&truth, p0, p1, 1.0))
+        });
+        let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
+        let solve = |order: &[Record]| {
+            let mut m = Map::new(MapConfig {
+                region: region.clone(),
+                cell_size: 1.0,
+                prior: radsurf_math::Prior::new(1.0, 1000.0).unwrap(),
+                performance: radsurf_math::sensor::Performance::new(10.0).unwrap(),
+                target_bits: 3.0,
+            })
+            .unwrap();
+            m.merge_all(order);
+            let held: Vec<Record> = m.records().copied().collect();
+            let r = Reconstruction::solve(&held, &grid, &region, &cfg, 40.0).unwrap();
+            r.cells()
+                .map(|(i, j, c)| (i, j, c.activity.to_bits(), c.upper95.to_bits()))
+                .collect::<Vec<_>>()
+        };
+        let a = solve(&rs);
+        let mut shuffled = rs.clone();
+        shuffled.shuffle(&mut rng);
+        shuffled.extend_from_slice(&rs[..50]);
+        assert_eq!(a, solve(&shuffled));
+    }
+
+    #[test]
+    fn one_cells_upper_bound_covers_the_truth_95_times_in_100() {
+        use rand::SeedableRng;
+        // One cell of 50 cps; a detector passes 2 m from it, back and forth, 40 records.
+        let region = ConvexPolygon::rectangle(Point::origin(), Point::new(1.0, 1.0)).unwrap();
+        let grid = Grid::new(Point::origin(), 1.0, 1, 1).unwrap();
+        let truth = [(Point::new(0.5, 0.5), 50.0)];
+        let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(2024);
+        let (mut below, mut above_limit_right) = (0, 0);
+        let draws = 1000;
+        for _ in 0..draws {
+            let rs: Vec<Record> = (0..40u64)
+                .map(|s| {
+                    let x = (s % 8) as f64 - 3.5;
+                    let (p0, p1) = (Point::new(x, 2.5), Point::new(x + 1.0, 2.5));
+                    let k = poisson(&mut rng, expected(&truth, p0, p1, 1.0));
+                    record(s, p0, p1, 1.0, k)
+                })
+                .collect();
+            let r = Reconstruction::solve(&rs, &grid, &region, &cfg, 40.0).unwrap();
+            let c = r.cell(0, 0).unwrap();
+            below += usize::from(50.0 <= c.upper95);
+            above_limit_right += usize::from(c.p_above > 0.5);
+        }
+        let coverage = below as f64 / draws as f64;
+        assert!((0.93..=0.97).contains(&coverage), "coverage {coverage}");
+        assert!(above_limit_right as f64 > 0.5 * draws as f64);
     }
 }

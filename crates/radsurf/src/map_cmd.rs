@@ -43,6 +43,12 @@ pub struct ReconstructArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// The sparsity prior's strength, nats (default: the model's).
+    #[arg(long)]
+    nu: Option<f64>,
+    /// The sparsity prior's scale, cps at 1 m (default: the model's).
+    #[arg(long)]
+    eps: Option<f64>,
 }
 
 /// Arguments of `radsurf map survey`.
@@ -94,7 +100,10 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         a.records.display()
     );
     let t = Instant::now();
-    let r = joint::reconstruct(&s, &records)?;
+    let mut cfg = joint::joint_config(&s)?;
+    cfg.nu = a.nu.unwrap_or(cfg.nu);
+    cfg.eps = a.eps.unwrap_or(cfg.eps);
+    let r = joint::reconstruct_with(&s, &records, &cfg)?;
     let solve_s = t.elapsed().as_secs_f64();
     let sc = joint::score(&s, &r);
     let limit = s.file.target.detection_limit_cps;
