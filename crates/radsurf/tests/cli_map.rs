@@ -56,3 +56,78 @@ fn bench_merge_reports_rate_and_memory() {
     assert_eq!(v["region_cells"].as_u64(), Some(1_000_000));
     assert!(v["tile_bytes"].as_u64().unwrap() < v["dense_bytes"].as_u64().unwrap());
 }
+
+/// Noiseless records of lanes `spacing` apart over the quick scenario's 40 m square, in the
+/// peer's CSV columns, with the counts its one source (150 cps at (25, 15)) and a 2 cps
+/// background give, rounded.
+fn quick_csv(spacing: f64) -> String {
+    use radsurf_math::exposure::segment_exposure;
+    use radsurf_math::Point;
+    let mut csv = String::from("origin,seq,t0,t1,x0,y0,x1,y1,counts\n");
+    let (mut y, mut seq) = (spacing / 2.0, 0);
+    while y < 40.0 {
+        for x in 0..40 {
+            let (p0, p1) = (Point::new(f64::from(x), y), Point::new(f64::from(x) + 1.0, y));
+            let k = 2.0 + 150.0 * segment_exposure(Point::new(25.0, 15.0), p0, p1, 1.0, 0.5);
+            csv.push_str(&format!(
+                "1,{seq},{seq}.0,{}.0,{},{y},{},{y},{}\n",
+                seq + 1,
+                p0.x,
+                p1.x,
+                k.round()
+            ));
+            seq += 1;
+        }
+        y += spacing;
+    }
+    csv
+}
+
+#[test]
+fn reconstruct_reads_the_peers_csv_and_scores_the_joint_map() {
+    let dir = std::env::temp_dir().join(format!("radsurf-reconstruct-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("records.csv");
+    std::fs::write(&csv, quick_csv(4.0)).unwrap();
+    let out = dir.join("out");
+    let v = json(&[
+        "map",
+        "reconstruct",
+        "--scenario",
+        &shipped("quick"),
+        "--records",
+        csv.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(v["model"], "joint", "{v}");
+    assert_eq!(v["records"], 400, "{v}");
+    assert!(v["solve_s"].as_f64().is_some(), "{v}");
+    let phantom = v["phantom_activity_fraction"].as_f64().unwrap();
+    assert!(phantom < 0.05, "{v}");
+    let near = v["sources"][0]["activity_within_3m"].as_f64().unwrap();
+    assert!((near - 150.0).abs() < 15.0, "{v}");
+    assert!(v["count_rate_rel_rmse"].as_f64().unwrap() < 0.1, "{v}");
+    let layers: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("reconstruction.json")).unwrap()).unwrap();
+    let cells = layers["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 1600);
+    for key in ["activity", "activity_upper95", "p_above_limit", "count_rate", "cleared"] {
+        assert!(!cells[0][key].is_null(), "{key} missing");
+    }
+    // Bad input: a clear error naming the line, and nothing written.
+    std::fs::write(&csv, "origin,seq,t0,t1,x0,y0,x1,y1,counts\n1,0,0,1,0,0,1,0,many\n").unwrap();
+    let o = radsurf(&[
+        "map",
+        "reconstruct",
+        "--scenario",
+        &shipped("quick"),
+        "--records",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("line 2") && err.contains("counts"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
