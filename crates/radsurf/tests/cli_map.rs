@@ -67,7 +67,10 @@ fn quick_csv(spacing: f64) -> String {
     let (mut y, mut seq) = (spacing / 2.0, 0);
     while y < 40.0 {
         for x in 0..40 {
-            let (p0, p1) = (Point::new(f64::from(x), y), Point::new(f64::from(x) + 1.0, y));
+            let (p0, p1) = (
+                Point::new(f64::from(x), y),
+                Point::new(f64::from(x) + 1.0, y),
+            );
             let k = 2.0 + 150.0 * segment_exposure(Point::new(25.0, 15.0), p0, p1, 1.0, 0.5);
             csv.push_str(&format!(
                 "1,{seq},{seq}.0,{}.0,{},{y},{},{y},{}\n",
@@ -113,11 +116,21 @@ fn reconstruct_reads_the_peers_csv_and_scores_the_joint_map() {
         serde_json::from_slice(&std::fs::read(out.join("reconstruction.json")).unwrap()).unwrap();
     let cells = layers["cells"].as_array().unwrap();
     assert_eq!(cells.len(), 1600);
-    for key in ["activity", "activity_upper95", "p_above_limit", "count_rate", "cleared"] {
+    for key in [
+        "activity",
+        "activity_upper95",
+        "p_above_limit",
+        "count_rate",
+        "cleared",
+    ] {
         assert!(!cells[0][key].is_null(), "{key} missing");
     }
     // Bad input: a clear error naming the line, and nothing written.
-    std::fs::write(&csv, "origin,seq,t0,t1,x0,y0,x1,y1,counts\n1,0,0,1,0,0,1,0,many\n").unwrap();
+    std::fs::write(
+        &csv,
+        "origin,seq,t0,t1,x0,y0,x1,y1,counts\n1,0,0,1,0,0,1,0,many\n",
+    )
+    .unwrap();
     let o = radsurf(&[
         "map",
         "reconstruct",
