@@ -2,7 +2,7 @@
 //! (DESIGN.md's scoring keys `phantom_activity_fraction`, `count_rate_rel_rmse`, `areas`).
 
 use crate::HarnessError;
-use radsurf_map::{JointConfig, Reconstruction, Record};
+use radsurf_map::{ActivityField, JointConfig, Map, Reconstruction, Record};
 use radsurf_math::Point;
 use radsurf_sim::Scenario;
 use serde::Serialize;
@@ -74,7 +74,8 @@ pub struct JointScore {
     /// the true total.
     pub phantom_activity_fraction: f64,
     /// Root mean square of the relative error of the predicted count rate of a detector at
-    /// rest over every cell of the region.
+    /// rest over the cells of the region (every cell up to 10 000 of them, a regular stride
+    /// beyond).
     pub count_rate_rel_rmse: f64,
     /// Per true point source.
     pub sources: Vec<SourceScore>,
@@ -82,30 +83,62 @@ pub struct JointScore {
     pub areas: Vec<AreaScore>,
 }
 
-/// Scores `r` against scenario `s`'s truth.
-pub fn score(s: &Scenario, r: &Reconstruction) -> JointScore {
-    let g = *r.grid();
+/// The per-cell model's map as an activity field: every region cell's posterior mean (the
+/// prior's mean where nothing was measured), read by the scenario's detector out to the joint
+/// model's reach.
+pub fn cell_field(s: &Scenario, map: &mut Map) -> Result<ActivityField, HarnessError> {
+    map.refresh();
+    let g = *map.grid();
+    let prior = map.config().prior;
+    let mut cells = Vec::new();
+    g.for_each_span(&s.region, None, |j, cols| {
+        for i in cols {
+            if let Some(c) = map.cell(i, j) {
+                let (m, _) = prior.mean_std_unchecked(c.counts.max(0.0), c.exposure.max(0.0));
+                cells.push((i, j, m));
+            }
+        }
+    });
+    Ok(ActivityField::new(
+        g,
+        cells,
+        s.calibration(),
+        joint_config(s)?.reach_m,
+    ))
+}
+
+/// At most this many cells are sampled for the count-rate error (a regular stride over
+/// larger regions).
+const RATE_SAMPLES: usize = 10_000;
+
+/// Scores field `f` against scenario `s`'s truth.
+pub fn score(s: &Scenario, f: &ActivityField) -> JointScore {
+    let g = *f.grid();
     let world = s.world();
     let cal = s.calibration();
     let dist_to_area = |q: Point, k: usize| (s.areas[k].polygon.project(q) - q).norm();
     let true_total: f64 = s.sources.iter().map(|x| x.activity).sum::<f64>()
         + s.areas.iter().map(|a| a.total()).sum::<f64>();
     let mut phantom = 0.0;
-    for (i, j, c) in r.cells() {
+    for (i, j, a) in f.cells() {
         let q = g.center(i, j);
         let near_source = s.sources.iter().any(|x| (x.position - q).norm() <= 3.0);
         let near_area = (0..s.areas.len()).any(|k| dist_to_area(q, k) <= 3.0);
         if !near_source && !near_area {
-            phantom += c.activity;
+            phantom += a;
         }
     }
-    let mut se = 0.0;
-    let mut n = 0usize;
+    let region_cells = (s.region.area() / g.cell_area()).max(1.0);
+    let stride = ((region_cells / RATE_SAMPLES as f64).sqrt().ceil() as usize).max(1);
+    let (mut se, mut n) = (0.0, 0usize);
     g.for_each_span(&s.region, None, |j, cols| {
-        for i in cols {
+        if j % stride != 0 {
+            return;
+        }
+        for i in cols.filter(|i| i % stride == 0) {
             let q = g.center(i, j);
             let t = world.rate(q, cal);
-            let e = (r.count_rate(q) - t) / t;
+            let e = (f.count_rate(q) - t) / t;
             se += e * e;
             n += 1;
         }
@@ -113,27 +146,13 @@ pub fn score(s: &Scenario, r: &Reconstruction) -> JointScore {
     let sources = s
         .sources
         .iter()
-        .map(|x| {
-            let (mut w, mut cx, mut cy) = (0.0, 0.0, 0.0);
-            for (i, j, c) in r.cells() {
-                let q = g.center(i, j);
-                if (q - x.position).norm() <= 3.0 {
-                    w += c.activity;
-                    cx += c.activity * q.x;
-                    cy += c.activity * q.y;
-                }
-            }
-            let err = if w > 0.0 {
-                (Point::new(cx / w, cy / w) - x.position).norm()
-            } else {
-                f64::INFINITY
-            };
-            SourceScore {
-                position: [x.position.x, x.position.y],
-                activity: x.activity,
-                activity_within_3m: w,
-                centroid_error_m: err,
-            }
+        .map(|x| SourceScore {
+            position: [x.position.x, x.position.y],
+            activity: x.activity,
+            activity_within_3m: f.activity_within(x.position, 3.0),
+            centroid_error_m: f
+                .centroid_within(x.position, 3.0)
+                .map_or(f64::INFINITY, |c| (c - x.position).norm()),
         })
         .collect();
     let half_cell = 0.5 * g.cell();
@@ -143,23 +162,20 @@ pub fn score(s: &Scenario, r: &Reconstruction) -> JointScore {
             let per_cell = a.surface_activity * g.cell_area();
             let mut est = 0.0;
             let (mut inter, mut union) = (0usize, 0usize);
-            let mut truth_cells = 0usize;
             g.for_each_span(&s.region, None, |j, cols| {
                 for i in cols {
                     let q = g.center(i, j);
-                    let act = r.cell(i, j).map_or(0.0, |c| c.activity);
+                    let act = f.at(i, j);
                     if dist_to_area(q, k) <= half_cell {
                         est += act;
                     }
                     let inside = a.polygon.contains(q);
                     let away = s.sources.iter().all(|x| (x.position - q).norm() > 3.0);
                     let above = away && act >= 0.5 * per_cell;
-                    truth_cells += usize::from(inside);
                     inter += usize::from(inside && above);
                     union += usize::from(inside || above);
                 }
             });
-            let _ = truth_cells;
             AreaScore {
                 total: a.total(),
                 total_rel_error: est / a.total() - 1.0,

@@ -30,11 +30,12 @@
 //! marginal posteriors are wider than these conditional ones, and ground can be called
 //! cleared that a closer pass would not clear.
 
+use crate::field::ActivityField;
 use crate::record::Record;
 use radsurf_math::exposure::{distance_to_segment, segment_exposure};
 use radsurf_math::grid::Grid;
 use radsurf_math::polygon::ConvexPolygon;
-use radsurf_math::Point;
+use radsurf_math::{Calibration, Point};
 use thiserror::Error;
 
 /// Why a reconstruction cannot be set up.
@@ -442,46 +443,20 @@ impl Reconstruction {
         self.posterior.iter().map(|p| p.activity).sum()
     }
 
-    /// The count rate the model predicts for this reconstruction's detector at rest at `q`:
-    /// the background plus every estimated cell within reach.
-    pub fn count_rate(&self, q: Point) -> f64 {
-        let h2 = self.standoff_m * self.standoff_m;
-        let reach2 = self.cfg.reach_m * self.cfg.reach_m;
-        let mut rate = self.background_cps;
-        for (i, j, p) in self.cells() {
-            if p.activity <= 0.0 {
-                continue;
-            }
-            let d2 = (self.grid.center(i, j) - q).norm_squared();
-            if d2 <= reach2 {
-                rate += self.chi * p.activity / (d2 + h2);
-            }
-        }
-        rate
-    }
-
-    /// The fraction of the true total activity that the estimate puts more than `radius`
-    /// metres from every true source (DESIGN.md's `phantom_activity_fraction`, point
-    /// sources only).
-    pub fn phantom_fraction(&self, truth: &[(Point, f64)], radius: f64) -> f64 {
-        let total: f64 = truth.iter().map(|t| t.1).sum();
-        let far: f64 = self
-            .cells()
-            .filter(|(i, j, _)| {
-                let q = self.grid.center(*i, *j);
-                truth.iter().all(|t| (t.0 - q).norm() > radius)
-            })
-            .map(|(_, _, p)| p.activity)
-            .sum();
-        far / total.max(1e-12)
-    }
-
-    /// The estimated activity within `radius` metres of `p`.
-    pub fn activity_within(&self, p: Point, radius: f64) -> f64 {
-        self.cells()
-            .filter(|(i, j, _)| (self.grid.center(*i, *j) - p).norm() <= radius)
-            .map(|(_, _, c)| c.activity)
-            .sum()
+    /// The estimates as an activity field, read by the records' detector out to the
+    /// model's reach.
+    pub fn field(&self) -> ActivityField {
+        let cal = Calibration {
+            chi: self.chi,
+            standoff_m: self.standoff_m,
+            background_cps: self.background_cps,
+        };
+        ActivityField::new(
+            self.grid,
+            self.cells().map(|(i, j, c)| (i, j, c.activity)),
+            cal,
+            self.cfg.reach_m,
+        )
     }
 }
 
@@ -760,8 +735,8 @@ mod tests {
         });
         let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
         let r = Reconstruction::solve(&rs, &grid, &region, &cfg, 40.0).unwrap();
-        let near = r.activity_within(truth[0].0, 1.5);
-        let mirror = r.activity_within(Point::new(20.5, 17.5), 1.5);
+        let near = r.field().activity_within(truth[0].0, 1.5);
+        let mirror = r.field().activity_within(Point::new(20.5, 17.5), 1.5);
         assert!(
             (near - 400.0).abs() < 40.0,
             "{near} near the source, {mirror} at its mirror image, total {}",
@@ -791,7 +766,7 @@ mod tests {
         assert!(r.converged, "{} sweeps", r.sweeps);
         let mut near = 0.0;
         for (p, a) in truth {
-            let got = r.activity_within(p, 1.5);
+            let got = r.field().activity_within(p, 1.5);
             assert!((got - a).abs() < 0.1 * a, "{got} for {a} at {p:?}");
             near += got;
         }
@@ -824,7 +799,7 @@ mod tests {
         });
         let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
         let r = Reconstruction::solve(&rs, &grid, &region, &cfg, 40.0).unwrap();
-        let got = r.activity_within(truth[0].0, 3.0);
+        let got = r.field().activity_within(truth[0].0, 3.0);
         assert!(
             (got - 300.0).abs() < 30.0,
             "{got} within 3 m, total {}, sweeps {} converged {} top {:?}",
@@ -836,7 +811,8 @@ mod tests {
                 .map(|c| (c.0, c.1, c.2.activity))
                 .collect::<Vec<_>>()
         );
-        let phantom = r.phantom_fraction(&[(truth[0].0, 300.0)], 3.0);
+        let far = r.total_activity() - got;
+        let phantom = far / 300.0;
         assert!(phantom < 0.05, "phantom {phantom}");
     }
 

@@ -5,6 +5,7 @@
 
 pub mod csv;
 pub mod export;
+pub mod field;
 mod font;
 pub mod footprint;
 pub mod joint;
@@ -14,6 +15,7 @@ pub mod record;
 
 pub use csv::{records_from_csv, CsvError};
 pub use export::{plot_fractions, Layer, Overlay, Snapshot};
+pub use field::ActivityField;
 pub use footprint::{Footprint, FootprintCache};
 pub use joint::{CellPosterior, JointConfig, JointError, Reconstruction};
 pub use locate::{locate, score, FoundSource, LocateConfig, Score};

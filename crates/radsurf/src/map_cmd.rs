@@ -105,7 +105,8 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     cfg.eps = a.eps.unwrap_or(cfg.eps);
     let r = joint::reconstruct_with(&s, &records, &cfg)?;
     let solve_s = t.elapsed().as_secs_f64();
-    let sc = joint::score(&s, &r);
+    let field = r.field();
+    let sc = joint::score(&s, &field);
     let limit = s.file.target.detection_limit_cps;
     let cleared = r.cells().filter(|c| c.2.p_above < 0.05).count();
     if let Some(dir) = &a.out {
@@ -115,7 +116,7 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
             .cells()
             .map(|(i, j, c)| {
                 let q = g.center(i, j);
-                serde_json::json!({"i": i, "j": j, "x": q.x, "y": q.y, "activity": c.activity, "activity_upper95": c.upper95, "p_above_limit": c.p_above, "entropy_bits": c.entropy_bits, "exposure": c.exposure, "count_rate": r.count_rate(q), "cleared": c.p_above < 0.05})
+                serde_json::json!({"i": i, "j": j, "x": q.x, "y": q.y, "activity": c.activity, "activity_upper95": c.upper95, "p_above_limit": c.p_above, "entropy_bits": c.entropy_bits, "exposure": c.exposure, "count_rate": field.count_rate(q), "cleared": c.p_above < 0.05})
             })
             .collect();
         let v = serde_json::json!({"scenario": s.file.name, "origin": [g.origin().x, g.origin().y], "cell_size_m": g.cell(), "nx": g.nx(), "ny": g.ny(), "detection_limit_cps": limit, "cells": cells});

@@ -4,6 +4,7 @@
 use crate::scenario_cmd;
 use anyhow::{Context, Result};
 use clap::Args;
+use radsurf_harness::joint;
 use radsurf_harness::lockstep::{self, Options, Outcome};
 use radsurf_map::{Layer, Overlay, Snapshot};
 use radsurf_sim::{Scenario, Strategy};
@@ -32,6 +33,11 @@ pub struct SimArgs {
     /// Write the final snapshot and a CSV time series here.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Also solve the joint (model-driven) map of every record at the end and score it
+    /// beside the robots' per-cell map (memory grows with records times the model's reach:
+    /// about 0.5 GB for the default scenario's 6 000 records).
+    #[arg(long)]
+    joint: bool,
 }
 
 /// Loads the scenario with the overrides of the command line.
@@ -74,6 +80,42 @@ pub fn summary_json(o: &mut Outcome, wall_s: f64) -> serde_json::Value {
         "mission_wall_s": o.mission_wall_s,
         "sim_s_per_wall_s": o.sim_time_s / o.mission_wall_s.max(1e-9),
     })
+}
+
+/// Adds the per-cell map's scores against the truth (DESIGN.md's `model`,
+/// `phantom_activity_fraction`, `count_rate_rel_rmse`, `areas`) and, with `joint`, the joint
+/// reconstruction of the same records scored the same way.
+fn add_field_scores(
+    v: &mut serde_json::Value,
+    s: &Scenario,
+    o: &mut Outcome,
+    joint: bool,
+) -> Result<()> {
+    let cell = joint::score(s, &joint::cell_field(s, &mut o.union)?);
+    v["model"] = "cell".into();
+    v["phantom_activity_fraction"] = cell.phantom_activity_fraction.into();
+    v["count_rate_rel_rmse"] = cell.count_rate_rel_rmse.into();
+    v["areas"] = serde_json::to_value(&cell.areas)?;
+    if joint {
+        let records: Vec<radsurf_map::Record> = o.union.records().copied().collect();
+        let t = Instant::now();
+        let r = joint::reconstruct(s, &records)?;
+        let solve_s = t.elapsed().as_secs_f64();
+        let sc = joint::score(s, &r.field());
+        v["joint"] = serde_json::json!({
+            "model": "joint",
+            "solve_s": solve_s,
+            "sweeps": r.sweeps,
+            "converged": r.converged,
+            "nonzeros": r.nonzeros,
+            "cleared_fraction": r.cells().filter(|c| c.2.p_above < 0.05).count() as f64 / r.cells().count().max(1) as f64,
+            "phantom_activity_fraction": sc.phantom_activity_fraction,
+            "count_rate_rel_rmse": sc.count_rate_rel_rmse,
+            "sources": sc.sources,
+            "areas": sc.areas,
+        });
+    }
+    Ok(())
 }
 
 /// Mean, median and 99th percentile of per-tick wall microseconds.
@@ -173,7 +215,8 @@ pub fn run(a: SimArgs) -> Result<()> {
     if let Some(dir) = &a.out {
         write_out(dir, &s, &mut o)?;
     }
-    let v = summary_json(&mut o, wall);
+    let mut v = summary_json(&mut o, wall);
+    add_field_scores(&mut v, &s, &mut o, a.joint)?;
     if a.json {
         println!("{v}");
     } else {
