@@ -52,9 +52,14 @@ fn sim_json_has_every_field_and_repeats_exactly() {
             "bytes_per_robot_per_s",
             "wall_s",
             "digests_agree",
+            "model",
+            "phantom_activity_fraction",
+            "count_rate_rel_rmse",
+            "areas",
         ] {
             assert!(v.get(k).is_some(), "missing {k}: {v}");
         }
+        assert_eq!(v["model"], "cell", "{v}");
         for k in [
             "true",
             "found",
@@ -177,4 +182,45 @@ fn the_default_scenario_single_robot_locates_the_source_within_half_a_metre() {
     assert!(err < 0.5, "position error {err} m: {v}");
     let act = s["mean_activity_error_pct"].as_f64().unwrap();
     assert!(act < 5.0, "activity error {act}%: {v}");
+}
+
+#[test]
+fn sim_joint_scores_the_joint_map_of_the_same_records_beside_the_cell_map() {
+    let dir = temp("sim-joint");
+    let text = std::fs::read_to_string(shipped("quick"))
+        .unwrap()
+        .replace("duration_s = 2000.0", "duration_s = 600.0");
+    let scn = dir.join("quick600.toml");
+    std::fs::write(&scn, text).unwrap();
+    let v = json(&[
+        "sim",
+        "--scenario",
+        scn.to_str().unwrap(),
+        "--robots",
+        "2",
+        "--json",
+        "--joint",
+    ]);
+    let j = &v["joint"];
+    assert_eq!(j["model"], "joint", "{v}");
+    assert_eq!(j["converged"], true, "{j}");
+    // On the same records the joint map puts its activity where the source is, and its
+    // count rates are far closer to the truth than the per-cell model's.
+    let near = j["sources"][0]["activity_within_3m"].as_f64().unwrap();
+    assert!((near - 150.0).abs() < 30.0, "{j}");
+    assert!(
+        j["sources"][0]["centroid_error_m"].as_f64().unwrap() < 1.0,
+        "{j}"
+    );
+    let (jp, cp) = (
+        j["phantom_activity_fraction"].as_f64().unwrap(),
+        v["phantom_activity_fraction"].as_f64().unwrap(),
+    );
+    assert!(jp < 0.2 && jp < cp, "joint {jp}, cell {cp}");
+    let (jr, cr) = (
+        j["count_rate_rel_rmse"].as_f64().unwrap(),
+        v["count_rate_rel_rmse"].as_f64().unwrap(),
+    );
+    assert!(jr < 0.2 && jr < cr, "joint {jr}, cell {cr}");
+    std::fs::remove_dir_all(&dir).ok();
 }
