@@ -47,7 +47,25 @@ fn show_prints_a_scenario_that_check_accepts() {
 
 #[test]
 fn shipped_scenarios_check() {
-    for name in SHIPPED {
+    let dir = format!("{}/../../deploy/scenarios", env!("CARGO_MANIFEST_DIR"));
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| {
+            let p = e.ok()?.path();
+            (p.extension()? == "toml").then(|| p.file_stem()?.to_str().map(str::to_string))?
+        })
+        .collect();
+    names.sort();
+    for must in SHIPPED
+        .iter()
+        .chain(&["mlem_peer", "road_spill", "patch_and_source"])
+    {
+        assert!(
+            names.iter().any(|n| n == must),
+            "{must} not shipped: {names:?}"
+        );
+    }
+    for name in &names {
         let out = radsurf(&["scenario", "check", &shipped(name)]);
         assert!(
             out.status.success(),
