@@ -238,108 +238,166 @@ impl Snapshot {
                 (hi * 1e-4, hi)
             }
         };
-        let log = layer.log_scale();
-        let norm = |v: f64| -> f64 {
-            if log {
-                let (a, b) = (lo.log10(), hi.log10());
-                ((v.max(lo).log10() - a) / (b - a)).clamp(0.0, 1.0)
-            } else {
-                ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
-            }
-        };
-        let s = (720 / self.nx.max(self.ny)).clamp(1, 12);
-        let (mw, mh) = (self.nx * s, self.ny * s);
-        let (left, top, legend) = (12usize, 34usize, 150usize);
-        let (w, h) = (left + mw + legend, top + mh + 16);
-        let mut img = Canvas::new(w, h, [255, 255, 255]);
-        for j in 0..self.ny {
-            for i in 0..self.nx {
-                let colour = match vals[j * self.nx + i] {
-                    Some(v) => viridis(norm(v)),
-                    None => [225, 225, 225],
-                };
-                let (px, py) = (left + i * s, top + (self.ny - 1 - j) * s);
-                img.fill(px, py, s, s, colour);
-            }
-        }
-        // Overlays, in world coordinates.
-        let to_px = |p: Point| -> (f64, f64) {
-            let x = left as f64 + (p.x - self.origin[0]) / self.cell_size_m * s as f64;
-            let y = top as f64 + mh as f64 - (p.y - self.origin[1]) / self.cell_size_m * s as f64;
-            (x, y)
-        };
-        for poly in &overlay.cells {
-            for k in 0..poly.len() {
-                img.line(
-                    to_px(poly[k]),
-                    to_px(poly[(k + 1) % poly.len()]),
-                    [40, 40, 40],
-                );
-            }
-        }
-        let track_colour = if layer == Layer::Exposure {
-            [255, 255, 255]
+        let scale = if layer.log_scale() {
+            Scale::Log(lo, hi)
         } else {
-            [250, 250, 250]
+            Scale::Linear(lo, hi)
         };
-        if layer == Layer::Exposure || layer == Layer::Entropy {
-            for t in &overlay.tracks {
-                for k in 1..t.len() {
-                    img.line(to_px(t[k - 1]), to_px(t[k]), track_colour);
-                }
+        let frame = Frame {
+            origin: self.origin,
+            cell_size_m: self.cell_size_m,
+            nx: self.nx,
+            ny: self.ny,
+        };
+        let tracks = layer == Layer::Exposure || layer == Layer::Entropy;
+        render(
+            &frame,
+            vals,
+            scale,
+            layer.title(),
+            tracks,
+            overlay,
+            &self.sources,
+        )
+    }
+}
+
+/// How values map to colours.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Scale {
+    /// Linear from the first to the second value.
+    Linear(f64, f64),
+    /// Logarithmic from the first to the second value (both > 0).
+    Log(f64, f64),
+}
+
+/// Where a grid of values sits in the world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frame {
+    /// Lower-left corner of cell (0, 0).
+    pub origin: [f64; 2],
+    /// Cell side, metres.
+    pub cell_size_m: f64,
+    /// Columns.
+    pub nx: usize,
+    /// Rows (row 0 is the southernmost).
+    pub ny: usize,
+}
+
+/// A PNG image of row-major `vals` (`None`: outside the region) on `frame`, coloured by
+/// `scale` with its legend, titled `title`, with `overlay` (tracks only if `tracks`) and the
+/// found `sources`.
+pub fn render(
+    frame: &Frame,
+    vals: &[Option<f64>],
+    scale: Scale,
+    title: &str,
+    tracks: bool,
+    overlay: &Overlay,
+    sources: &[FoundSource],
+) -> Vec<u8> {
+    let (lo, hi, log) = match scale {
+        Scale::Linear(a, b) => (a, b, false),
+        Scale::Log(a, b) => (a.max(1e-300), b.max(a.max(1e-300) * (1.0 + 1e-9)), true),
+    };
+    let hi = if hi > lo { hi } else { lo + 1.0 };
+    let norm = |v: f64| -> f64 {
+        if log {
+            let (a, b) = (lo.log10(), hi.log10());
+            ((v.max(lo).log10() - a) / (b - a)).clamp(0.0, 1.0)
+        } else {
+            ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
+        }
+    };
+    let (nx, ny, origin, cell) = (frame.nx, frame.ny, frame.origin, frame.cell_size_m);
+    let s = (720 / nx.max(ny)).clamp(1, 12);
+    let (mw, mh) = (nx * s, ny * s);
+    let (left, top, legend) = (12usize, 34usize, 150usize);
+    let (w, h) = (left + mw + legend, top + mh + 16);
+    let mut img = Canvas::new(w, h, [255, 255, 255]);
+    for j in 0..ny {
+        for i in 0..nx {
+            let colour = match vals[j * nx + i] {
+                Some(v) => viridis(norm(v)),
+                None => [225, 225, 225],
+            };
+            let (px, py) = (left + i * s, top + (ny - 1 - j) * s);
+            img.fill(px, py, s, s, colour);
+        }
+    }
+    // Overlays, in world coordinates.
+    let to_px = |p: Point| -> (f64, f64) {
+        let x = left as f64 + (p.x - origin[0]) / cell * s as f64;
+        let y = top as f64 + mh as f64 - (p.y - origin[1]) / cell * s as f64;
+        (x, y)
+    };
+    for poly in &overlay.cells {
+        for k in 0..poly.len() {
+            img.line(
+                to_px(poly[k]),
+                to_px(poly[(k + 1) % poly.len()]),
+                [40, 40, 40],
+            );
+        }
+    }
+    let track_colour = [255, 255, 255];
+    if tracks {
+        for t in &overlay.tracks {
+            for k in 1..t.len() {
+                img.line(to_px(t[k - 1]), to_px(t[k]), track_colour);
             }
         }
-        for &p in &overlay.true_sources {
-            let (x, y) = to_px(p);
-            img.line((x - 5.0, y - 5.0), (x + 5.0, y + 5.0), [0, 0, 0]);
-            img.line((x - 5.0, y + 5.0), (x + 5.0, y - 5.0), [0, 0, 0]);
-        }
-        for f in &self.sources {
-            let (x, y) = to_px(Point::new(f.position[0], f.position[1]));
-            img.circle(x, y, 6.0, [255, 40, 40]);
-        }
-        for &p in &overlay.robots {
-            let (x, y) = to_px(p);
-            img.fill(
-                (x - 2.0).max(0.0) as usize,
-                (y - 2.0).max(0.0) as usize,
-                5,
-                5,
-                [255, 0, 255],
-            );
-        }
-        // Title and legend.
-        img.text(layer.title(), left, 10, 2, [0, 0, 0]);
-        let (bx, by, bw, bh) = (left + mw + 14, top, 22usize, mh.max(120));
-        for y in 0..bh.min(h - by) {
-            let t = 1.0 - y as f64 / (bh - 1).max(1) as f64;
-            img.fill(bx, by + y, bw, 1, viridis(t));
-        }
-        for k in 0..=4 {
-            let t = f64::from(k) / 4.0;
-            let v = if log {
-                10f64.powf(lo.log10() + t * (hi.log10() - lo.log10()))
-            } else {
-                lo + t * (hi - lo)
-            };
-            let y = by + ((1.0 - t) * (bh - 1) as f64) as usize;
-            img.fill(bx + bw, y, 4, 1, [0, 0, 0]);
-            img.text(
-                &label(v),
-                bx + bw + 9,
-                y.saturating_sub(3).min(h - 8),
-                1,
-                [0, 0, 0],
-            );
-        }
-        if !self.sources.is_empty() {
-            img.text("O FOUND", bx, (by + bh + 2).min(h - 8), 1, [200, 30, 30]);
-        }
-        if !overlay.true_sources.is_empty() {
-            img.text("X TRUE", bx + 54, (by + bh + 2).min(h - 8), 1, [0, 0, 0]);
-        }
-        img.encode()
     }
+    for &p in &overlay.true_sources {
+        let (x, y) = to_px(p);
+        img.line((x - 5.0, y - 5.0), (x + 5.0, y + 5.0), [0, 0, 0]);
+        img.line((x - 5.0, y + 5.0), (x + 5.0, y - 5.0), [0, 0, 0]);
+    }
+    for f in sources {
+        let (x, y) = to_px(Point::new(f.position[0], f.position[1]));
+        img.circle(x, y, 6.0, [255, 40, 40]);
+    }
+    for &p in &overlay.robots {
+        let (x, y) = to_px(p);
+        img.fill(
+            (x - 2.0).max(0.0) as usize,
+            (y - 2.0).max(0.0) as usize,
+            5,
+            5,
+            [255, 0, 255],
+        );
+    }
+    // Title and legend.
+    img.text(title, left, 10, 2, [0, 0, 0]);
+    let (bx, by, bw, bh) = (left + mw + 14, top, 22usize, mh.max(120));
+    for y in 0..bh.min(h - by) {
+        let t = 1.0 - y as f64 / (bh - 1).max(1) as f64;
+        img.fill(bx, by + y, bw, 1, viridis(t));
+    }
+    for k in 0..=4 {
+        let t = f64::from(k) / 4.0;
+        let v = if log {
+            10f64.powf(lo.log10() + t * (hi.log10() - lo.log10()))
+        } else {
+            lo + t * (hi - lo)
+        };
+        let y = by + ((1.0 - t) * (bh - 1) as f64) as usize;
+        img.fill(bx + bw, y, 4, 1, [0, 0, 0]);
+        img.text(
+            &label(v),
+            bx + bw + 9,
+            y.saturating_sub(3).min(h - 8),
+            1,
+            [0, 0, 0],
+        );
+    }
+    if !sources.is_empty() {
+        img.text("O FOUND", bx, (by + bh + 2).min(h - 8), 1, [200, 30, 30]);
+    }
+    if !overlay.true_sources.is_empty() {
+        img.text("X TRUE", bx + 54, (by + bh + 2).min(h - 8), 1, [0, 0, 0]);
+    }
+    img.encode()
 }
 
 /// A line plot of named series of `(x, y)` with `y` in `[0, 1]` (fractions), as PNG: axes

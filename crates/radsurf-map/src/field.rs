@@ -14,9 +14,18 @@ pub struct ActivityField {
     values: Vec<f64>,
     /// The detector whose count rate [`ActivityField::count_rate`] predicts.
     cal: Calibration,
-    /// Cells farther than this from the detector add nothing to its count rate.
+    /// Cells farther than this from the detector add nothing to its count rate, when the
+    /// field holds more than [`EXACT_CELLS`] cells with activity (fewer are all summed).
     reach_m: f64,
+    /// The cells holding activity, `(centre, activity)`, when there are at most
+    /// [`EXACT_CELLS`] of them.
+    sparse: Option<Vec<(Point, f64)>>,
 }
+
+/// Up to this many cells with activity, a count rate sums them all (no reach); beyond, the
+/// cells within the reach (a sparse reconstruction has a few hundred, the per-cell model's
+/// means fill the region).
+pub const EXACT_CELLS: usize = 4096;
 
 impl ActivityField {
     /// A field of `cells` (`(i, j, activity)`; cells outside the grid and non-positive or
@@ -33,11 +42,21 @@ impl ActivityField {
                 values[j * grid.nx() + i] = a;
             }
         }
+        let held = values.iter().filter(|a| **a > 0.0).count();
+        let sparse = (held <= EXACT_CELLS).then(|| {
+            values
+                .iter()
+                .enumerate()
+                .filter(|(_, a)| **a > 0.0)
+                .map(|(g, a)| (grid.center(g % grid.nx(), g / grid.nx()), *a))
+                .collect()
+        });
         Self {
             grid,
             values,
             cal,
             reach_m,
+            sparse,
         }
     }
 
@@ -101,13 +120,20 @@ impl ActivityField {
     }
 
     /// The count rate the forward model predicts for the detector at rest at `q`: its
-    /// background plus every cell within reach, `chi a / (d^2 + standoff^2)`.
+    /// background plus `chi a / (d^2 + standoff^2)` of every cell (within the reach when
+    /// the field holds more than [`EXACT_CELLS`]).
     pub fn count_rate(&self, q: Point) -> f64 {
         let h2 = self.cal.standoff_m * self.cal.standoff_m;
-        let from_cells: f64 = self
-            .near(q, self.reach_m)
-            .map(|(i, j, a)| a / ((self.grid.center(i, j) - q).norm_squared() + h2))
-            .sum();
+        let from_cells: f64 = match &self.sparse {
+            Some(cells) => cells
+                .iter()
+                .map(|(c, a)| a / ((c - q).norm_squared() + h2))
+                .sum(),
+            None => self
+                .near(q, self.reach_m)
+                .map(|(i, j, a)| a / ((self.grid.center(i, j) - q).norm_squared() + h2))
+                .sum(),
+        };
         self.cal.background_cps + self.cal.chi * from_cells
     }
 }
@@ -137,12 +163,42 @@ mod tests {
             f.centroid_within(Point::new(6.0, 6.0), 2.0),
             Some(Point::new(5.5, 5.5))
         );
-        // Right above the first cell: background + 0.5 * 100 / 0.25; the other is out of reach.
+        // Right above the first cell: background + 0.5 * 100 / 0.25, and the other 14.1 m
+        // away (a sparse field sums every cell).
         let q = Point::new(5.5, 5.5);
-        assert!((f.count_rate(q) - (2.0 + 200.0)).abs() < 1e-12);
+        let want = 2.0 + 200.0 + 0.5 * 40.0 / (200.0 + 0.25);
+        assert!((f.count_rate(q) - want).abs() < 1e-12);
         // Between them, both within reach: 0.5 (100 / (d1^2 + h^2) + 40 / (d2^2 + h^2)).
         let q = Point::new(10.5, 10.5);
         let want = 2.0 + 0.5 * (100.0 / (50.0 + 0.25) + 40.0 / (50.0 + 0.25));
         assert!((f.count_rate(q) - want).abs() < 1e-12);
+    }
+}
+
+#[cfg(test)]
+mod dense_tests {
+    use super::*;
+
+    #[test]
+    fn a_dense_field_sums_the_cells_within_reach() {
+        let grid = Grid::new(Point::origin(), 1.0, 80, 80).unwrap();
+        let cal = Calibration {
+            chi: 1.0,
+            standoff_m: 0.5,
+            background_cps: 2.0,
+        };
+        let cells = (0..80).flat_map(|j| (0..80).map(move |i| (i, j, 1.0)));
+        let f = ActivityField::new(grid, cells, cal, 5.0);
+        let q = Point::new(40.5, 40.5);
+        let mut want = 2.0;
+        for j in 0..80 {
+            for i in 0..80 {
+                let d2 = (grid.center(i, j) - q).norm_squared();
+                if d2 <= 25.0 {
+                    want += 1.0 / (d2 + 0.25);
+                }
+            }
+        }
+        assert!((f.count_rate(q) - want).abs() < 1e-9);
     }
 }

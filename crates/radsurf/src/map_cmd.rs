@@ -4,7 +4,7 @@ use crate::scenario_cmd;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use radsurf_harness::{joint, survey};
-use radsurf_map::{Map, MapConfig, Record};
+use radsurf_map::{JointLayer, JointSnapshot, Map, MapConfig, Overlay, Record};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::sensor::Performance;
 use radsurf_math::{Point, Prior};
@@ -36,8 +36,8 @@ pub struct ReconstructArgs {
     /// The records, CSV: origin,seq,t0,t1,x0,y0,x1,y1,counts.
     #[arg(long)]
     records: PathBuf,
-    /// Write `reconstruction.json` (every cell's activity, upper 95% bound, P(a > limit),
-    /// predicted count rate, cleared) here.
+    /// Write `joint.json` (the layers: activity, its upper 95% bound, predicted count rate,
+    /// cleared, exposure) and their PNGs here.
     #[arg(long)]
     out: Option<PathBuf>,
     /// Print one JSON object.
@@ -88,6 +88,23 @@ pub fn run(cmd: MapCommand) -> Result<()> {
     }
 }
 
+/// Writes `joint.json` and one PNG per layer of the joint map to `dir`.
+pub fn write_joint(dir: &std::path::Path, snap: &JointSnapshot, overlay: &Overlay) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let write = |name: &str, bytes: &[u8]| -> Result<()> {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).with_context(|| format!("cannot write {}", p.display()))
+    };
+    write("joint.json", snap.to_json().as_bytes())?;
+    for layer in JointLayer::ALL {
+        write(
+            &format!("{}.png", layer.name()),
+            &snap.png(layer, overlay, &[]),
+        )?;
+    }
+    Ok(())
+}
+
 fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let s = scenario_cmd::load(a.scenario.as_deref())?;
     let text = std::fs::read_to_string(&a.records)
@@ -109,20 +126,13 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let sc = joint::score(&s, &field);
     let limit = s.file.target.detection_limit_cps;
     let cleared = r.cells().filter(|c| c.2.p_above < 0.05).count();
+    let snap = JointSnapshot::new(&s.file.name, &r, &s.region, limit);
     if let Some(dir) = &a.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        let g = *r.grid();
-        let cells: Vec<serde_json::Value> = r
-            .cells()
-            .map(|(i, j, c)| {
-                let q = g.center(i, j);
-                serde_json::json!({"i": i, "j": j, "x": q.x, "y": q.y, "activity": c.activity, "activity_upper95": c.upper95, "p_above_limit": c.p_above, "entropy_bits": c.entropy_bits, "exposure": c.exposure, "count_rate": field.count_rate(q), "cleared": c.p_above < 0.05})
-            })
-            .collect();
-        let v = serde_json::json!({"scenario": s.file.name, "origin": [g.origin().x, g.origin().y], "cell_size_m": g.cell(), "nx": g.nx(), "ny": g.ny(), "detection_limit_cps": limit, "cells": cells});
-        let p = dir.join("reconstruction.json");
-        std::fs::write(&p, v.to_string())
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        let overlay = Overlay {
+            true_sources: s.sources.iter().map(|x| x.position).collect(),
+            ..Overlay::default()
+        };
+        write_joint(dir, &snap, &overlay)?;
     }
     let v = serde_json::json!({
         "scenario": s.file.name,
@@ -136,6 +146,8 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         "solve_s": solve_s,
         "total_activity": r.total_activity(),
         "cleared_cells": cleared,
+        "cleared_fraction": snap.cleared_fraction,
+        "layers_digest": snap.digest,
         "detection_limit_cps": limit,
         "phantom_activity_fraction": sc.phantom_activity_fraction,
         "count_rate_rel_rmse": sc.count_rate_rel_rmse,

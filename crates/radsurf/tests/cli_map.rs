@@ -113,18 +113,33 @@ fn reconstruct_reads_the_peers_csv_and_scores_the_joint_map() {
     assert!((near - 150.0).abs() < 15.0, "{v}");
     assert!(v["count_rate_rel_rmse"].as_f64().unwrap() < 0.1, "{v}");
     let layers: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("reconstruction.json")).unwrap()).unwrap();
-    let cells = layers["cells"].as_array().unwrap();
-    assert_eq!(cells.len(), 1600);
-    for key in [
-        "activity",
-        "activity_upper95",
-        "p_above_limit",
-        "count_rate",
-        "cleared",
+        serde_json::from_slice(&std::fs::read(out.join("joint.json")).unwrap()).unwrap();
+    for (key, file) in [
+        ("activity", "activity"),
+        ("activity_upper95", "activity_upper95"),
+        ("count_rate", "count_rate"),
+        ("cleared", "cleared"),
+        ("exposure", "joint_exposure"),
     ] {
-        assert!(!cells[0][key].is_null(), "{key} missing");
+        let l = layers[key].as_array().unwrap();
+        assert_eq!(l.len(), 1600, "{key}");
+        assert!(
+            l.iter().all(|x| x.as_f64().is_some_and(f64::is_finite)),
+            "{key}"
+        );
+        let png = std::fs::read(out.join(format!("{file}.png"))).unwrap();
+        assert_eq!(&png[..4], b"\x89PNG", "{key}");
     }
+    assert_eq!(layers["digest"], v["layers_digest"]);
+    // Ground far from the source is cleared; the cell that holds the source (at the corner
+    // of four cells) is not.
+    let cleared = layers["cleared"].as_array().unwrap();
+    assert_eq!(cleared[2 * 40 + 2], 1.0);
+    let around = [14 * 40 + 24, 14 * 40 + 25, 15 * 40 + 24, 15 * 40 + 25];
+    assert!(
+        around.iter().any(|&k| cleared[k] == 0.0),
+        "the source's cells are all cleared"
+    );
     // Bad input: a clear error naming the line, and nothing written.
     std::fs::write(
         &csv,

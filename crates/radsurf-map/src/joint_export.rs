@@ -1,0 +1,194 @@
+//! The joint map's layers as a person reads them (DESIGN.md "The model-driven map"):
+//! `activity` (the reconstruction), `activity_upper95`, `count_rate` (the forward model: what
+//! a detector at rest would read at each point), `cleared` (no activity above the detection
+//! limit at 95%), and the exposure; as PNG and as a JSON grid, with a digest of the layers'
+//! bits so that two robots' snapshots can be compared exactly.
+
+use crate::export::{render, Frame, Overlay, Scale};
+use crate::joint::Reconstruction;
+use crate::locate::FoundSource;
+use radsurf_math::polygon::ConvexPolygon;
+use serde::Serialize;
+use sha2::{Digest, Sha256};
+
+/// A layer of the joint map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointLayer {
+    /// The estimated activity, cps at 1 m.
+    Activity,
+    /// Its upper 95% credible bound.
+    Upper95,
+    /// The predicted count rate of the detector at rest, cps.
+    CountRate,
+    /// 1 where cleared (P(activity > limit) < 5%), 0 where not.
+    Cleared,
+    /// Exposure, s/m².
+    Exposure,
+}
+
+impl JointLayer {
+    /// Every layer.
+    pub const ALL: [JointLayer; 5] = [
+        JointLayer::Activity,
+        JointLayer::Upper95,
+        JointLayer::CountRate,
+        JointLayer::Cleared,
+        JointLayer::Exposure,
+    ];
+
+    /// File stem.
+    pub fn name(self) -> &'static str {
+        match self {
+            JointLayer::Activity => "activity",
+            JointLayer::Upper95 => "activity_upper95",
+            JointLayer::CountRate => "count_rate",
+            JointLayer::Cleared => "cleared",
+            JointLayer::Exposure => "joint_exposure",
+        }
+    }
+
+    fn title(self) -> &'static str {
+        match self {
+            JointLayer::Activity => "ACTIVITY (CPS AT 1 M)",
+            JointLayer::Upper95 => "ACTIVITY, UPPER 95% BOUND (CPS AT 1 M)",
+            JointLayer::CountRate => "PREDICTED COUNT RATE (CPS)",
+            JointLayer::Cleared => "CLEARED AT THE DETECTION LIMIT (1 = YES)",
+            JointLayer::Exposure => "EXPOSURE (S/M2) AND TRACKS",
+        }
+    }
+}
+
+/// The joint map's layers on its whole grid, row-major from the south-west cell, `None`
+/// outside the region.
+#[derive(Debug, Clone, Serialize)]
+pub struct JointSnapshot {
+    /// Scenario or swarm name.
+    pub name: String,
+    /// Lower-left corner of cell (0, 0).
+    pub origin: [f64; 2],
+    /// Cell side, metres.
+    pub cell_size_m: f64,
+    /// Columns.
+    pub nx: usize,
+    /// Rows.
+    pub ny: usize,
+    /// The detection limit the `cleared` layer uses, cps at 1 m.
+    pub detection_limit_cps: f64,
+    /// Fraction of the region's cells cleared.
+    pub cleared_fraction: f64,
+    /// SHA-256 of every layer's values (as IEEE bits, row-major, layer by layer), hex.
+    pub digest: String,
+    /// `activity`.
+    pub activity: Vec<Option<f64>>,
+    /// `activity_upper95`.
+    pub activity_upper95: Vec<Option<f64>>,
+    /// `count_rate`.
+    pub count_rate: Vec<Option<f64>>,
+    /// `cleared`.
+    pub cleared: Vec<Option<f64>>,
+    /// Exposure.
+    pub exposure: Vec<Option<f64>>,
+}
+
+impl JointSnapshot {
+    /// The layers of `r` over `region`, cleared against `detection_limit` (the limit the
+    /// reconstruction's `p_above` was computed for).
+    pub fn new(
+        name: &str,
+        r: &Reconstruction,
+        region: &ConvexPolygon,
+        detection_limit: f64,
+    ) -> Self {
+        let g = *r.grid();
+        let field = r.field();
+        let n = g.len();
+        let (mut activity, mut upper, mut rate, mut cleared, mut exposure) = (
+            vec![None; n],
+            vec![None; n],
+            vec![None; n],
+            vec![None; n],
+            vec![None; n],
+        );
+        let (mut region_cells, mut cleared_cells) = (0usize, 0usize);
+        g.for_each_span(region, None, |j, cols| {
+            for i in cols {
+                let k = j * g.nx() + i;
+                region_cells += 1;
+                rate[k] = Some(field.count_rate(g.center(i, j)));
+                match r.cell(i, j) {
+                    Some(c) => {
+                        activity[k] = Some(c.activity);
+                        upper[k] = Some(c.upper95);
+                        let ok = c.p_above < 0.05;
+                        cleared_cells += usize::from(ok);
+                        cleared[k] = Some(if ok { 1.0 } else { 0.0 });
+                        exposure[k] = Some(c.exposure);
+                    }
+                    None => {
+                        // Beyond every record's reach: nothing is known.
+                        activity[k] = Some(0.0);
+                        upper[k] = Some(r.config().alpha_max);
+                        cleared[k] = Some(0.0);
+                        exposure[k] = Some(0.0);
+                    }
+                }
+            }
+        });
+        let mut h = Sha256::new();
+        for layer in [&activity, &upper, &rate, &cleared, &exposure] {
+            for v in layer.iter() {
+                h.update(v.map_or(u64::MAX, f64::to_bits).to_le_bytes());
+            }
+        }
+        Self {
+            name: name.to_string(),
+            origin: [g.origin().x, g.origin().y],
+            cell_size_m: g.cell(),
+            nx: g.nx(),
+            ny: g.ny(),
+            detection_limit_cps: detection_limit,
+            cleared_fraction: cleared_cells as f64 / region_cells.max(1) as f64,
+            digest: h.finalize().iter().map(|b| format!("{b:02x}")).collect(),
+            activity,
+            activity_upper95: upper,
+            count_rate: rate,
+            cleared,
+            exposure,
+        }
+    }
+
+    /// The layers as JSON.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("snapshot serialises")
+    }
+
+    /// A PNG image of `layer` with `overlay` and the found `sources`.
+    pub fn png(&self, layer: JointLayer, overlay: &Overlay, sources: &[FoundSource]) -> Vec<u8> {
+        let vals = match layer {
+            JointLayer::Activity => &self.activity,
+            JointLayer::Upper95 => &self.activity_upper95,
+            JointLayer::CountRate => &self.count_rate,
+            JointLayer::Cleared => &self.cleared,
+            JointLayer::Exposure => &self.exposure,
+        };
+        let top = vals.iter().flatten().copied().fold(0.0, f64::max);
+        let scale = match layer {
+            JointLayer::Cleared => Scale::Linear(0.0, 1.0),
+            // Activity from a tenth of a cps: ground that holds nothing is the darkest colour.
+            JointLayer::Activity | JointLayer::Upper95 => Scale::Log(0.1, top.max(1.0)),
+            JointLayer::CountRate => {
+                let low = vals.iter().flatten().copied().fold(f64::INFINITY, f64::min);
+                Scale::Log(low.clamp(1e-3, 1e6), top.max(low * 10.0))
+            }
+            JointLayer::Exposure => Scale::Log(top.max(1e-6) * 1e-4, top.max(1e-6)),
+        };
+        let frame = Frame {
+            origin: self.origin,
+            cell_size_m: self.cell_size_m,
+            nx: self.nx,
+            ny: self.ny,
+        };
+        let tracks = layer == JointLayer::Exposure;
+        render(&frame, vals, scale, layer.title(), tracks, overlay, sources)
+    }
+}
