@@ -4,7 +4,7 @@ use crate::scenario_cmd;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use radsurf_harness::{joint, survey};
-use radsurf_map::{JointLayer, JointSnapshot, Map, MapConfig, Overlay, Record};
+use radsurf_map::{JointSnapshot, Map, MapConfig, Overlay, Record};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::sensor::Performance;
 use radsurf_math::{Point, Prior};
@@ -88,23 +88,6 @@ pub fn run(cmd: MapCommand) -> Result<()> {
     }
 }
 
-/// Writes `joint.json` and one PNG per layer of the joint map to `dir`.
-pub fn write_joint(dir: &std::path::Path, snap: &JointSnapshot, overlay: &Overlay) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let write = |name: &str, bytes: &[u8]| -> Result<()> {
-        let p = dir.join(name);
-        std::fs::write(&p, bytes).with_context(|| format!("cannot write {}", p.display()))
-    };
-    write("joint.json", snap.to_json().as_bytes())?;
-    for layer in JointLayer::ALL {
-        write(
-            &format!("{}.png", layer.name()),
-            &snap.png(layer, overlay, &[]),
-        )?;
-    }
-    Ok(())
-}
-
 fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let s = scenario_cmd::load(a.scenario.as_deref())?;
     let text = std::fs::read_to_string(&a.records)
@@ -132,7 +115,7 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
             true_sources: s.sources.iter().map(|x| x.position).collect(),
             ..Overlay::default()
         };
-        write_joint(dir, &snap, &overlay)?;
+        crate::sim_cmd::write_joint(dir, &snap, &overlay)?;
     }
     let v = serde_json::json!({
         "scenario": s.file.name,

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use radsurf_harness::joint;
 use radsurf_harness::lockstep::{self, Options, Outcome};
-use radsurf_map::{Layer, Overlay, Snapshot};
+use radsurf_map::{JointLayer, JointSnapshot, Layer, Overlay, Snapshot};
 use radsurf_sim::{Scenario, Strategy};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -90,7 +90,7 @@ fn add_field_scores(
     s: &Scenario,
     o: &mut Outcome,
     joint: bool,
-) -> Result<()> {
+) -> Result<Option<JointSnapshot>> {
     let cell = joint::score(s, &joint::cell_field(s, &mut o.union)?);
     v["model"] = "cell".into();
     v["phantom_activity_fraction"] = cell.phantom_activity_fraction.into();
@@ -102,7 +102,15 @@ fn add_field_scores(
         let r = joint::reconstruct(s, &records)?;
         let solve_s = t.elapsed().as_secs_f64();
         let sc = joint::score(s, &r.field());
+        let snap = JointSnapshot::new(
+            &s.file.name,
+            &r,
+            &s.region,
+            s.file.target.detection_limit_cps,
+        );
         v["joint"] = serde_json::json!({
+            "layers_digest": snap.digest,
+            "cleared_region_fraction": snap.cleared_fraction,
             "model": "joint",
             "solve_s": solve_s,
             "sweeps": r.sweeps,
@@ -114,8 +122,9 @@ fn add_field_scores(
             "sources": sc.sources,
             "areas": sc.areas,
         });
+        return Ok(Some(snap));
     }
-    Ok(())
+    Ok(None)
 }
 
 /// Mean, median and 99th percentile of per-tick wall microseconds.
@@ -172,6 +181,23 @@ pub fn write_snapshot(
     write("series.csv", csv.as_bytes())
 }
 
+/// Writes `joint.json` and one PNG per layer of the joint map to `dir`.
+pub fn write_joint(dir: &std::path::Path, snap: &JointSnapshot, overlay: &Overlay) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let write = |name: &str, bytes: &[u8]| -> Result<()> {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).with_context(|| format!("cannot write {}", p.display()))
+    };
+    write("joint.json", snap.to_json().as_bytes())?;
+    for layer in JointLayer::ALL {
+        write(
+            &format!("{}.png", layer.name()),
+            &snap.png(layer, overlay, &[]),
+        )?;
+    }
+    Ok(())
+}
+
 pub(crate) fn progress(t: f64, total: f64, fraction: f64) {
     progress_alive(t, total, fraction, 0, 0);
 }
@@ -216,7 +242,16 @@ pub fn run(a: SimArgs) -> Result<()> {
         write_out(dir, &s, &mut o)?;
     }
     let mut v = summary_json(&mut o, wall);
-    add_field_scores(&mut v, &s, &mut o, a.joint)?;
+    let snap = add_field_scores(&mut v, &s, &mut o, a.joint)?;
+    if let (Some(dir), Some(snap)) = (&a.out, &snap) {
+        let overlay = Overlay {
+            tracks: o.tracks.clone(),
+            cells: o.cells.clone(),
+            robots: o.positions.clone(),
+            true_sources: s.sources.iter().map(|x| x.position).collect(),
+        };
+        write_joint(dir, snap, &overlay)?;
+    }
     if a.json {
         println!("{v}");
     } else {
