@@ -25,6 +25,9 @@ pub struct Options {
     pub retask: Option<(f64, Command)>,
     /// Sample the time series every this many simulated seconds (0: no series).
     pub series_every_s: f64,
+    /// Look for the sources in the union map every this many simulated seconds, for
+    /// `t_sources_s` (0: only at the end).
+    pub sources_every_s: f64,
     /// Called after every step with (time, fraction at target) for progress display.
     pub progress: Option<fn(f64, f64, f64)>,
     /// Stop at the mission's end, without the settling that lets the maps agree (for speed
@@ -84,8 +87,18 @@ pub struct Outcome {
     /// cell, entropy refresh, control): not deterministic, reported only.
     pub tick_us: Vec<f64>,
     /// Wall seconds of the mission itself (to completion or the limit), without the
-    /// settling afterwards and the source fit: not deterministic, reported only.
+    /// settling afterwards and the source fits: not deterministic, reported only.
     pub mission_wall_s: f64,
+    /// The time after which every true source stayed found within 1 m with no false one
+    /// (DESIGN.md's `t_sources_s`), from the looks every `sources_every_s` and the final
+    /// fit; `None` if the final fit does not pass.
+    pub t_sources_s: Option<f64>,
+}
+
+/// Whether `found` matches every true source within 1 m with no false one.
+fn sources_right(found: &[FoundSource], truth: &[(Point, f64)]) -> bool {
+    let sc = score(found, truth, 1.0);
+    sc.matched == truth.len() && sc.found == truth.len()
 }
 
 /// One simulated robot: its brain and hardware, and what the run records of it.
@@ -180,6 +193,12 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     let mut retask = opts.retask.clone();
     let mut complete = false;
     let mut tick_us: Vec<f64> = Vec::new();
+    let truth: Vec<(Point, f64)> = s.sources.iter().map(|x| (x.position, x.activity)).collect();
+    // Since when the sources have been right at every look (None: wrong at the last look).
+    let mut right_since: Option<f64> = None;
+    let mut next_look = opts.sources_every_s;
+    // Wall seconds spent looking for sources (not part of the mission's own time).
+    let mut look_wall = 0.0;
     let mission_clock = std::time::Instant::now();
     let steps = (f.duration_s / dt).ceil() as u64;
     for _ in 0..steps {
@@ -246,6 +265,17 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
             });
             next_sample += opts.series_every_s;
         }
+        if opts.sources_every_s > 0.0 && t + 1e-9 >= next_look {
+            let clock = std::time::Instant::now();
+            let found = locate(&mut union, &LocateConfig::default());
+            look_wall += clock.elapsed().as_secs_f64();
+            if sources_right(&found, &truth) {
+                right_since.get_or_insert(t);
+            } else {
+                right_since = None;
+            }
+            next_look += opts.sources_every_s;
+        }
         if let Some(p) = opts.progress {
             let st = union.stats();
             p(t, f.duration_s, st.fraction_at_target);
@@ -260,7 +290,7 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     // robots keep talking until their maps agree (records still in flight, or held by robots
     // that the radio range had kept apart, arrive hop by hop), for at most ten minutes.
     let mission_end = t;
-    let mission_wall_s = mission_clock.elapsed().as_secs_f64();
+    let mission_wall_s = mission_clock.elapsed().as_secs_f64() - look_wall;
     let rally = s.rally;
     let settle_steps = if opts.skip_settle {
         0
@@ -297,7 +327,11 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     }
     let t = mission_end;
     let found = locate(&mut union, &LocateConfig::default());
-    let truth: Vec<(Point, f64)> = s.sources.iter().map(|x| (x.position, x.activity)).collect();
+    let t_sources_s = if sources_right(&found, &truth) {
+        Some(right_since.unwrap_or(t))
+    } else {
+        None
+    };
     let score = score(&found, &truth, 3.0);
     let live: Vec<&Unit> = units.iter().filter(|u| u.alive).collect();
     let digests: Vec<(u32, String)> = live
@@ -333,6 +367,7 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         union,
         tick_us,
         mission_wall_s,
+        t_sources_s,
     })
 }
 

@@ -33,6 +33,10 @@ pub struct SimArgs {
     /// Write the final snapshot and a CSV time series here.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Look for the sources every this many simulated seconds, for `t_sources_s` (each look
+    /// is a full source fit: finer is slower; 0: only at the end).
+    #[arg(long, default_value_t = 300.0)]
+    sources_every: f64,
     /// Also solve the joint (model-driven) map of every record at the end and score it
     /// beside the robots' per-cell map (memory grows with records times the model's reach:
     /// about 0.5 GB for the default scenario's 6 000 records).
@@ -78,6 +82,8 @@ pub fn summary_json(o: &mut Outcome, wall_s: f64) -> serde_json::Value {
         "tick_us": tick_stats(&o.tick_us),
         "wall_s": wall_s,
         "mission_wall_s": o.mission_wall_s,
+        "t_complete_s": if o.complete { Some(o.sim_time_s) } else { None },
+        "t_sources_s": o.t_sources_s,
         "sim_s_per_wall_s": o.sim_time_s / o.mission_wall_s.max(1e-9),
     })
 }
@@ -226,12 +232,18 @@ pub(crate) fn progress_alive(t: f64, total: f64, fraction: f64, alive: usize, of
 /// Runs `radsurf sim`.
 pub fn run(a: SimArgs) -> Result<()> {
     let mut s = prepare(a.scenario.as_deref(), a.strategy, a.robots)?;
+    anyhow::ensure!(
+        a.sources_every.is_finite() && a.sources_every >= 0.0,
+        "--sources-every must be a finite number of seconds >= 0, got {}",
+        a.sources_every
+    );
     if let Some(seed) = a.seed {
         s.file.seed = seed;
     }
     let show = !a.json && std::io::stderr().is_terminal();
     let opts = Options {
         series_every_s: 10.0,
+        sources_every_s: a.sources_every,
         progress: show.then_some(progress as fn(f64, f64, f64)),
         ..Options::default()
     };
@@ -516,13 +528,15 @@ pub fn speed(a: SpeedArgs) -> Result<()> {
             println!(
                 "{}",
                 serde_json::json!({
-                    "scenario": s.file.name,
-                    "robots": s.robots.len(),
-                    "sim_time_s": o.sim_time_s,
-                    "mission_wall_s": o.mission_wall_s,
-                    "sim_s_per_wall_s": rate,
-                    "tick_us": ticks,
-                })
+                            "scenario": s.file.name,
+                            "robots": s.robots.len(),
+                            "sim_time_s": o.sim_time_s,
+                            "mission_wall_s": o.mission_wall_s,
+                "t_complete_s": if o.complete { Some(o.sim_time_s) } else { None },
+                "t_sources_s": o.t_sources_s,
+                            "sim_s_per_wall_s": rate,
+                            "tick_us": ticks,
+                        })
             );
         } else {
             println!(

@@ -53,6 +53,8 @@ fn sim_json_has_every_field_and_repeats_exactly() {
             "wall_s",
             "digests_agree",
             "model",
+            "t_complete_s",
+            "t_sources_s",
             "phantom_activity_fraction",
             "count_rate_rel_rmse",
             "areas",
