@@ -268,6 +268,20 @@ fn derivatives3(col: (&[u32], &[f64]), mu: &[f64], k: &[f64]) -> (f64, f64, f64)
     (g, h, t)
 }
 
+/// Gradient alone of one cell's data term at zero: `sum_r A (k_r / o_r) - s`, with
+/// `o_r = mu_r - A a_now` and `s` the column's exposure.
+#[inline]
+fn gradient_at_zero(col: (&[u32], &[f64]), mu: &[f64], k: &[f64], a_now: f64, s: f64) -> f64 {
+    let mut g = 0.0;
+    for (&r, &v) in col.0.iter().zip(col.1) {
+        let kr = k[r as usize];
+        if kr > 0.0 {
+            g += v * kr / (mu[r as usize] - v * a_now);
+        }
+    }
+    g - s
+}
+
 /// `ell(c) - ell(0)` of one cell's data term, exactly.
 #[inline]
 fn data_gain(col: (&[u32], &[f64]), mu: &[f64], k: &[f64], a_now: f64, c: f64) -> f64 {
@@ -339,6 +353,7 @@ impl Reconstruction {
             mu,
             k: &k,
             cols: &cols,
+            sums: (0..n).map(|j| col(j).1.iter().sum()).collect(),
             eps,
             amax,
         };
@@ -462,6 +477,9 @@ impl Reconstruction {
 
 /// Sweeps over which the sparsity prior grows to its full strength.
 const CONTINUATION: usize = 8;
+/// Newton steps per coordinate update (the sweeps iterate anyway: a cell need not be solved
+/// exactly before its neighbours move).
+const NEWTON_STEPS: usize = 3;
 /// Most Newton steps on the active cells between two full sweeps.
 const ACTIVE_SWEEPS: usize = 50;
 
@@ -475,6 +493,8 @@ struct Solver<'a> {
     k: &'a [f64],
     /// The model matrix.
     cols: &'a Columns,
+    /// Each unknown's exposure, the sum of its column.
+    sums: Vec<f64>,
     /// The prior's scale.
     eps: f64,
     /// The prior's upper bound.
@@ -497,13 +517,18 @@ impl Solver<'_> {
         let now = self.a[j];
         // At zero: if the data term falls from there, zero is the optimum (the prior falls
         // too).
+        // Most cells hold nothing and the data would not have them hold anything: one
+        // pass for the gradient alone tells.
+        if now == 0.0 && gradient_at_zero(c, mu, k, now, self.sums[j]) <= 0.0 {
+            return 0.0;
+        }
         let (g0, h0) = derivatives(c, mu, k, now, 0.0);
         let mut best = 0.0;
         if g0 > 0.0 && h0 > 0.0 {
             // Newton on the interior optimum of data + prior, from the current value or the
             // data term's own Newton step from zero.
             let mut x = if now > 0.0 { now } else { (g0 / h0).min(amax) };
-            for _ in 0..8 {
+            for _ in 0..NEWTON_STEPS {
                 let (g, h) = derivatives(c, mu, k, now, x);
                 let gp = g - nu / (x + eps);
                 let hp = h - nu / ((x + eps) * (x + eps));
