@@ -793,7 +793,12 @@ mod shipped {
                 let text = std::fs::read_to_string(&path).unwrap();
                 let s = Scenario::from_toml(&text)
                     .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-                assert!(!s.sources.is_empty(), "{}", path.display());
+                // Something to find: a point source or an area of contamination.
+                assert!(
+                    !s.sources.is_empty() || !s.areas.is_empty(),
+                    "{}",
+                    path.display()
+                );
                 n += 1;
             }
         }
