@@ -314,6 +314,76 @@ pub struct StrategiesArgs {
     /// several, the table holds means and how many runs completed.
     #[arg(long, value_delimiter = ',')]
     seeds: Vec<u64>,
+    /// Also score the maps against the truth: the robots' per-cell map, and the joint map
+    /// solved from the same records (a second table).
+    #[arg(long)]
+    joint: bool,
+}
+
+/// What the maps of one strategy's runs on one scenario scored against the truth.
+#[derive(Debug, Default)]
+struct FieldTally {
+    runs: usize,
+    /// Σ of the per-cell map's phantom fraction and count-rate error.
+    cell_phantom: f64,
+    cell_rmse: f64,
+    /// Σ of the joint map's.
+    joint_phantom: f64,
+    joint_rmse: f64,
+    /// Σ |activity within 3 m / truth - 1| over sources, and how many.
+    activity_error: f64,
+    sources: usize,
+    /// Σ |area total error| over areas, and how many.
+    area_error: f64,
+    areas: usize,
+    /// Σ joint solve time.
+    solve_s: f64,
+}
+
+impl FieldTally {
+    fn add(&mut self, s: &Scenario, o: &mut Outcome) -> Result<()> {
+        let cell = joint::score(s, &joint::cell_field(s, &mut o.union)?);
+        let records: Vec<radsurf_map::Record> = o.union.records().copied().collect();
+        let t = Instant::now();
+        let r = joint::reconstruct(s, &records)?;
+        self.solve_s += t.elapsed().as_secs_f64();
+        let j = joint::score(s, &r.field());
+        self.runs += 1;
+        self.cell_phantom += cell.phantom_activity_fraction;
+        self.cell_rmse += cell.count_rate_rel_rmse;
+        self.joint_phantom += j.phantom_activity_fraction;
+        self.joint_rmse += j.count_rate_rel_rmse;
+        for x in &j.sources {
+            self.activity_error += (x.activity_within_3m / x.activity - 1.0).abs();
+            self.sources += 1;
+        }
+        for a in &j.areas {
+            self.area_error += a.total_rel_error.abs();
+            self.areas += 1;
+        }
+        Ok(())
+    }
+
+    fn row(&self, scenario: &str, robots: usize, strategy: &str) -> String {
+        let n = self.runs.max(1) as f64;
+        let mean = |v: f64, k: usize| {
+            if k > 0 {
+                format!("{:.3}", v / k as f64)
+            } else {
+                "-".into()
+            }
+        };
+        format!(
+            "| {scenario} | {robots} | {strategy} | {:.1} / {:.1} | {:.3} / {:.3} | {} | {} | {:.1} |\n",
+            self.cell_phantom / n,
+            self.cell_rmse / n,
+            self.joint_phantom / n,
+            self.joint_rmse / n,
+            mean(self.activity_error, self.sources),
+            mean(self.area_error, self.areas),
+            self.solve_s / n,
+        )
+    }
 }
 
 /// The shipped scenarios, embedded so that the benchmark runs from any directory.
@@ -403,6 +473,7 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
     };
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let mut fields_md = String::from("| scenario | robots | strategy | per-cell map: phantom / count-rate RMSE | joint map of the same records: phantom / count-rate RMSE | joint: source activity within 3 m, mean abs. rel. error | joint: area total, mean abs. rel. error | joint solve (s) |\n|---|---|---|---|---|---|---|---|\n");
     let mut md = String::from("| scenario | robots | strategy | complete | time (s) | 90% at target (s) | at target | sources found / true | position error (m) | distance (m) | escapes | wall (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for s in &scenarios {
         let seeds = if a.seeds.is_empty() {
@@ -413,6 +484,7 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
         let mut curves = Vec::new();
         for k in Strategy::ALL {
             let mut tally = Tally::default();
+            let mut fields = FieldTally::default();
             for (n, &seed) in seeds.iter().enumerate() {
                 let mut sk = s.clone().with_strategy(k);
                 sk.file.seed = seed;
@@ -445,6 +517,9 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
                 }
                 tally.distance_m += o.distance_m;
                 tally.escapes += o.escapes;
+                if a.joint {
+                    fields.add(&sk, &mut o)?;
+                }
                 if n == 0 {
                     curves.push((
                         k.name().to_string(),
@@ -466,6 +541,9 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
                 );
             }
             md.push_str(&tally.row(&s.file.name, s.robots.len(), k.name()));
+            if a.joint {
+                fields_md.push_str(&fields.row(&s.file.name, s.robots.len(), k.name()));
+            }
         }
         let png = radsurf_map::plot_fractions(
             &format!(
@@ -478,6 +556,10 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
         );
         let p = a.out.join(format!("fraction_{}.png", s.file.name));
         std::fs::write(&p, png).with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    if a.joint {
+        md.push('\n');
+        md.push_str(&fields_md);
     }
     let p = a.out.join("strategies.md");
     std::fs::write(&p, &md).with_context(|| format!("cannot write {}", p.display()))?;
