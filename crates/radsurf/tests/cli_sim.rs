@@ -149,6 +149,7 @@ fn bench_strategies_writes_a_table_and_plots() {
         dir.to_str().unwrap(),
         "--seeds",
         "3,4",
+        "--joint",
     ]);
     assert!(
         out.status.success(),
@@ -160,6 +161,9 @@ fn bench_strategies_writes_a_table_and_plots() {
         // Each strategy ran twice; none completes in 60 s.
         assert!(md.contains(&format!("| {s} | 0 / 2 |")), "{md}");
     }
+    // The second table scores the maps of every strategy against the truth.
+    assert!(md.contains("joint map of the same records"), "{md}");
+    assert_eq!(md.matches("| default | 1 |").count(), 8, "{md}");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("seed 3") && err.contains("seed 4"), "{err}");
     assert!(dir.join("fraction_default.png").exists());
