@@ -31,6 +31,28 @@ fn assert_snapshot_files(dir: &std::path::Path) {
     assert!(map["layers"]["mean"].is_array());
 }
 
+fn assert_joint_files(dir: &std::path::Path) {
+    for f in [
+        "joint.json",
+        "activity.png",
+        "activity_upper95.png",
+        "count_rate.png",
+        "cleared.png",
+        "joint_exposure.png",
+    ] {
+        let len = std::fs::metadata(dir.join(f)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 0, "{} missing or empty", dir.join(f).display());
+    }
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("joint.json")).unwrap())
+            .expect("joint.json");
+    assert!(
+        j["digest"].as_str().is_some_and(|d| d.len() == 64),
+        "{}",
+        j["digest"]
+    );
+}
+
 #[test]
 fn swarm_run_maps_the_quick_scenario_with_three_daemons() {
     let dir = Scratch::new("swarm-run");
@@ -47,6 +69,7 @@ fn swarm_run_maps_the_quick_scenario_with_three_daemons() {
         "--swarm",
         &swarm,
         "--json",
+        "--joint",
     ]);
     assert!(out.status.success(), "{}", show(&out));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
@@ -69,6 +92,16 @@ fn swarm_run_maps_the_quick_scenario_with_three_daemons() {
         assert!(p["p99_ms"].as_f64() >= p["p50_ms"].as_f64(), "{p}");
     }
     assert_snapshot_files(&dir.0.join("out"));
+    // The joint map of the same records, scored and written beside the per-cell map.
+    let j = &v["joint"];
+    assert_eq!(j["model"], "joint", "{v}");
+    assert!(
+        j["phantom_activity_fraction"].as_f64().unwrap() < 0.2,
+        "{j}"
+    );
+    let near = j["sources"][0]["activity_within_3m"].as_f64().unwrap();
+    assert!((near - 150.0).abs() < 30.0, "{j}");
+    assert_joint_files(&dir.0.join("out"));
     // The daemons are gone: nothing is left listening for this swarm.
     let status = radsurf(&["status", "--swarm-dir", &dir.join("out/swarm")]);
     assert!(!status.status.success(), "{}", show(&status));

@@ -59,6 +59,9 @@ enum Command {
         /// Output directory.
         #[arg(long)]
         out: std::path::PathBuf,
+        /// Also solve the joint (model-driven) map of the records and write its layers.
+        #[arg(long)]
+        joint: bool,
     },
     /// Run a scenario's robots in one process on a virtual clock (deterministic).
     Sim(sim_cmd::SimArgs),
@@ -107,6 +110,6 @@ fn main() -> Result<()> {
         Command::Status { dir, json } => operator::status(dir, json),
         Command::Watch { dir, updates } => operator::watch(dir, updates),
         Command::Retask { dir, command } => operator::retask(dir, command),
-        Command::Snapshot { dir, out } => operator::snapshot(dir, out),
+        Command::Snapshot { dir, out, joint } => operator::snapshot(dir, out, joint),
     }
 }

@@ -297,10 +297,9 @@ pub fn retask(dir: SwarmDir, r: Retask) -> Result<()> {
 }
 
 /// `radsurf snapshot --out DIR`: the merged map fetched from a live robot, written out.
-pub fn snapshot(dir: SwarmDir, out: PathBuf) -> Result<()> {
+pub fn snapshot(dir: SwarmDir, out: PathBuf, joint: bool) -> Result<()> {
     let sw = open(&dir)?;
     let scenario = scenario_cmd::load(Some(&sw.dir.join("scenario.toml")))?;
-    let _f = &scenario.file;
     let mut map = Map::new(map_config(&scenario)?)?;
     let from = runtime()?.block_on(async {
         let s = session(&sw).await?;
@@ -345,5 +344,15 @@ pub fn snapshot(dir: SwarmDir, out: PathBuf) -> Result<()> {
     sim_cmd::write_snapshot(&out, &scenario, &mut map, &found, &overlay, &[])?;
     let st = map.stats();
     println!("snapshot of robot {id}'s map: {} records, {:.1}% at target, {} source(s) found; written to {}", st.records, 100.0 * st.fraction_at_target, found.len(), out.display());
+    if joint {
+        let (snap, _) = sim_cmd::joint_of(&scenario, &map)?;
+        sim_cmd::write_joint(&out, &snap, &overlay)?;
+        println!(
+            "joint map: {:.1}% of the region cleared at {} cps; layers digest {}",
+            100.0 * snap.cleared_fraction,
+            snap.detection_limit_cps,
+            &snap.digest[..16]
+        );
+    }
     Ok(())
 }

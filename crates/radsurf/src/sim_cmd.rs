@@ -103,34 +103,44 @@ fn add_field_scores(
     v["count_rate_rel_rmse"] = cell.count_rate_rel_rmse.into();
     v["areas"] = serde_json::to_value(&cell.areas)?;
     if joint {
-        let records: Vec<radsurf_map::Record> = o.union.records().copied().collect();
-        let t = Instant::now();
-        let r = joint::reconstruct(s, &records)?;
-        let solve_s = t.elapsed().as_secs_f64();
-        let sc = joint::score(s, &r.field());
-        let snap = JointSnapshot::new(
-            &s.file.name,
-            &r,
-            &s.region,
-            s.file.target.detection_limit_cps,
-        );
-        v["joint"] = serde_json::json!({
-            "layers_digest": snap.digest,
-            "cleared_region_fraction": snap.cleared_fraction,
-            "model": "joint",
-            "solve_s": solve_s,
-            "sweeps": r.sweeps,
-            "converged": r.converged,
-            "nonzeros": r.nonzeros,
-            "cleared_fraction": r.cells().filter(|c| c.2.p_above < 0.05).count() as f64 / r.cells().count().max(1) as f64,
-            "phantom_activity_fraction": sc.phantom_activity_fraction,
-            "count_rate_rel_rmse": sc.count_rate_rel_rmse,
-            "sources": sc.sources,
-            "areas": sc.areas,
-        });
+        let (snap, summary) = joint_of(s, &o.union)?;
+        v["joint"] = summary;
         return Ok(Some(snap));
     }
     Ok(None)
+}
+
+/// The joint map of every record `map` holds, its layers, and a JSON summary of it scored
+/// against the scenario's truth.
+pub fn joint_of(
+    s: &Scenario,
+    map: &radsurf_map::Map,
+) -> Result<(JointSnapshot, serde_json::Value)> {
+    let records: Vec<radsurf_map::Record> = map.records().copied().collect();
+    let t = Instant::now();
+    let r = joint::reconstruct(s, &records)?;
+    let solve_s = t.elapsed().as_secs_f64();
+    let sc = joint::score(s, &r.field());
+    let snap = JointSnapshot::new(
+        &s.file.name,
+        &r,
+        &s.region,
+        s.file.target.detection_limit_cps,
+    );
+    let summary = serde_json::json!({
+        "model": "joint",
+        "layers_digest": snap.digest,
+        "cleared_region_fraction": snap.cleared_fraction,
+        "solve_s": solve_s,
+        "sweeps": r.sweeps,
+        "converged": r.converged,
+        "nonzeros": r.nonzeros,
+        "phantom_activity_fraction": sc.phantom_activity_fraction,
+        "count_rate_rel_rmse": sc.count_rate_rel_rmse,
+        "sources": sc.sources,
+        "areas": sc.areas,
+    });
+    Ok((snap, summary))
 }
 
 /// Mean, median and 99th percentile of per-tick wall microseconds.

@@ -44,6 +44,10 @@ pub struct RunArgs {
     /// Print one JSON object at the end.
     #[arg(long)]
     json: bool,
+    /// Also solve the joint (model-driven) map of every record at the end and write its
+    /// layers beside the per-cell map's.
+    #[arg(long)]
+    joint: bool,
 }
 
 fn free_port() -> Result<u16> {
@@ -308,6 +312,13 @@ pub fn run(a: RunArgs) -> Result<()> {
         true_sources: s.sources.iter().map(|x| x.position).collect(),
     };
     sim_cmd::write_snapshot(&a.out, &s, &mut obs.union, &found, &overlay, &obs.series)?;
+    let joint = if a.joint {
+        let (snap, summary) = sim_cmd::joint_of(&s, &obs.union)?;
+        sim_cmd::write_joint(&a.out, &snap, &overlay)?;
+        Some(summary)
+    } else {
+        None
+    };
     let st = obs.union.stats();
     let distance: f64 = obs
         .union
@@ -334,6 +345,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         "daemons": usage,
         "record_latency_to_peers_ms": peer_latency,
         "wall_s": wall,
+        "joint": joint,
     });
     if a.json {
         println!("{v}");
