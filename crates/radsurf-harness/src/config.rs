@@ -21,6 +21,15 @@ pub fn map_config(s: &Scenario) -> Result<MapConfig, HarnessError> {
     })
 }
 
+/// Refuses a scenario whose robots are to map with the joint model (not built yet), so that
+/// no run claims to use a model it does not.
+pub fn check_model(s: &Scenario) -> Result<(), HarnessError> {
+    match s.file.map.model {
+        radsurf_sim::MapModel::Cell => Ok(()),
+        radsurf_sim::MapModel::Joint => Err(HarnessError::JointRobots),
+    }
+}
+
 /// The brain's configuration for robot `id` of a scenario.
 pub fn robot_config(s: &Scenario, id: u32) -> RobotConfig {
     let f = &s.file;

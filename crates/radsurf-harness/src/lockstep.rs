@@ -160,6 +160,7 @@ fn deliver(
 
 /// Runs the scenario to completion or its time limit.
 pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
+    config::check_model(s)?;
     let f = &s.file;
     let radio = config::radio(s);
     let mut units: Vec<Unit> = Vec::with_capacity(s.robots.len());

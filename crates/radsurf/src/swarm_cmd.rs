@@ -152,6 +152,7 @@ fn launch(a: &RunArgs) -> Result<(Scenario, Daemons, Vec<String>, f64)> {
         s.file.time_scale = ts;
     }
     Keys::new(&a.swarm)?;
+    radsurf_harness::config::check_model(&s)?;
     let bin = daemon_binary()?;
     let state_dir = a.out.join("swarm");
     std::fs::create_dir_all(&state_dir)

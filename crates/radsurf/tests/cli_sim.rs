@@ -230,3 +230,39 @@ fn sim_joint_scores_the_joint_map_of_the_same_records_beside_the_cell_map() {
     assert!(jr < 0.2 && jr < cr, "joint {jr}, cell {cr}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_scenario_asking_for_joint_robots_is_refused_clearly() {
+    let dir = temp("joint-robots");
+    let text = std::fs::read_to_string(shipped("quick")).unwrap() + "\n[map]\nmodel = \"joint\"\n";
+    let scn = dir.join("joint.toml");
+    std::fs::write(&scn, text).unwrap();
+    // The scenario itself is valid (other tools read it) ...
+    let ok = radsurf(&["scenario", "check", scn.to_str().unwrap()]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    // ... but no run pretends its robots use a model they do not have yet.
+    for args in [
+        vec!["sim", "--scenario", scn.to_str().unwrap(), "--json"],
+        vec![
+            "swarm",
+            "run",
+            "--scenario",
+            scn.to_str().unwrap(),
+            "--out",
+            dir.join("out").to_str().unwrap(),
+        ],
+    ] {
+        let o = radsurf(&args);
+        assert!(!o.status.success(), "{args:?} succeeded");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("map.model") && err.contains("per-cell"),
+            "{args:?}: {err}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -107,6 +107,7 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
         .iter()
         .find(|r| r.id == c.robot)
         .ok_or_else(|| anyhow!("robot {} is not in the scenario", c.robot))?;
+    radsurf_harness::config::check_model(s)?;
     let keys = Keys::new(&c.swarm)?;
     let mut brain =
         Robot::new(robot_config(s, c.robot), start.start).map_err(|e| anyhow!("{e}"))?;
