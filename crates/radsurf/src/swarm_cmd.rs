@@ -364,6 +364,16 @@ pub fn run(a: RunArgs) -> Result<()> {
             if digests_agree { "agree" } else { "differ" },
             a.out.display()
         );
+        if let Some(j) = &v["joint"].as_object() {
+            println!(
+                "joint map: {:.1}% of the region cleared at {} cps; activity away from the sources {:.1}% of the truth; count-rate error {:.1}%; layers digest {}",
+                100.0 * j["cleared_region_fraction"].as_f64().unwrap_or(f64::NAN),
+                s.file.target.detection_limit_cps,
+                100.0 * j["phantom_activity_fraction"].as_f64().unwrap_or(f64::NAN),
+                100.0 * j["count_rate_rel_rmse"].as_f64().unwrap_or(f64::NAN),
+                j["layers_digest"].as_str().map_or("-", |d| &d[..16.min(d.len())])
+            );
+        }
     }
     Ok(())
 }
