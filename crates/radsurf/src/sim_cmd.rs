@@ -620,15 +620,13 @@ pub fn speed(a: SpeedArgs) -> Result<()> {
             println!(
                 "{}",
                 serde_json::json!({
-                            "scenario": s.file.name,
-                            "robots": s.robots.len(),
-                            "sim_time_s": o.sim_time_s,
-                            "mission_wall_s": o.mission_wall_s,
-                "t_complete_s": if o.complete { Some(o.sim_time_s) } else { None },
-                "t_sources_s": o.t_sources_s,
-                            "sim_s_per_wall_s": rate,
-                            "tick_us": ticks,
-                        })
+                    "scenario": s.file.name,
+                    "robots": s.robots.len(),
+                    "sim_time_s": o.sim_time_s,
+                    "mission_wall_s": o.mission_wall_s,
+                    "sim_s_per_wall_s": rate,
+                    "tick_us": ticks,
+                })
             );
         } else {
             println!(
