@@ -18,27 +18,38 @@ pub fn joint_config(s: &Scenario) -> Result<JointConfig, HarnessError> {
     )?)
 }
 
-/// The canonical joint solve of `records` over the scenario's region and grid.
-pub fn reconstruct(s: &Scenario, records: &[Record]) -> Result<Reconstruction, HarnessError> {
-    reconstruct_with(s, records, &joint_config(s)?)
-}
-
-/// [`reconstruct`] with other settings.
+/// The canonical joint solve of `records` over the scenario's region and grid, with settings
+/// `cfg` (usually [`joint_config`]'s).
 pub fn reconstruct_with(
     s: &Scenario,
     records: &[Record],
     cfg: &JointConfig,
 ) -> Result<Reconstruction, HarnessError> {
-    let map = radsurf_map::Map::new(crate::config::map_config(s)?)?;
+    let grid = crate::config::map_config(s)?.grid()?;
     let mut sorted = records.to_vec();
     sorted.sort_by_key(Record::key);
     Ok(Reconstruction::solve(
         &sorted,
-        map.grid(),
+        &grid,
         &s.region,
         cfg,
         s.file.target.detection_limit_cps,
     )?)
+}
+
+/// A canonical joint solve of `records` with settings `cfg`, its score against the truth and
+/// the wall seconds it took (the part that depends on the records only: the score is not
+/// timed).
+pub fn solve_and_score(
+    s: &Scenario,
+    records: &[Record],
+    cfg: &JointConfig,
+) -> Result<(Reconstruction, JointScore, f64), HarnessError> {
+    let clock = std::time::Instant::now();
+    let r = reconstruct_with(s, records, cfg)?;
+    let solve_s = clock.elapsed().as_secs_f64();
+    let sc = score(s, &r.field());
+    Ok((r, sc, solve_s))
 }
 
 /// One true point source against the reconstruction.

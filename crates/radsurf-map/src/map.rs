@@ -41,6 +41,20 @@ pub struct MapConfig {
     pub target_bits: f64,
 }
 
+impl MapConfig {
+    /// The cell grid over the region's bounding box, from its lower-left corner.
+    pub fn grid(&self) -> Result<Grid, MapError> {
+        let h = self.cell_size;
+        if !(h.is_finite() && h > 0.0) {
+            return Err(MapError::CellSize(h));
+        }
+        let (lo, hi) = self.region.bounds();
+        let nx = ((hi.x - lo.x) / h).ceil().max(1.0) as usize;
+        let ny = ((hi.y - lo.y) / h).ceil().max(1.0) as usize;
+        Grid::new(lo, h, nx, ny).map_err(|_| MapError::CellSize(h))
+    }
+}
+
 /// An invalid map configuration.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum MapError {
@@ -221,17 +235,10 @@ pub fn record_hash(r: &Record) -> [u8; 32] {
 impl Map {
     /// An empty map.
     pub fn new(config: MapConfig) -> Result<Self, MapError> {
-        if !(config.cell_size.is_finite() && config.cell_size > 0.0) {
-            return Err(MapError::CellSize(config.cell_size));
-        }
+        let grid = config.grid()?;
         if !config.target_bits.is_finite() {
             return Err(MapError::Target(config.target_bits));
         }
-        let (lo, hi) = config.region.bounds();
-        let h = config.cell_size;
-        let nx = ((hi.x - lo.x) / h).ceil().max(1.0) as usize;
-        let ny = ((hi.y - lo.y) / h).ceil().max(1.0) as usize;
-        let grid = Grid::new(lo, h, nx, ny).map_err(|_| MapError::CellSize(h))?;
         let mut region_cells = 0u64;
         grid.for_each_span(&config.region, None, |_, cols| {
             region_cells += cols.len() as u64

@@ -99,14 +99,10 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         "{} holds no record",
         a.records.display()
     );
-    let t = Instant::now();
     let mut cfg = joint::joint_config(&s)?;
     cfg.nu = a.nu.unwrap_or(cfg.nu);
     cfg.eps = a.eps.unwrap_or(cfg.eps);
-    let r = joint::reconstruct_with(&s, &records, &cfg)?;
-    let solve_s = t.elapsed().as_secs_f64();
-    let field = r.field();
-    let sc = joint::score(&s, &field);
+    let (r, sc, solve_s) = joint::solve_and_score(&s, &records, &cfg)?;
     let limit = s.file.target.detection_limit_cps;
     let cleared = r.cells().filter(|c| c.2.p_above < 0.05).count();
     let snap = JointSnapshot::new(&s.file.name, &r, &s.region, limit);

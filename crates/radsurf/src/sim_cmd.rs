@@ -117,10 +117,7 @@ pub fn joint_of(
     map: &radsurf_map::Map,
 ) -> Result<(JointSnapshot, serde_json::Value)> {
     let records: Vec<radsurf_map::Record> = map.records().copied().collect();
-    let t = Instant::now();
-    let r = joint::reconstruct(s, &records)?;
-    let solve_s = t.elapsed().as_secs_f64();
-    let sc = joint::score(s, &r.field());
+    let (r, sc, solve_s) = joint::solve_and_score(s, &records, &joint::joint_config(s)?)?;
     let snap = JointSnapshot::new(
         &s.file.name,
         &r,
@@ -354,10 +351,8 @@ impl FieldTally {
     fn add(&mut self, s: &Scenario, o: &mut Outcome) -> Result<()> {
         let cell = joint::score(s, &joint::cell_field(s, &mut o.union)?);
         let records: Vec<radsurf_map::Record> = o.union.records().copied().collect();
-        let t = Instant::now();
-        let r = joint::reconstruct(s, &records)?;
-        self.solve_s += t.elapsed().as_secs_f64();
-        let j = joint::score(s, &r.field());
+        let (_, j, solve_s) = joint::solve_and_score(s, &records, &joint::joint_config(s)?)?;
+        self.solve_s += solve_s;
         self.runs += 1;
         self.cell_phantom += cell.phantom_activity_fraction;
         self.cell_rmse += cell.count_rate_rel_rmse;
