@@ -98,6 +98,21 @@ pub fn records_from_csv(text: &str, cal: Calibration) -> Result<Vec<Record>, Csv
     Ok(out)
 }
 
+/// Writes `records` in the same columns (the calibration is not written: the reader gives
+/// it). [`records_from_csv`] reads back exactly these records.
+pub fn records_to_csv<'a>(records: impl IntoIterator<Item = &'a Record>) -> String {
+    let mut out = HEADER.join(",");
+    out.push('\n');
+    for r in records {
+        // `{}` on f64 writes the shortest text that reads back to the same bits.
+        out.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{}\n",
+            r.origin, r.seq, r.t0, r.t1, r.p0[0], r.p0[1], r.p1[0], r.p1[1], r.counts
+        ));
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -118,6 +133,23 @@ mod tests {
         assert_eq!(rs[1].counts, 7);
         assert_eq!(rs[1].p1, [2.0, 4.0]);
         assert_eq!(rs[0].background_cps, 2.0);
+    }
+
+    #[test]
+    fn written_records_read_back_to_the_bit() {
+        let rs = vec![Record {
+            origin: 7,
+            seq: 3,
+            t0: 0.1 + 0.2,
+            t1: 1.0 / 3.0 + 1.0,
+            p0: [1e-9, 12.345678901234567],
+            p1: [2.0, -0.0],
+            counts: 42,
+            chi: 1.0,
+            standoff_m: 0.5,
+            background_cps: 2.0,
+        }];
+        assert_eq!(records_from_csv(&records_to_csv(&rs), cal()).unwrap(), rs);
     }
 
     #[test]

@@ -14,7 +14,7 @@ pub mod locate;
 pub mod map;
 pub mod record;
 
-pub use csv::{records_from_csv, CsvError};
+pub use csv::{records_from_csv, records_to_csv, CsvError};
 pub use export::{plot_fractions, Layer, Overlay, Snapshot};
 pub use field::ActivityField;
 pub use footprint::{Footprint, FootprintCache};

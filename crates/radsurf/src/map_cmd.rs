@@ -20,9 +20,9 @@ pub enum MapCommand {
     /// Records merged per second (R = 10 m, 1 m cells) and the memory of a partly visited
     /// 1 km x 1 km map.
     BenchMerge(BenchArgs),
-    /// The canonical joint solve of records read from a CSV (the columns
-    /// `shared/peers/mlem_numpy_peer.py --records-csv` writes), scored against the
-    /// scenario's truth.
+    /// The canonical joint solve of records read from a CSV (the columns `map survey
+    /// --records-csv` writes, as the numpy MLEM peer does), scored against the scenario's
+    /// truth.
     Reconstruct(ReconstructArgs),
 }
 
@@ -63,6 +63,9 @@ pub struct SurveyArgs {
     /// Write the snapshot (PNG layers and map.json) here.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Write every record of the survey to this CSV (the columns `map reconstruct` reads).
+    #[arg(long)]
+    records_csv: Option<PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -173,6 +176,10 @@ fn survey_cmd(a: SurveyArgs) -> Result<()> {
     let mut r = survey::run(&s, lane)?;
     let wall = t.elapsed().as_secs_f64();
     let stats = r.map.stats();
+    if let Some(p) = &a.records_csv {
+        std::fs::write(p, radsurf_map::records_to_csv(r.map.records()))
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         for (name, bytes) in survey::snapshot_files(&s.file.name, &s, &mut r) {

@@ -159,3 +159,41 @@ fn reconstruct_reads_the_peers_csv_and_scores_the_joint_map() {
     assert!(err.contains("line 2") && err.contains("counts"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_surveys_records_go_through_csv_into_the_joint_solve() {
+    let dir = std::env::temp_dir().join(format!("radsurf-survey-csv-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("survey.csv");
+    let survey = json(&[
+        "map",
+        "survey",
+        "--scenario",
+        &shipped("mlem_peer"),
+        "--lane",
+        "8",
+        "--records-csv",
+        csv.to_str().unwrap(),
+        "--json",
+    ]);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(text.starts_with("origin,seq,t0,t1,x0,y0,x1,y1,counts\n"));
+    assert_eq!(
+        text.lines().count() as u64 - 1,
+        survey["records"].as_u64().unwrap()
+    );
+    let v = json(&[
+        "map",
+        "reconstruct",
+        "--scenario",
+        &shipped("mlem_peer"),
+        "--records",
+        csv.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(v["records"], survey["records"], "{v}");
+    // The strong source of the peer's world is where the joint map puts its activity.
+    let near = v["sources"][0]["activity_within_3m"].as_f64().unwrap();
+    assert!((near - 400.0).abs() < 80.0, "{v}");
+    std::fs::remove_dir_all(&dir).ok();
+}
