@@ -241,9 +241,16 @@ fn build(
 /// Data term of one cell: `sum_r k_r ln(o_r + A a) - A a` as (gradient, curvature) at `a`,
 /// with `o_r = mu_r - A a_now`.
 #[inline]
-fn derivatives(col: (&[u32], &[f64]), mu: &[f64], k: &[f64], a_now: f64, a: f64) -> (f64, f64) {
+fn derivatives<V: Copy + Into<f64>>(
+    col: (&[u32], &[V]),
+    mu: &[f64],
+    k: &[f64],
+    a_now: f64,
+    a: f64,
+) -> (f64, f64) {
     let (mut g, mut h) = (0.0, 0.0);
     for (&r, &v) in col.0.iter().zip(col.1) {
+        let v: f64 = v.into();
         let m = mu[r as usize] + v * (a - a_now);
         let kr = k[r as usize];
         let q = kr / m;
@@ -255,9 +262,14 @@ fn derivatives(col: (&[u32], &[f64]), mu: &[f64], k: &[f64], a_now: f64, a: f64)
 
 /// Data term of one cell at its estimate `a` (others fixed): gradient, curvature and third
 /// derivative, `(sum A (k/m - 1), sum A^2 k / m^2, 2 sum A^3 k / m^3)`.
-fn derivatives3(col: (&[u32], &[f64]), mu: &[f64], k: &[f64]) -> (f64, f64, f64) {
+pub(crate) fn derivatives3<V: Copy + Into<f64>>(
+    col: (&[u32], &[V]),
+    mu: &[f64],
+    k: &[f64],
+) -> (f64, f64, f64) {
     let (mut g, mut h, mut t) = (0.0, 0.0, 0.0);
     for (&r, &v) in col.0.iter().zip(col.1) {
+        let v: f64 = v.into();
         let m = mu[r as usize];
         let q = k[r as usize] / m;
         g += v * (q - 1.0);
@@ -271,9 +283,16 @@ fn derivatives3(col: (&[u32], &[f64]), mu: &[f64], k: &[f64]) -> (f64, f64, f64)
 /// Gradient alone of one cell's data term at zero: `sum_r A (k_r / o_r) - s`, with
 /// `o_r = mu_r - A a_now` and `s` the column's exposure.
 #[inline]
-fn gradient_at_zero(col: (&[u32], &[f64]), mu: &[f64], k: &[f64], a_now: f64, s: f64) -> f64 {
+fn gradient_at_zero<V: Copy + Into<f64>>(
+    col: (&[u32], &[V]),
+    mu: &[f64],
+    k: &[f64],
+    a_now: f64,
+    s: f64,
+) -> f64 {
     let mut g = 0.0;
     for (&r, &v) in col.0.iter().zip(col.1) {
+        let v: f64 = v.into();
         let kr = k[r as usize];
         if kr > 0.0 {
             g += v * kr / (mu[r as usize] - v * a_now);
@@ -284,9 +303,16 @@ fn gradient_at_zero(col: (&[u32], &[f64]), mu: &[f64], k: &[f64], a_now: f64, s:
 
 /// `ell(c) - ell(0)` of one cell's data term, exactly.
 #[inline]
-fn data_gain(col: (&[u32], &[f64]), mu: &[f64], k: &[f64], a_now: f64, c: f64) -> f64 {
+fn data_gain<V: Copy + Into<f64>>(
+    col: (&[u32], &[V]),
+    mu: &[f64],
+    k: &[f64],
+    a_now: f64,
+    c: f64,
+) -> f64 {
     let mut s = 0.0;
     for (&r, &v) in col.0.iter().zip(col.1) {
+        let v: f64 = v.into();
         let o = mu[r as usize] - v * a_now;
         let kr = k[r as usize];
         if kr > 0.0 {
@@ -502,65 +528,90 @@ struct Solver<'a> {
 }
 
 impl Solver<'_> {
-    /// Unknown `j`'s entries.
-    fn col(&self, j: usize) -> (&[u32], &[f64]) {
-        let (s, e) = (self.cols.start[j], self.cols.start[j + 1]);
-        (&self.cols.rows[s..e], &self.cols.vals[s..e])
-    }
-
     /// Sets unknown `j` to its best value given the others, with prior strength `nu`;
     /// returns how much it moved.
     fn update(&mut self, j: usize, nu: f64) -> f64 {
-        let (eps, amax) = (self.eps, self.amax);
-        let c = self.col(j);
-        let (mu, k) = (&self.mu, self.k);
-        let now = self.a[j];
-        // At zero: if the data term falls from there, zero is the optimum (the prior falls
-        // too).
-        // Most cells hold nothing and the data would not have them hold anything: one
-        // pass for the gradient alone tells.
-        if now == 0.0 && gradient_at_zero(c, mu, k, now, self.sums[j]) <= 0.0 {
-            return 0.0;
-        }
-        let (g0, h0) = derivatives(c, mu, k, now, 0.0);
-        let mut best = 0.0;
-        if g0 > 0.0 && h0 > 0.0 {
-            // Newton on the interior optimum of data + prior, from the current value or the
-            // data term's own Newton step from zero.
-            let mut x = if now > 0.0 { now } else { (g0 / h0).min(amax) };
-            for _ in 0..NEWTON_STEPS {
-                let (g, h) = derivatives(c, mu, k, now, x);
-                let gp = g - nu / (x + eps);
-                let hp = h - nu / ((x + eps) * (x + eps));
-                let step = if hp > 0.0 {
-                    gp / hp
-                } else {
-                    gp.signum() * x.max(eps)
-                };
-                // Halve toward zero rather than jump below it.
-                let next = (x + step).clamp(0.5 * x, amax.max(x));
-                let done = (next - x).abs() <= 1e-9 * x.max(eps);
-                x = next.min(amax);
-                if done {
-                    break;
-                }
-            }
-            let gain = data_gain(c, mu, k, now, x) - nu * (x / eps).ln_1p();
-            if gain > 0.0 {
-                best = x;
-            }
-        }
-        if best == now {
-            return 0.0;
-        }
-        let d = best - now;
         let (s, e) = (self.cols.start[j], self.cols.start[j + 1]);
-        for (&r, &v) in self.cols.rows[s..e].iter().zip(&self.cols.vals[s..e]) {
-            self.mu[r as usize] += v * d;
-        }
+        let col = (&self.cols.rows[s..e], &self.cols.vals[s..e]);
+        let prior = SparsityPrior {
+            nu,
+            eps: self.eps,
+            amax: self.amax,
+        };
+        let best = coordinate_update(col, &mut self.mu, self.k, self.a[j], self.sums[j], &prior);
+        let d = best - self.a[j];
         self.a[j] = best;
         d.abs()
     }
+}
+
+/// The sparsity prior of one coordinate update.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SparsityPrior {
+    /// Strength, nats (0 during the graduated start).
+    pub nu: f64,
+    /// Scale, cps at 1 m.
+    pub eps: f64,
+    /// Upper bound, cps at 1 m.
+    pub amax: f64,
+}
+
+/// One coordinate update of the MAP problem: the best activity of the cell whose column is
+/// `col`, now `now` (exposure `sum`), given the others; applies the change to the expected
+/// counts `mu` and returns the new activity.
+pub(crate) fn coordinate_update<V: Copy + Into<f64>>(
+    col: (&[u32], &[V]),
+    mu: &mut [f64],
+    k: &[f64],
+    now: f64,
+    sum: f64,
+    prior: &SparsityPrior,
+) -> f64 {
+    let SparsityPrior { nu, eps, amax } = *prior;
+    let c = col;
+    // At zero: if the data term falls from there, zero is the optimum (the prior falls too).
+    // Most cells hold nothing and the data would not have them hold anything: one pass for
+    // the gradient alone tells.
+    if now == 0.0 && gradient_at_zero(c, mu, k, now, sum) <= 0.0 {
+        return 0.0;
+    }
+    let (g0, h0) = derivatives(c, mu, k, now, 0.0);
+    let mut best = 0.0;
+    if g0 > 0.0 && h0 > 0.0 {
+        // Newton on the interior optimum of data + prior, from the current value or the data
+        // term's own Newton step from zero.
+        let mut x = if now > 0.0 { now } else { (g0 / h0).min(amax) };
+        for _ in 0..NEWTON_STEPS {
+            let (g, h) = derivatives(c, mu, k, now, x);
+            let gp = g - nu / (x + eps);
+            let hp = h - nu / ((x + eps) * (x + eps));
+            let step = if hp > 0.0 {
+                gp / hp
+            } else {
+                gp.signum() * x.max(eps)
+            };
+            // Halve toward zero rather than jump below it.
+            let next = (x + step).clamp(0.5 * x, amax.max(x));
+            let done = (next - x).abs() <= 1e-9 * x.max(eps);
+            x = next.min(amax);
+            if done {
+                break;
+            }
+        }
+        let gain = data_gain(c, mu, k, now, x) - nu * (x / eps).ln_1p();
+        if gain > 0.0 {
+            best = x;
+        }
+    }
+    if best == now {
+        return now;
+    }
+    let d = best - now;
+    for (&r, &v) in c.0.iter().zip(c.1) {
+        let v: f64 = v.into();
+        mu[r as usize] += v * d;
+    }
+    best
 }
 
 /// Nodes of the one-dimensional posterior.

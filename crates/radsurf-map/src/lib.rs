@@ -13,6 +13,7 @@ pub mod joint_export;
 pub mod locate;
 pub mod map;
 pub mod record;
+pub mod tracker;
 
 pub use csv::{records_from_csv, records_to_csv, CsvError};
 pub use export::{plot_fractions, Layer, Overlay, Snapshot};
@@ -23,6 +24,7 @@ pub use joint_export::{JointLayer, JointSnapshot};
 pub use locate::{locate, score, FoundSource, LocateConfig, Score};
 pub use map::{CellCursor, CellState, Map, MapConfig, MapError, MapStats, Merged};
 pub use record::{Record, RecordError, RecordKey};
+pub use tracker::{TrackedCell, TrackedSource, Tracker, TrackerConfig};
 #[cfg(test)]
 mod locate_tests;
 #[cfg(test)]

@@ -1,5 +1,6 @@
 //! Special functions needed by the posterior: log-gamma and digamma for positive arguments,
-//! and the non-cancelling large-shape form of the Gamma entropy.
+//! and the non-cancelling large-shape form of the Gamma entropy; the normal distribution's upper
+//! tail for the joint map's clearing test.
 //!
 //! Both use the Stirling asymptotic series after shifting the argument above [`SHIFT`] with the
 //! recurrences `ln Γ(a) = ln Γ(a+1) - ln a` and `ψ(a) = ψ(a+1) - 1/a`. With terms up to
@@ -98,10 +99,58 @@ pub fn gamma_log_moments(a: f64, ln_a: f64) -> (f64, f64, f64) {
     }
 }
 
+/// The complementary error function `erfc(x)`, with relative error below 1.2e-7 everywhere
+/// (the Chebyshev fit of Numerical Recipes' `erfcc`: enough for a 5% tail test, and it never
+/// returns a negative or non-finite number for finite `x`).
+pub fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let r = t * poly.exp();
+    if x >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
+}
+
+/// The standard normal distribution's upper tail `P(Z > x) = erfc(x / sqrt 2) / 2`.
+pub fn normal_upper_tail(x: f64) -> f64 {
+    0.5 * erfc(x * std::f64::consts::FRAC_1_SQRT_2)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    #[test]
+    fn erfc_matches_tabulated_values() {
+        // Abramowitz and Stegun table 7.1 and mpmath (erfc at 50 digits), not this fit.
+        for (x, want) in [
+            (0.0, 1.0),
+            (0.5, 0.479_500_122_186_953_5),
+            (1.0, 0.157_299_207_050_285_1),
+            (2.0, 0.004_677_734_981_047_266),
+            (3.0, 2.209_049_699_858_544e-5),
+            (-1.0, 1.842_700_792_949_715),
+        ] {
+            assert_relative_eq!(erfc(x), want, max_relative = 2e-7);
+        }
+        // The normal tail at the two-sided 95% point.
+        assert_relative_eq!(
+            normal_upper_tail(1.959_963_984_540_054),
+            0.025,
+            max_relative = 2e-7
+        );
+    }
 
     #[test]
     fn ln_gamma_at_integers_matches_log_factorial() {

@@ -1,0 +1,739 @@
+//! The joint map a robot carries (DESIGN.md "The model-driven map"): the same forward model
+//! and MAP problem as [`Reconstruction`](crate::Reconstruction), kept up to date record by
+//! record with bounded work, and read by the controller (density, cleared ground, found
+//! sources, completion).
+//!
+//! **Incremental.** A new record's row of the model matrix is computed once (every cell of
+//! the region within the model's reach) and appended to those cells' columns; its expected
+//! counts start from the current activities. Each cell keeps its data term's gradient `g`
+//! and curvature `h` at its estimate, updated by every new record at once and made exact
+//! again when the cell is revisited. A cell whose statistics say it could hold activity
+//! (or that holds some) is queued; [`Tracker::step`] spends a fixed budget of matrix entries
+//! on the queue (one warm-started coordinate update each, the canonical solve's update) and
+//! then on a round-robin pass that recomputes every cell's `g` and `h` exactly in turn, since
+//! an update moves the expected counts of every record that sees the cell.
+//!
+//! **Not canonical.** Robots hear records in different orders, so their trackers differ in
+//! the last bits (and, between revisits, in more). Snapshots and every reported map use the
+//! canonical solve; the tracker steers and decides when a robot's work is done.
+//!
+//! **Clearing.** A cell's activity given the others at their estimates is, to second order,
+//! normal with mean `a + g / h` and variance `1 / h`, truncated at zero (flat prior, as the
+//! canonical solve's uncertainty). The cell is *cleared* when the probability that it holds
+//! more than the detection limit `L` is below 5%. A cell is *explained* when it lies within
+//! [`ATTRIBUTION_RADIUS_M`] of a *found source*: a cluster of cells holding at least `L` in
+//! all, whose point-source fit at the cluster's centroid is localised to the target's
+//! position and activity standard deviations (Fisher information of `(x, y, alpha)` over the
+//! records within reach, the other cells fixed). A robot is done when every cell of the
+//! region is cleared or explained.
+
+use crate::joint::{coordinate_update, derivatives3, JointConfig, JointError, SparsityPrior};
+use crate::record::Record;
+use nalgebra::{Matrix3, Vector3};
+use radsurf_math::exposure::{distance_to_segment, segment_exposure};
+use radsurf_math::grid::Grid;
+use radsurf_math::polygon::ConvexPolygon;
+use radsurf_math::special::normal_upper_tail;
+use radsurf_math::Point;
+use std::collections::VecDeque;
+
+/// Cells this close to a found source's centroid are explained by it, metres (the same
+/// radius as the scoring's "near a true source").
+pub const ATTRIBUTION_RADIUS_M: f64 = 3.0;
+/// The clearing test's level: a cell is cleared when `P(a > L) < CLEARED_BELOW`.
+pub const CLEARED_BELOW: f64 = 0.05;
+/// The information a cell should reach before it can clear, in standard deviations of the
+/// limit: `L sqrt(h) >= PLANNING_Z` clears a cell whose data put it `1.645` sd above zero (95%
+/// of empty cells) at the 5% level (`1.96 + 1.645`).
+pub const PLANNING_Z: f64 = 3.605;
+/// The density of a cell with enough information that is neither cleared nor explained (it
+/// holds activity that no localised source accounts for yet), bits.
+const UNEXPLAINED_BITS: f64 = 0.5;
+
+/// The tracker's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerConfig {
+    /// The model and prior (the canonical solve's).
+    pub joint: JointConfig,
+    /// The detection limit `L`, cps at 1 m.
+    pub detection_limit: f64,
+    /// A found source must be localised to this standard deviation in x and in y, metres.
+    pub position_sd_m: f64,
+    /// A found source's activity must be known to this relative standard deviation.
+    pub activity_rel_sd: f64,
+    /// Matrix entries visited per [`Tracker::step`]: the bounded work per tick.
+    pub work_per_step: usize,
+}
+
+impl TrackerConfig {
+    fn validate(&self) -> Result<(), JointError> {
+        for (name, v) in [
+            ("detection_limit", self.detection_limit),
+            ("position_sd_m", self.position_sd_m),
+            ("activity_rel_sd", self.activity_rel_sd),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(JointError::Parameter(name, v));
+            }
+        }
+        if self.work_per_step == 0 {
+            return Err(JointError::Parameter("work_per_step", 0.0));
+        }
+        Ok(())
+    }
+
+    /// The information `h*` at which an empty cell clears with margin ([`PLANNING_Z`]),
+    /// per (cps at 1 m) squared.
+    pub fn target_information(&self) -> f64 {
+        (PLANNING_Z / self.detection_limit).powi(2)
+    }
+
+    /// The widest lane spacing at which one straight pass each way, at `speed` m/s, gives a
+    /// cell midway between two lanes the information [`target_information`](Self::target_information),
+    /// at most `max_m`. A pass at perpendicular distance `d` gives an empty cell
+    /// `integral (chi / (v^2 t^2 + D^2))^2 / b dt = pi chi^2 / (2 b v D^3)`, `D^2 = d^2 +
+    /// standoff^2` (records short against `D / v`); two lanes give twice that, and farther
+    /// lanes are left out (the spacing errs narrow).
+    pub fn lane_spacing(
+        &self,
+        chi: f64,
+        standoff_m: f64,
+        background_cps: f64,
+        speed: f64,
+        max_m: f64,
+    ) -> f64 {
+        let d3 = std::f64::consts::PI * chi * chi
+            / (background_cps.max(1e-9) * speed.max(1e-9) * self.target_information());
+        let d2 = d3.cbrt().powi(2) - standoff_m * standoff_m;
+        (2.0 * d2.max(0.0).sqrt()).clamp(f64::MIN_POSITIVE, max_m)
+    }
+}
+
+/// What the tracker says of one cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackedCell {
+    /// The estimate, cps at 1 m.
+    pub activity: f64,
+    /// Exposure `sum_r A_rj`, seconds per square metre.
+    pub exposure: f64,
+    /// Curvature of the data term at the estimate (the information about the cell).
+    pub information: f64,
+    /// `P(a > L)` under the cell's conditional posterior.
+    pub p_above: f64,
+    /// `P(a > L) < 5%`.
+    pub cleared: bool,
+    /// Within the attribution radius of a found source.
+    pub explained: bool,
+}
+
+/// A source the tracker found: a cluster of active cells and its point-source precision.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackedSource {
+    /// Activity-weighted centroid of the cluster.
+    pub position: Point,
+    /// Total activity of the cluster, cps at 1 m.
+    pub activity: f64,
+    /// Standard deviations of x and y of a point source there, metres.
+    pub position_sd: [f64; 2],
+    /// Standard deviation of its activity.
+    pub activity_sd: f64,
+    /// Localised to the target's standard deviations.
+    pub localised: bool,
+}
+
+/// One record as the tracker keeps it.
+#[derive(Debug, Clone, Copy)]
+struct Obs {
+    p0: Point,
+    p1: Point,
+    dt: f64,
+    chi: f64,
+    standoff: f64,
+}
+
+/// The incremental joint map.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    /// The map's grid.
+    grid: Grid,
+    /// The plan's region.
+    region: ConvexPolygon,
+    /// Settings.
+    cfg: TrackerConfig,
+    /// Per grid cell: whether its centre is in the region.
+    inside: Vec<bool>,
+    /// Records' geometry, in arrival order.
+    obs: Vec<Obs>,
+    /// Records' counts.
+    k: Vec<f64>,
+    /// Records' expected counts under the current activities.
+    mu: Vec<f64>,
+    /// Per grid cell: indices of the records that see it.
+    rows: Vec<Vec<u32>>,
+    /// Per grid cell: `A_rj` of those records (`f32`: the model's own accuracy is coarser).
+    vals: Vec<Vec<f32>>,
+    /// Per grid cell: the estimate.
+    a: Vec<f64>,
+    /// Per grid cell: exposure, the column's sum.
+    s: Vec<f64>,
+    /// Per grid cell: the data term's gradient at the estimate.
+    g: Vec<f64>,
+    /// Per grid cell: the data term's curvature at the estimate.
+    h: Vec<f64>,
+    /// Cells waiting for a coordinate update, each once.
+    queue: VecDeque<u32>,
+    /// Per grid cell: whether it is in `queue`.
+    queued: Vec<bool>,
+    /// Next cell of the round-robin refresh.
+    sweep_at: usize,
+    /// Found sources, if computed since the last change.
+    sources: Option<Vec<TrackedSource>>,
+    /// Coordinate updates that changed an estimate, ever (for `settle`).
+    changes: u64,
+}
+
+impl Tracker {
+    /// An empty tracker over `region` on `grid`.
+    pub fn new(grid: Grid, region: ConvexPolygon, cfg: TrackerConfig) -> Result<Self, JointError> {
+        cfg.validate()?;
+        let n = grid.nx() * grid.ny();
+        let mut inside = vec![false; n];
+        grid.for_each_span(&region, None, |j, cols| {
+            for i in cols {
+                inside[j * grid.nx() + i] = true;
+            }
+        });
+        Ok(Self {
+            grid,
+            region,
+            cfg,
+            inside,
+            obs: Vec::new(),
+            k: Vec::new(),
+            mu: Vec::new(),
+            rows: vec![Vec::new(); n],
+            vals: vec![Vec::new(); n],
+            a: vec![0.0; n],
+            s: vec![0.0; n],
+            g: vec![0.0; n],
+            h: vec![0.0; n],
+            queue: VecDeque::new(),
+            queued: vec![false; n],
+            sweep_at: 0,
+            sources: None,
+            changes: 0,
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.cfg
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// Records held.
+    pub fn len(&self) -> usize {
+        self.k.len()
+    }
+
+    /// Whether no record is held.
+    pub fn is_empty(&self) -> bool {
+        self.k.is_empty()
+    }
+
+    /// Non-zero entries of the model matrix held.
+    pub fn nonzeros(&self) -> usize {
+        self.rows.iter().map(Vec::len).sum()
+    }
+
+    /// Adds a record new to the map: its row of the model, its expected counts under the
+    /// current activities, and its share of every cell's statistics.
+    pub fn add(&mut self, r: &Record) -> Result<(), JointError> {
+        let base = r.background_cps * r.duration();
+        if !(base > 0.0 && base.is_finite()) {
+            return Err(JointError::Background(
+                r.key(),
+                r.background_cps,
+                r.duration(),
+            ));
+        }
+        let o = Obs {
+            p0: Point::new(r.p0[0], r.p0[1]),
+            p1: Point::new(r.p1[0], r.p1[1]),
+            dt: r.duration(),
+            chi: r.chi,
+            standoff: r.standoff_m,
+        };
+        let reach = self.cfg.joint.reach_m;
+        let c = Point::new(0.5 * (o.p0.x + o.p1.x), 0.5 * (o.p0.y + o.p1.y));
+        let half = 0.5 * (o.p1 - o.p0).norm();
+        let nx = self.grid.nx();
+        let mut row: Vec<(usize, f64)> = Vec::new();
+        let grid = self.grid;
+        grid.for_each_span(&self.region, Some((c, reach + half)), |j, cols| {
+            for i in cols {
+                let q = grid.center(i, j);
+                if distance_to_segment(q, o.p0, o.p1) > reach {
+                    continue;
+                }
+                let v = (o.chi * segment_exposure(q, o.p0, o.p1, o.dt, o.standoff)) as f32;
+                if v > 0.0 && v.is_finite() {
+                    row.push((j * nx + i, f64::from(v)));
+                }
+            }
+        });
+        let ri = self.k.len() as u32;
+        let k = r.counts as f64;
+        let m = base + row.iter().map(|&(g, v)| v * self.a[g]).sum::<f64>();
+        self.obs.push(o);
+        self.k.push(k);
+        self.mu.push(m);
+        let prior = self.prior();
+        for &(g, v) in &row {
+            self.rows[g].push(ri);
+            self.vals[g].push(v as f32);
+            self.s[g] += v;
+            self.g[g] += v * (k / m - 1.0);
+            self.h[g] += v * v * k / (m * m);
+            if self.a[g] > 0.0 || wants_activity(self.g[g], self.h[g], &prior) {
+                self.enqueue(g);
+            }
+        }
+        self.sources = None;
+        Ok(())
+    }
+
+    fn prior(&self) -> SparsityPrior {
+        SparsityPrior {
+            nu: self.cfg.joint.nu,
+            eps: self.cfg.joint.eps,
+            amax: self.cfg.joint.alpha_max,
+        }
+    }
+
+    fn enqueue(&mut self, g: usize) {
+        if !self.queued[g] {
+            self.queued[g] = true;
+            self.queue.push_back(g as u32);
+        }
+    }
+
+    /// Recomputes cell `g`'s statistics exactly from its column; returns the entries read.
+    fn refresh_cell(&mut self, g: usize) -> usize {
+        let (grad, h, _) = derivatives3((&self.rows[g], &self.vals[g]), &self.mu, &self.k);
+        self.g[g] = grad;
+        self.h[g] = h;
+        self.rows[g].len()
+    }
+
+    /// Spends the bounded budget of work: queued coordinate updates first, then the
+    /// round-robin refresh. Returns the matrix entries visited.
+    pub fn step(&mut self) -> usize {
+        self.work(self.cfg.work_per_step)
+    }
+
+    /// Works until the queue is empty and a whole round-robin pass found nothing to queue
+    /// (at most `max_passes` passes): the state a long quiet spell would bring.
+    pub fn settle(&mut self, max_passes: usize) {
+        let n = self.a.len();
+        let prior = self.prior();
+        // Coordinate ascent raises the objective at every change, so the queue empties; the
+        // bound only guards against a cycle of changes too small to matter.
+        let bound = 100usize.saturating_mul(self.nonzeros()).max(1);
+        for _ in 0..max_passes {
+            self.drain(bound);
+            // One full pass of exact refreshes, queueing as it goes; done when working off
+            // what it queued changes nothing.
+            let before = self.changes;
+            for g in 0..n {
+                if self.inside[g] && !self.rows[g].is_empty() {
+                    self.refresh_cell(g);
+                    if self.a[g] > 0.0 || wants_activity(self.g[g], self.h[g], &prior) {
+                        self.enqueue(g);
+                    }
+                }
+            }
+            self.drain(bound);
+            if self.changes == before {
+                break;
+            }
+        }
+    }
+
+    fn work(&mut self, budget: usize) -> usize {
+        let mut spent = self.drain(budget);
+        let prior = self.prior();
+        // Round-robin refresh with what is left.
+        let n = self.a.len();
+        let mut visited = 0;
+        while spent < budget && visited < n {
+            let g = self.sweep_at;
+            self.sweep_at = (self.sweep_at + 1) % n;
+            visited += 1;
+            if !self.inside[g] || self.rows[g].is_empty() {
+                continue;
+            }
+            spent += self.refresh_cell(g);
+            if self.a[g] > 0.0 || wants_activity(self.g[g], self.h[g], &prior) {
+                self.enqueue(g);
+            }
+        }
+        spent
+    }
+
+    /// Coordinate updates of queued cells until the queue is empty or `budget` entries are
+    /// spent; returns the entries visited.
+    fn drain(&mut self, budget: usize) -> usize {
+        let mut spent = 0usize;
+        let prior = self.prior();
+        let nx = self.grid.nx();
+        while spent < budget {
+            let Some(g) = self.queue.pop_front() else {
+                break;
+            };
+            let g = g as usize;
+            self.queued[g] = false;
+            let now = self.a[g];
+            let col = (&self.rows[g][..], &self.vals[g][..]);
+            let next = coordinate_update(col, &mut self.mu, &self.k, now, self.s[g], &prior);
+            self.a[g] = next;
+            spent += 2 * self.rows[g].len();
+            spent += self.refresh_cell(g);
+            if next >= self.cfg.detection_limit {
+                // A source's cell: coordinate ascent cannot move it to a neighbour (each
+                // cell's choice is sticky under the sparsity prior), and the first records
+                // of a lane cannot tell which side of it the source lies on.
+                spent += self.try_moves(g);
+            }
+            let next = self.a[g];
+            if next != now {
+                self.sources = None;
+                if (next - now).abs() > 1e-6 * now.max(prior.eps) {
+                    self.changes += 1;
+                }
+                // The neighbours' statistics moved most: refresh them now, and queue those
+                // that could now want activity (or hold some).
+                if (next - now).abs() > 0.01 * now.max(prior.eps) {
+                    let (i, j) = (g % nx, g / nx);
+                    for jj in j.saturating_sub(2)..(j + 3).min(self.grid.ny()) {
+                        for ii in i.saturating_sub(2)..(i + 3).min(nx) {
+                            let q = jj * nx + ii;
+                            if q != g && self.inside[q] {
+                                spent += self.refresh_cell(q);
+                                if self.a[q] > 0.0 || wants_activity(self.g[q], self.h[q], &prior) {
+                                    self.enqueue(q);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        spent
+    }
+
+    /// Tries moving all of cell `g`'s activity to each of its four neighbours in the region,
+    /// and keeps the first move that raises the likelihood (the prior does not change); the
+    /// cell moved to is queued. Returns the entries visited.
+    fn try_moves(&mut self, g: usize) -> usize {
+        let nx = self.grid.nx();
+        let (i, j) = (g % nx, g / nx);
+        let a = self.a[g];
+        let mut spent = 0;
+        let mut neighbours = Vec::with_capacity(4);
+        if i > 0 {
+            neighbours.push(g - 1);
+        }
+        if i + 1 < nx {
+            neighbours.push(g + 1);
+        }
+        if j > 0 {
+            neighbours.push(g - nx);
+        }
+        if j + 1 < self.grid.ny() {
+            neighbours.push(g + nx);
+        }
+        for q in neighbours {
+            if !self.inside[q] || self.a[q] > 0.0 {
+                continue;
+            }
+            // Apply the move, remembering each touched record's old expected counts.
+            let mut touched: Vec<(u32, f64)> =
+                Vec::with_capacity(self.rows[g].len() + self.rows[q].len());
+            for (&r, &v) in self.rows[g].iter().zip(&self.vals[g]) {
+                touched.push((r, self.mu[r as usize]));
+                self.mu[r as usize] -= f64::from(v) * a;
+            }
+            for (&r, &v) in self.rows[q].iter().zip(&self.vals[q]) {
+                touched.push((r, self.mu[r as usize]));
+                self.mu[r as usize] += f64::from(v) * a;
+            }
+            spent += 3 * touched.len();
+            // The log-likelihood change over the records touched, each once: the first
+            // entry of a record holds its expected counts before the move.
+            touched.sort_by_key(|t| t.0);
+            touched.dedup_by_key(|t| t.0);
+            let mut gain = 0.0;
+            for &(r, old) in &touched {
+                let new = self.mu[r as usize];
+                gain += self.k[r as usize] * (new / old).ln() - (new - old);
+            }
+            if gain > 0.0 {
+                self.a[g] = 0.0;
+                self.a[q] = a;
+                spent += self.refresh_cell(g) + self.refresh_cell(q);
+                self.enqueue(q);
+                self.sources = None;
+                self.changes += 1;
+                return spent;
+            }
+            for &(r, old) in &touched {
+                self.mu[r as usize] = old;
+            }
+        }
+        spent
+    }
+
+    /// `P(a > L)` of cell `g` under its conditional posterior.
+    fn p_above(&self, g: usize) -> f64 {
+        let h = self.h[g];
+        if h.is_nan() || h <= 0.0 {
+            return 1.0;
+        }
+        let sd = 1.0 / h.sqrt();
+        let m = self.a[g] + self.g[g] / h;
+        let l = self.cfg.detection_limit;
+        let top = normal_upper_tail((l - m) / sd);
+        let mass = normal_upper_tail(-m / sd);
+        if mass > 0.0 {
+            (top / mass).clamp(0.0, 1.0)
+        } else {
+            // The whole normal lies far below zero: the truncated one sits at zero.
+            0.0
+        }
+    }
+
+    /// The found sources (cached until the next change).
+    pub fn sources(&mut self) -> &[TrackedSource] {
+        if self.sources.is_none() {
+            self.sources = Some(self.find_sources());
+        }
+        self.sources.as_deref().unwrap_or(&[])
+    }
+
+    fn find_sources(&self) -> Vec<TrackedSource> {
+        let nx = self.grid.nx();
+        let mut active: Vec<usize> = (0..self.a.len()).filter(|&g| self.a[g] > 0.0).collect();
+        active.sort_by(|&x, &y| self.a[y].total_cmp(&self.a[x]).then(x.cmp(&y)));
+        let mut taken = vec![false; active.len()];
+        let mut out = Vec::new();
+        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
+        for s in 0..active.len() {
+            if taken[s] {
+                continue;
+            }
+            let seed = active[s];
+            let ps = self.grid.center(seed % nx, seed / nx);
+            let (mut total, mut cx, mut cy) = (0.0, 0.0, 0.0);
+            for (t, &g) in active.iter().enumerate() {
+                let q = self.grid.center(g % nx, g / nx);
+                if !taken[t] && (q - ps).norm_squared() <= r2 {
+                    taken[t] = true;
+                    total += self.a[g];
+                    cx += self.a[g] * q.x;
+                    cy += self.a[g] * q.y;
+                }
+            }
+            if total < self.cfg.detection_limit {
+                continue;
+            }
+            let p = Point::new(cx / total, cy / total);
+            let (position_sd, activity_sd) = self.point_precision(seed, p, total);
+            let localised = position_sd[0] <= self.cfg.position_sd_m
+                && position_sd[1] <= self.cfg.position_sd_m
+                && activity_sd <= self.cfg.activity_rel_sd * total;
+            out.push(TrackedSource {
+                position: p,
+                activity: total,
+                position_sd,
+                activity_sd,
+                localised,
+            });
+        }
+        out
+    }
+
+    /// Standard deviations of `(x, y)` and of the activity of a point source of activity
+    /// `alpha` at `p`, from the Fisher information of the records that see cell `seed`.
+    fn point_precision(&self, seed: usize, p: Point, alpha: f64) -> ([f64; 2], f64) {
+        const D: f64 = 1e-3;
+        let mut f = Matrix3::<f64>::zeros();
+        for &r in &self.rows[seed] {
+            let o = &self.obs[r as usize];
+            let e = |q: Point| o.chi * segment_exposure(q, o.p0, o.p1, o.dt, o.standoff);
+            let ex = (e(Point::new(p.x + D, p.y)) - e(Point::new(p.x - D, p.y))) / (2.0 * D);
+            let ey = (e(Point::new(p.x, p.y + D)) - e(Point::new(p.x, p.y - D))) / (2.0 * D);
+            let grad = Vector3::new(alpha * ex, alpha * ey, e(p));
+            let m = self.mu[r as usize].max(1e-12);
+            f += grad * grad.transpose() / m;
+        }
+        match f.try_inverse() {
+            Some(c) => (
+                [c[(0, 0)].max(0.0).sqrt(), c[(1, 1)].max(0.0).sqrt()],
+                c[(2, 2)].max(0.0).sqrt(),
+            ),
+            None => ([f64::INFINITY; 2], f64::INFINITY),
+        }
+    }
+
+    /// Cell `(i, j)`, if its centre is in the region.
+    pub fn cell(&mut self, i: usize, j: usize) -> Option<TrackedCell> {
+        if i >= self.grid.nx() || j >= self.grid.ny() {
+            return None;
+        }
+        let g = j * self.grid.nx() + i;
+        if !self.inside[g] {
+            return None;
+        }
+        let q = self.grid.center(i, j);
+        let explained = self.explained_at(q);
+        Some(self.cell_with(g, explained))
+    }
+
+    fn cell_with(&self, g: usize, explained: bool) -> TrackedCell {
+        let p_above = self.p_above(g);
+        TrackedCell {
+            activity: self.a[g],
+            exposure: self.s[g],
+            information: self.h[g],
+            p_above,
+            cleared: p_above < CLEARED_BELOW,
+            explained,
+        }
+    }
+
+    fn explained_at(&mut self, q: Point) -> bool {
+        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
+        self.sources()
+            .iter()
+            .any(|s| s.localised && (s.position - q).norm_squared() <= r2)
+    }
+
+    /// Whether cell `(i, j)` is in the region and still has work: neither cleared nor
+    /// explained. With its exposure.
+    pub fn unfinished(&mut self, i: usize, j: usize) -> Option<(bool, f64)> {
+        self.cell(i, j)
+            .map(|c| (!(c.cleared || c.explained), c.exposure))
+    }
+
+    /// The density of the information still to gather at cell `g`, bits: none when cleared
+    /// or explained; else the bits from the cell's information to the target information
+    /// ([`TrackerConfig::target_information`]), at most [`phi_max`](Self::phi_max), and at
+    /// least a floor for cells that hold activity no localised source explains.
+    fn phi(&self, g: usize, explained: bool) -> f64 {
+        let c = self.cell_with(g, explained);
+        if c.cleared || c.explained {
+            return 0.0;
+        }
+        let floor = self.prior_information();
+        let bits = 0.5 * (self.cfg.target_information() / c.information.max(floor)).log2();
+        bits.clamp(UNEXPLAINED_BITS, self.phi_max())
+    }
+
+    /// The information the flat prior holds: one over its variance, `12 / alpha_max^2`.
+    fn prior_information(&self) -> f64 {
+        12.0 / (self.cfg.joint.alpha_max * self.cfg.joint.alpha_max)
+    }
+
+    /// The largest density: an unmeasured cell's, bits.
+    pub fn phi_max(&self) -> f64 {
+        (0.5 * (self.cfg.target_information() / self.prior_information()).log2())
+            .max(UNEXPLAINED_BITS)
+    }
+
+    /// The density over a window of cells, row-major, `0` outside the region; `weight(q)`
+    /// is the operator's focus weight.
+    pub fn density(
+        &mut self,
+        cols: std::ops::Range<usize>,
+        rows: std::ops::Range<usize>,
+        weight: impl Fn(Point) -> f64,
+    ) -> Vec<f64> {
+        let nx = self.grid.nx();
+        let found: Vec<Point> = self
+            .sources()
+            .iter()
+            .filter(|s| s.localised)
+            .map(|s| s.position)
+            .collect();
+        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
+        let mut out = Vec::with_capacity(cols.len() * rows.len());
+        for j in rows {
+            for i in cols.clone() {
+                let g = j * nx + i;
+                if i >= nx || j >= self.grid.ny() || !self.inside[g] {
+                    out.push(0.0);
+                    continue;
+                }
+                let q = self.grid.center(i, j);
+                let explained = found.iter().any(|p| (*p - q).norm_squared() <= r2);
+                out.push(self.phi(g, explained) * weight(q));
+            }
+        }
+        out
+    }
+
+    /// How many of the region's cells are cleared or explained, and how many cells it has.
+    pub fn progress(&mut self) -> (usize, usize) {
+        let found: Vec<Point> = self
+            .sources()
+            .iter()
+            .filter(|s| s.localised)
+            .map(|s| s.position)
+            .collect();
+        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
+        let nx = self.grid.nx();
+        let (mut done, mut all) = (0, 0);
+        for g in 0..self.a.len() {
+            if !self.inside[g] {
+                continue;
+            }
+            all += 1;
+            let q = self.grid.center(g % nx, g / nx);
+            if self.p_above(g) < CLEARED_BELOW
+                || found.iter().any(|p| (*p - q).norm_squared() <= r2)
+            {
+                done += 1;
+            }
+        }
+        (done, all)
+    }
+
+    /// Whether every cell of the region is cleared or explained.
+    pub fn complete(&mut self) -> bool {
+        let (done, all) = self.progress();
+        done == all
+    }
+
+    /// The estimates of the region's cells with activity, `(i, j, a)`.
+    pub fn activities(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
+        let nx = self.grid.nx();
+        (0..self.a.len())
+            .filter(|&g| self.a[g] > 0.0)
+            .map(move |g| (g % nx, g / nx, self.a[g]))
+    }
+}
+
+/// Whether a cell at zero whose data term has gradient `g` and curvature `h` there could
+/// gain by holding activity: the data term's quadratic gain at its Newton step `x = g / h`,
+/// `g^2 / 2h`, beats the prior's cost `nu ln(1 + x / eps)`.
+fn wants_activity(g: f64, h: f64, prior: &SparsityPrior) -> bool {
+    g > 0.0 && h > 0.0 && g * g / (2.0 * h) > prior.nu * (g / (h * prior.eps)).ln_1p()
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,257 @@
+use super::*;
+use crate::joint::Reconstruction;
+use rand::{seq::SliceRandom, SeedableRng};
+use rand_distr::Distribution;
+
+fn square(side: f64) -> (Grid, ConvexPolygon) {
+    let region = ConvexPolygon::rectangle(Point::origin(), Point::new(side, side)).unwrap();
+    let n = side as usize;
+    (Grid::new(Point::origin(), 1.0, n, n).unwrap(), region)
+}
+
+fn config(limit: f64) -> TrackerConfig {
+    TrackerConfig {
+        joint: JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap(),
+        detection_limit: limit,
+        position_sd_m: 0.5,
+        activity_rel_sd: 0.1,
+        work_per_step: 100_000,
+    }
+}
+
+/// Expected counts of a detector moving `p0 -> p1` in 1 s over point sources `truth`
+/// (background 2 cps, chi 1, standoff 0.5 m).
+fn expected(truth: &[(Point, f64)], p0: Point, p1: Point) -> f64 {
+    2.0 + truth
+        .iter()
+        .map(|(q, a)| a * segment_exposure(*q, p0, p1, 1.0, 0.5))
+        .sum::<f64>()
+}
+
+/// Noisy records of lanes `spacing` apart over a square of `side`, one per metre at 1 m/s.
+fn lanes(side: f64, spacing: f64, truth: &[(Point, f64)], seed: u64) -> Vec<Record> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut out = Vec::new();
+    let mut y = spacing / 2.0;
+    let mut seq = 0u64;
+    while y < side {
+        for x in 0..side as usize {
+            let (p0, p1) = (Point::new(x as f64, y), Point::new(x as f64 + 1.0, y));
+            let mean = expected(truth, p0, p1);
+            let counts = rand_distr::Poisson::new(mean).map_or(0, |p| p.sample(&mut rng) as u64);
+            out.push(Record {
+                origin: 1,
+                seq,
+                t0: seq as f64,
+                t1: seq as f64 + 1.0,
+                p0: [p0.x, p0.y],
+                p1: [p1.x, p1.y],
+                counts,
+                chi: 1.0,
+                standoff_m: 0.5,
+                background_cps: 2.0,
+            });
+            seq += 1;
+        }
+        y += spacing;
+    }
+    out
+}
+
+#[test]
+fn incremental_equals_the_canonical_solve_after_settling() {
+    let (grid, region) = square(40.0);
+    let truth = [
+        (Point::new(12.5, 25.5), 300.0),
+        (Point::new(28.5, 10.5), 120.0),
+    ];
+    let mut rs = lanes(40.0, 4.0, &truth, 7);
+    let cfg = config(40.0);
+    let canonical = Reconstruction::solve(&rs, &grid, &region, &cfg.joint, 40.0).unwrap();
+    // The tracker hears the records in another order, with bounded work in between.
+    rs.shuffle(&mut rand::rngs::StdRng::seed_from_u64(3));
+    let mut t = Tracker::new(grid, region, cfg).unwrap();
+    for r in &rs {
+        t.add(r).unwrap();
+        t.step();
+    }
+    t.settle(20);
+    let field = canonical.field();
+    for (p, a) in truth {
+        let want = field.activity_within(p, 3.0);
+        let got: f64 = t
+            .activities()
+            .filter(|&(i, j, _)| (grid.center(i, j) - p).norm() <= 3.0)
+            .map(|(_, _, a)| a)
+            .sum();
+        assert!(
+            (got - want).abs() <= 0.10 * want,
+            "near {p:?} (true {a}): incremental {got}, canonical {want}"
+        );
+    }
+    // The activity may sit in neighbouring cells of one source differently (the data can
+    // hardly tell them apart), and a few weak cells far from the sources may differ (the
+    // canonical solve starts the prior gently, the tracker cannot), but the radiation the two
+    // maps predict is the same: the count rate at every cell centre agrees within 10%, and
+    // within 1% at the median.
+    let cal = radsurf_math::Calibration {
+        chi: 1.0,
+        standoff_m: 0.5,
+        background_cps: 2.0,
+    };
+    let inc = crate::ActivityField::new(grid, t.activities(), cal, cfg.joint.reach_m);
+    let phantom = |f: &crate::ActivityField| -> f64 {
+        f.cells()
+            .filter(|&(i, j, _)| {
+                truth
+                    .iter()
+                    .all(|(p, _)| (grid.center(i, j) - *p).norm() > 3.0)
+            })
+            .map(|(_, _, a)| a)
+            .sum()
+    };
+    assert!(
+        phantom(&inc) <= 0.02 * inc.total(),
+        "phantom {}",
+        phantom(&inc)
+    );
+    let mut rel = Vec::new();
+    for j in 0..grid.ny() {
+        for i in 0..grid.nx() {
+            let q = grid.center(i, j);
+            let (want, got) = (field.count_rate(q), inc.count_rate(q));
+            assert!(
+                (got - want).abs() <= 0.10 * want,
+                "count rate at {q:?}: incremental {got}, canonical {want}"
+            );
+            rel.push((got - want).abs() / want);
+        }
+    }
+    rel.sort_by(f64::total_cmp);
+    let median = rel[rel.len() / 2];
+    assert!(
+        median <= 0.01,
+        "median relative difference {median}, largest {}",
+        rel[rel.len() - 1]
+    );
+    let (ti, tc) = (inc.total(), canonical.total_activity());
+    assert!((ti - tc).abs() <= 0.05 * tc, "total {ti} vs {tc}");
+}
+
+#[test]
+fn empty_ground_measured_at_the_planned_spacing_clears() {
+    let (grid, region) = square(40.0);
+    let cfg = config(40.0);
+    let spacing = cfg.lane_spacing(1.0, 0.5, 2.0, 1.0, 40.0);
+    let rs = lanes(40.0, spacing, &[], 11);
+    let mut t = Tracker::new(grid, region, cfg).unwrap();
+    for r in &rs {
+        t.add(r).unwrap();
+    }
+    t.settle(20);
+    let (done, all) = t.progress();
+    // One pass each way at the planned spacing: at least 95% of the cells between lanes
+    // by design; the edges, seen from one side only, may not.
+    let mut inner = (0, 0);
+    for j in 0..grid.ny() {
+        let y = grid.center_y(j);
+        if y < spacing / 2.0 || y > 40.0 - spacing / 2.0 {
+            continue;
+        }
+        for i in 8..32 {
+            inner.1 += 1;
+            if t.cell(i, j).is_some_and(|c| c.cleared) {
+                inner.0 += 1;
+            }
+        }
+    }
+    assert!(
+        inner.0 as f64 >= 0.95 * inner.1 as f64,
+        "{} of {} inner cells cleared ({done} of {all} in all)",
+        inner.0,
+        inner.1
+    );
+    assert!(t.sources().is_empty(), "{:?}", t.sources());
+}
+
+#[test]
+fn the_planned_spacing_gives_the_target_information() {
+    // Independently of the closed form: sum A^2 / (b dt) over 1 ms records of two passes
+    // at +-spacing/2, along a 2 km lane.
+    let cfg = config(40.0);
+    for (limit, speed) in [(40.0, 1.0), (150.0, 0.5), (400.0, 2.0)] {
+        let cfg = TrackerConfig {
+            detection_limit: limit,
+            ..cfg
+        };
+        let w = cfg.lane_spacing(1.0, 0.5, 2.0, speed, 1e9);
+        let q = Point::origin();
+        let dt = 1e-3;
+        let mut info = 0.0;
+        for side in [-0.5 * w, 0.5 * w] {
+            let mut x = -1000.0;
+            while x < 1000.0 {
+                let (p0, p1) = (Point::new(x, side), Point::new(x + speed * dt, side));
+                let a = segment_exposure(q, p0, p1, dt, 0.5);
+                info += a * a / (2.0 * dt);
+                x += speed * dt;
+            }
+        }
+        let want = cfg.target_information();
+        assert!(
+            (info - want).abs() <= 1e-3 * want,
+            "limit {limit}, speed {speed}: spacing {w} gives {info}, want {want}"
+        );
+    }
+}
+
+#[test]
+fn a_strong_source_is_found_and_localised_and_explains_its_cells() {
+    let (grid, region) = square(40.0);
+    let truth = [(Point::new(20.3, 21.6), 400.0)];
+    let rs = lanes(40.0, 4.0, &truth, 5);
+    let mut t = Tracker::new(grid, region, config(40.0)).unwrap();
+    for r in &rs {
+        t.add(r).unwrap();
+        t.step();
+    }
+    t.settle(20);
+    let found = t.sources().to_vec();
+    assert_eq!(found.len(), 1, "{found:?}");
+    let s = found[0];
+    assert!((s.position - truth[0].0).norm() < 0.5, "{s:?}");
+    assert!((s.activity - 400.0).abs() < 40.0, "{s:?}");
+    assert!(s.localised, "{s:?}");
+    // Its own cell holds activity (not cleared) and is explained.
+    let (i, j) = grid.cell_of(truth[0].0).unwrap();
+    let c = t.cell(i, j).unwrap();
+    assert!(!c.cleared && c.explained, "{c:?}");
+    assert_eq!(t.unfinished(i, j), Some((false, c.exposure)));
+}
+
+#[test]
+fn an_unmeasured_cell_has_the_largest_density_and_a_cleared_one_none() {
+    let (grid, region) = square(40.0);
+    let rs = lanes(40.0, 4.0, &[], 2);
+    let mut t = Tracker::new(grid, region.clone(), config(40.0)).unwrap();
+    let before = t.density(0..40, 0..40, |_| 1.0);
+    assert!(before.iter().all(|&v| (v - t.phi_max()).abs() < 1e-12));
+    for r in &rs {
+        t.add(r).unwrap();
+    }
+    t.settle(20);
+    assert!(t.complete(), "{:?}", t.progress());
+    let after = t.density(0..40, 0..40, |_| 1.0);
+    assert!(after.iter().all(|&v| v == 0.0));
+}
+
+#[test]
+fn bad_settings_name_the_field() {
+    let (grid, region) = square(10.0);
+    let bad = TrackerConfig {
+        position_sd_m: f64::NAN,
+        ..config(40.0)
+    };
+    let e = Tracker::new(grid, region, bad).unwrap_err();
+    assert!(e.to_string().contains("position_sd_m"), "{e}");
+}
