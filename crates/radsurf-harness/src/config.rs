@@ -3,11 +3,11 @@
 
 use crate::sense::{sense, Sensed};
 use crate::HarnessError;
-use radsurf_map::MapConfig;
+use radsurf_map::{MapConfig, TrackerConfig};
 use radsurf_math::sensor::Performance;
 use radsurf_math::Point;
 use radsurf_robot::{RobotConfig, Timings};
-use radsurf_sim::{DriveCommand, Radio, Scenario, SimDetector, SimDrive};
+use radsurf_sim::{DriveCommand, MapModel, Radio, Scenario, SimDetector, SimDrive};
 
 /// The map configuration of a scenario (region, cells, prior, sensing range, target).
 pub fn map_config(s: &Scenario) -> Result<MapConfig, HarnessError> {
@@ -21,20 +21,33 @@ pub fn map_config(s: &Scenario) -> Result<MapConfig, HarnessError> {
     })
 }
 
-/// Refuses a scenario whose robots are to map with the joint model (not built yet), so that
-/// no run claims to use a model it does not.
-pub fn check_model(s: &Scenario) -> Result<(), HarnessError> {
+/// Matrix entries a robot's joint map may visit per tick (its bounded work): about a
+/// millisecond of one core.
+pub const JOINT_WORK_PER_TICK: usize = 200_000;
+
+/// The settings of the joint map a robot carries, when the scenario's `[map] model` is
+/// `"joint"`; `None` for the cell model.
+pub fn tracker_config(s: &Scenario) -> Result<Option<TrackerConfig>, HarnessError> {
     match s.file.map.model {
-        radsurf_sim::MapModel::Cell => Ok(()),
-        radsurf_sim::MapModel::Joint => Err(HarnessError::JointRobots),
+        MapModel::Cell => Ok(None),
+        MapModel::Joint => {
+            let t = &s.file.target;
+            Ok(Some(TrackerConfig {
+                joint: crate::joint::joint_config(s)?,
+                detection_limit: t.detection_limit_cps,
+                position_sd_m: t.position_sd_m,
+                activity_rel_sd: t.activity_rel_sd,
+                work_per_step: JOINT_WORK_PER_TICK,
+            }))
+        }
     }
 }
 
 /// The brain's configuration for robot `id` of a scenario.
-pub fn robot_config(s: &Scenario, id: u32) -> RobotConfig {
+pub fn robot_config(s: &Scenario, id: u32) -> Result<RobotConfig, HarnessError> {
     let f = &s.file;
     let c = &f.control;
-    RobotConfig {
+    Ok(RobotConfig {
         id,
         region: s.region.clone(),
         cell_size: f.region.cell_size_m,
@@ -55,7 +68,8 @@ pub fn robot_config(s: &Scenario, id: u32) -> RobotConfig {
         },
         stagnation_fraction: c.stagnation_fraction,
         seed: f.seed,
-    }
+        joint: tracker_config(s)?,
+    })
 }
 
 /// The scenario's radio model.
@@ -103,7 +117,7 @@ mod tests {
         let mut s = Scenario::default_scenario();
         s.file.control.request_period_s = 4.0;
         s.file.control.stagnation_fraction = 0.2;
-        let c = robot_config(&s, 1);
+        let c = robot_config(&s, 1).unwrap();
         assert_eq!(c.timings.request_period_s, 4.0);
         assert_eq!(c.timings.state_period_s, 1.0);
         assert_eq!(c.timings.neighbour_timeout_s, 5.0);

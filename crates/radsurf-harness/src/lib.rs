@@ -55,7 +55,4 @@ pub enum HarnessError {
     /// The joint map cannot be solved.
     #[error("{0}")]
     Joint(#[from] radsurf_map::JointError),
-    /// The scenario asks robots to map with the joint model, which they cannot do yet.
-    #[error("map.model = \"joint\": the robots map and steer with the per-cell model only so far; run the scenario with model = \"cell\" and score the joint map of its records with `radsurf sim --joint`")]
-    JointRobots,
 }

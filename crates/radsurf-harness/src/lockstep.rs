@@ -160,13 +160,12 @@ fn deliver(
 
 /// Runs the scenario to completion or its time limit.
 pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
-    config::check_model(s)?;
     let f = &s.file;
     let radio = config::radio(s);
     let mut units: Vec<Unit> = Vec::with_capacity(s.robots.len());
     for r in &s.robots {
         units.push(Unit {
-            brain: Robot::new(config::robot_config(s, r.id), r.start)
+            brain: Robot::new(config::robot_config(s, r.id)?, r.start)
                 .map_err(|source| HarnessError::Robot { id: r.id, source })?,
             hw: SimHardware::new(s, r.id, r.start, f.seed),
             command: DriveCommand::STOP,

@@ -190,6 +190,8 @@ pub struct Tracker {
     sources: Option<Vec<TrackedSource>>,
     /// Coordinate updates that changed an estimate, ever (for `settle`).
     changes: u64,
+    /// The cell [`Tracker::complete`] last found undone: where it looks first.
+    undone_hint: usize,
 }
 
 impl Tracker {
@@ -222,6 +224,7 @@ impl Tracker {
             sweep_at: 0,
             sources: None,
             changes: 0,
+            undone_hint: 0,
         })
     }
 
@@ -626,8 +629,31 @@ impl Tracker {
     /// Whether cell `(i, j)` is in the region and still has work: neither cleared nor
     /// explained. With its exposure.
     pub fn unfinished(&mut self, i: usize, j: usize) -> Option<(bool, f64)> {
-        self.cell(i, j)
-            .map(|c| (!(c.cleared || c.explained), c.exposure))
+        self.sources();
+        self.unfinished_cached(i, j)
+    }
+
+    /// [`unfinished`](Self::unfinished) with the found sources as last computed (none if
+    /// they were not computed since the last change): for scans that call
+    /// [`sources`](Self::sources) once first.
+    pub fn unfinished_cached(&self, i: usize, j: usize) -> Option<(bool, f64)> {
+        if i >= self.grid.nx() || j >= self.grid.ny() {
+            return None;
+        }
+        let g = j * self.grid.nx() + i;
+        if !self.inside[g] {
+            return None;
+        }
+        let q = self.grid.center(i, j);
+        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
+        let explained = self
+            .sources
+            .as_deref()
+            .unwrap_or(&[])
+            .iter()
+            .any(|s| s.localised && (s.position - q).norm_squared() <= r2);
+        let c = self.cell_with(g, explained);
+        Some((!(c.cleared || c.explained), c.exposure))
     }
 
     /// The density of the information still to gather at cell `g`, bits: none when cleared
@@ -713,10 +739,32 @@ impl Tracker {
         (done, all)
     }
 
-    /// Whether every cell of the region is cleared or explained.
+    /// Whether every cell of the region is cleared or explained. Starts at the cell found
+    /// undone last time, so that while work remains the answer costs one cell.
     pub fn complete(&mut self) -> bool {
-        let (done, all) = self.progress();
-        done == all
+        let found: Vec<Point> = self
+            .sources()
+            .iter()
+            .filter(|s| s.localised)
+            .map(|s| s.position)
+            .collect();
+        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
+        let nx = self.grid.nx();
+        let n = self.a.len();
+        for step in 0..n {
+            let g = (self.undone_hint + step) % n;
+            if !self.inside[g] {
+                continue;
+            }
+            let q = self.grid.center(g % nx, g / nx);
+            let done = self.p_above(g) < CLEARED_BELOW
+                || found.iter().any(|p| (*p - q).norm_squared() <= r2);
+            if !done {
+                self.undone_hint = g;
+                return false;
+            }
+        }
+        true
     }
 
     /// The estimates of the region's cells with activity, `(i, j, a)`.

@@ -2,6 +2,7 @@
 //! baselines `lawnmower`, `lloyd` and `random`.
 
 use crate::{Robot, Strategy};
+use radsurf_map::{CellCursor, Tracker};
 use radsurf_math::control::sensing;
 use radsurf_math::grid::Grid;
 use radsurf_math::measurement::{splitmix64, unit_interval, SPLITMIX_GAMMA};
@@ -67,11 +68,57 @@ impl ControlState {
     }
 }
 
-/// Whether the map cell containing `q` still holds information (entropy above target).
+/// Reads, cell by cell, whether work is left there (entropy above target for the cell
+/// model; neither cleared nor explained for the joint model) and the cell's exposure.
+enum Cells<'a> {
+    /// The per-cell model, with the target entropy.
+    Cell(CellCursor<'a>, f64),
+    /// The joint model (its found sources computed beforehand).
+    Joint(&'a Tracker),
+}
+
+impl Cells<'_> {
+    /// `(unfinished, exposure)` of cell `(i, j)`, `None` outside the region.
+    fn get(&mut self, i: usize, j: usize) -> Option<(bool, f64)> {
+        match self {
+            Cells::Cell(cursor, target) => cursor
+                .get(i, j)
+                .map(|c| (c.entropy_bits > *target, c.exposure)),
+            Cells::Joint(t) => t.unfinished_cached(i, j),
+        }
+    }
+}
+
+impl Robot {
+    /// Brings the map the controller reads up to date: every entropy (cell model), or the
+    /// found sources (joint model).
+    fn refresh_for_search(&mut self) {
+        match self.tracker.as_mut() {
+            Some(t) => {
+                t.sources();
+            }
+            None => self.map.refresh(),
+        }
+    }
+
+    /// A reader of the map the controller steers by; call
+    /// [`refresh_for_search`](Self::refresh_for_search) first.
+    fn cells(&self) -> Cells<'_> {
+        match self.tracker.as_ref() {
+            Some(t) => Cells::Joint(t),
+            None => Cells::Cell(self.map.cursor(), self.map.config().target_bits),
+        }
+    }
+}
+
+/// Whether the map cell containing `q` still holds work.
 fn unfinished(robot: &mut Robot, q: Point) -> bool {
     let g = *robot.map.grid();
     match g.cell_of(q) {
         Some((i, j)) => {
+            if let Some(t) = robot.tracker.as_mut() {
+                return t.unfinished(i, j).is_some_and(|c| c.0);
+            }
             robot.map.refresh_window(i..i + 1, j..j + 1);
             robot
                 .map
@@ -86,18 +133,17 @@ fn unfinished(robot: &mut Robot, q: Point) -> bool {
 /// the first unmeasured one (exposure zero).
 fn min_unfinished_exposure(robot: &Robot, poly: &ConvexPolygon) -> Option<f64> {
     let g = *robot.map.grid();
-    let target = robot.map.config().target_bits;
     let mut best: Option<f64> = None;
-    let mut cells = robot.map.cursor();
+    let mut cells = robot.cells();
     g.for_each_span(poly, None, |j, cols| {
         if best == Some(0.0) {
             return;
         }
         for i in cols {
-            if let Some(c) = cells.get(i, j) {
-                if c.entropy_bits > target && best.is_none_or(|b| c.exposure < b) {
-                    best = Some(c.exposure);
-                    if c.exposure <= 0.0 {
+            if let Some((open, exposure)) = cells.get(i, j) {
+                if open && best.is_none_or(|b| exposure < b) {
+                    best = Some(exposure);
+                    if exposure <= 0.0 {
                         return;
                     }
                 }
@@ -119,7 +165,6 @@ fn nearest_unfinished(
 ) -> Option<Point> {
     let min2 = min_dist * min_dist;
     let g = *robot.map.grid();
-    let target = robot.map.config().target_bits;
     let p = robot.position;
     let speed = robot.cfg.max_speed.max(1e-9);
     let turn_rate = robot.cfg.max_turn_rate.max(1e-9);
@@ -142,11 +187,11 @@ fn nearest_unfinished(
             .total_cmp(&(g.center_y(b.0) - p.y).abs())
     });
     let mut best: Option<(f64, Point)> = None;
-    let mut cells = robot.map.cursor();
+    let mut cells = robot.cells();
     let mut unfinished_at = |i: usize, j: usize| {
         cells
             .get(i, j)
-            .is_some_and(|c| c.entropy_bits > target && c.exposure <= max_exposure)
+            .is_some_and(|(open, exposure)| open && exposure <= max_exposure)
     };
     for (j, cols) in rows {
         let y = g.center_y(j);
@@ -194,7 +239,10 @@ fn surf_gradient(robot: &mut Robot, cell: &ConvexPolygon) -> (Vector, f64) {
         Some((poly, w)) if poly.contains(q) => *w,
         _ => 1.0,
     };
-    let phi = robot.map.density(cols.clone(), rows.clone(), weight);
+    let phi = match robot.tracker.as_mut() {
+        Some(t) => t.density(cols.clone(), rows.clone(), weight),
+        None => robot.map.density(cols.clone(), rows.clone(), weight),
+    };
     let origin = Point::new(
         g.origin().x + cols.start as f64 * g.cell(),
         g.origin().y + rows.start as f64 * g.cell(),
@@ -215,9 +263,15 @@ fn surf_gradient(robot: &mut Robot, cell: &ConvexPolygon) -> (Vector, f64) {
 /// dimensionless (with gain 1 such an edge drives at top speed) and the stagnation threshold,
 /// a fraction of the top speed, means the same for any range, prior and target.
 fn frontier_gradient(robot: &Robot) -> f64 {
-    let c = robot.map.config();
-    let drop = (c.prior.max_entropy_bits() - c.target_bits).max(1e-9);
-    1.5 * robot.cfg.range_m * drop
+    let drop = match robot.tracker.as_ref() {
+        // The joint model's density on unmeasured ground, to none on cleared ground.
+        Some(t) => t.phi_max(),
+        None => {
+            let c = robot.map.config();
+            c.prior.max_entropy_bits() - c.target_bits
+        }
+    };
+    1.5 * robot.cfg.range_m * drop.max(1e-9)
 }
 
 /// Heads for the committed escape waypoint while its map cell is unfinished and inside the
@@ -251,8 +305,8 @@ fn follow_if(robot: &mut Robot, w: Point, keep: bool) -> Option<Vector> {
 /// `min_dist` away, else of the whole region (which moves this robot toward the work left and shares
 /// it), and counts an escape.
 fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>, min_dist: f64) -> Vector {
-    // The search looks at the whole cell: bring every entropy up to date.
-    robot.map.refresh();
+    // The search looks at the whole cell: bring it up to date.
+    robot.refresh_for_search();
     let least = |robot: &Robot, poly: &ConvexPolygon| {
         min_unfinished_exposure(robot, poly).map_or(f64::INFINITY, |e| {
             LEAST_MEASURED_FACTOR * e + LEAST_MEASURED_SLACK
@@ -277,10 +331,24 @@ fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>, min_dist: f64) -> Vec
     }
 }
 
-/// Lanes half a sensing range apart over `cell`, boustrophedon, starting at the end nearest
-/// the robot.
+/// Lanes over `cell`, boustrophedon, starting at the end nearest the robot: half a sensing
+/// range apart for the cell model (whose target a cell reaches only close to a lane); for
+/// the joint model, the widest spacing at which one pass clears empty ground at the detection
+/// limit, at most the sensing range (as a survey planner sets it).
 fn plan_lanes(robot: &Robot, cell: &ConvexPolygon) -> Vec<Point> {
-    let spacing = robot.cfg.range_m / 2.0;
+    let spacing = match robot.tracker.as_ref() {
+        Some(t) => {
+            let c = robot.cfg.calibration;
+            t.config().lane_spacing(
+                c.chi,
+                c.standoff_m,
+                c.background_cps,
+                robot.cfg.max_speed,
+                robot.cfg.range_m,
+            )
+        }
+        None => robot.cfg.range_m / 2.0,
+    };
     let (lo, hi) = cell.bounds();
     let mut lanes = Vec::new();
     let mut y = lo.y + spacing / 2.0;

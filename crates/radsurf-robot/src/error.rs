@@ -1,6 +1,6 @@
 //! Why a robot cannot be built, or a command or plan cannot be adopted.
 
-use radsurf_map::MapError;
+use radsurf_map::{JointError, MapError};
 use radsurf_math::polygon::PolygonError;
 use radsurf_math::sensor::InvalidRange;
 use thiserror::Error;
@@ -26,4 +26,7 @@ pub enum RobotError {
     /// The map cannot be built (cell size, prior).
     #[error("map: {0}")]
     Map(#[from] MapError),
+    /// The joint map cannot be built (its settings).
+    #[error("joint map: {0}")]
+    Joint(#[from] JointError),
 }

@@ -66,7 +66,7 @@ impl Robot {
             }
             Message::Records(rs) => {
                 for r in rs {
-                    if self.map.merge(&from_wire(r)).is_err() {
+                    if self.absorb(&from_wire(r)).is_err() {
                         self.refused += 1;
                     }
                 }
@@ -138,7 +138,11 @@ impl Robot {
             digest: self.map.digest(),
             versions: self.map.version_vector().into_iter().collect(),
             records: stats.records as u64,
-            fraction_at_target: stats.fraction_at_target,
+            fraction_at_target: if self.tracker.is_some() {
+                self.fraction_done()
+            } else {
+                stats.fraction_at_target
+            },
             escapes: self.ctl.escapes,
         }
     }

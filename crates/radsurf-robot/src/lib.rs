@@ -20,7 +20,7 @@ mod plans;
 mod tick;
 mod wire;
 
-use radsurf_map::{Map, MapConfig, Record};
+use radsurf_map::{Map, MapConfig, Merged, Record, RecordError, Tracker, TrackerConfig};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::sensor::Performance;
 use radsurf_math::voronoi::{bounded_cell, Site};
@@ -31,6 +31,10 @@ use std::collections::BTreeMap;
 pub use error::RobotError;
 pub use radsurf_math::{Reading, Strategy};
 pub use wire::{from_wire, to_wire};
+
+/// The joint map's progress (a count over every cell) is recounted at most this often for
+/// the state message, simulated seconds.
+pub const PROGRESS_PERIOD_S: f64 = 10.0;
 
 /// The brain's clocks, simulated seconds (the scenario's `[control]` sets them).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -81,6 +85,9 @@ pub struct RobotConfig {
     pub stagnation_fraction: f64,
     /// Seed of the random strategy.
     pub seed: u64,
+    /// The joint model's settings when the robot maps with it (`map.model = "joint"`);
+    /// `None` maps with the seed's per-cell model and its entropy target.
+    pub joint: Option<TrackerConfig>,
 }
 
 /// Where a message goes.
@@ -142,8 +149,15 @@ pub struct Robot {
     focus: Option<(ConvexPolygon, f64)>,
     /// Performance function of the detector.
     perf: Performance,
-    /// The merged map.
+    /// The merged map (the record set, and the per-cell model).
     map: Map,
+    /// The joint map over the same records, when the robot maps with the joint model.
+    tracker: Option<Tracker>,
+    /// Cells of the region done (cleared or explained; at target for the cell model) and
+    /// all of them, as of the last completion check.
+    progress: (usize, usize),
+    /// When the joint map's progress was last counted.
+    progress_at: f64,
     /// Own position (from odometry).
     position: Point,
     /// Direction of the last velocity asked of the drive, radians: where the robot faces.
@@ -190,8 +204,15 @@ impl Robot {
             performance: perf,
             target_bits: cfg.target_bits,
         })?;
+        let tracker = match cfg.joint {
+            Some(tc) => Some(Tracker::new(*map.grid(), cfg.region.clone(), tc)?),
+            None => None,
+        };
         Ok(Self {
             region: cfg.region.clone(),
+            tracker,
+            progress: (0, 1),
+            progress_at: f64::NEG_INFINITY,
             focus: None,
             perf,
             map,
@@ -231,6 +252,77 @@ impl Robot {
     /// Its map, for queries that refresh it.
     pub fn map_mut(&mut self) -> &mut Map {
         &mut self.map
+    }
+    /// Its joint map, when it maps with the joint model.
+    pub fn tracker(&self) -> Option<&Tracker> {
+        self.tracker.as_ref()
+    }
+    /// Its joint map, for queries that update its caches.
+    pub fn tracker_mut(&mut self) -> Option<&mut Tracker> {
+        self.tracker.as_mut()
+    }
+
+    /// Merges a record into the map, and into the joint map when it is new there (a record
+    /// that replaced a conflicting one rebuilds the joint map: rare, and the only exact way
+    /// to take a record back out of it).
+    pub(crate) fn absorb(&mut self, r: &Record) -> Result<Merged, RecordError> {
+        let m = self.map.merge(r)?;
+        match (m, self.tracker.as_mut()) {
+            (Merged::New, Some(t)) => {
+                if t.add(r).is_err() {
+                    self.refused += 1;
+                }
+            }
+            (Merged::Replaced, Some(_)) => self.rebuild_tracker(),
+            _ => {}
+        }
+        Ok(m)
+    }
+
+    /// Rebuilds the joint map from the map's records over the plan's region.
+    pub(crate) fn rebuild_tracker(&mut self) {
+        let Some(old) = self.tracker.as_ref() else {
+            return;
+        };
+        let cfg = *old.config();
+        if let Ok(mut t) = Tracker::new(*self.map.grid(), self.region.clone(), cfg) {
+            for r in self.map.records() {
+                let _ = t.add(r);
+            }
+            self.tracker = Some(t);
+        }
+    }
+
+    /// Whether this robot's work is done: every cell of the region at target (cell model),
+    /// or cleared or explained by a found source (joint model). Records the progress.
+    pub(crate) fn check_complete(&mut self) -> bool {
+        match self.tracker.as_mut() {
+            Some(t) => {
+                let done = t.complete();
+                if done {
+                    self.progress = t.progress();
+                }
+                done
+            }
+            None => {
+                let done = self.map.complete();
+                let s = self.map.stats_as_refreshed();
+                self.progress = (s.at_target as usize, s.region_cells as usize);
+                done
+            }
+        }
+    }
+
+    /// The fraction of the region done: as of the last completion check for the cell
+    /// model; for the joint model counted afresh at most every [`PROGRESS_PERIOD_S`].
+    pub fn fraction_done(&mut self) -> f64 {
+        if let Some(t) = self.tracker.as_mut() {
+            if self.now - self.progress_at >= PROGRESS_PERIOD_S || self.progress_at > self.now {
+                self.progress = t.progress();
+                self.progress_at = self.now;
+            }
+        }
+        self.progress.0 as f64 / self.progress.1.max(1) as f64
     }
     /// Its position.
     pub fn position(&self) -> Point {
@@ -277,8 +369,14 @@ impl Robot {
     /// sequence numbers after the highest one held. Returns how many were new.
     pub fn restore(&mut self, records: &[WireRecord]) -> usize {
         let rs: Vec<Record> = records.iter().map(from_wire).collect();
-        let (added, errors) = self.map.merge_all(&rs);
-        self.refused += errors.len() as u64;
+        let mut added = 0;
+        for r in &rs {
+            match self.absorb(r) {
+                Ok(Merged::New | Merged::Replaced) => added += 1,
+                Ok(_) => {}
+                Err(_) => self.refused += 1,
+            }
+        }
         let own_max = self
             .map
             .range(self.cfg.id, 0, u64::MAX)
@@ -339,6 +437,7 @@ pub(crate) mod test_support {
             },
             stagnation_fraction: 0.3,
             seed: 1,
+            joint: None,
         }
     }
 

@@ -56,7 +56,11 @@ impl Robot {
             self.map = self.map.rebuilt(region.clone(), plan.target_bits)?;
             self.ctl.reset();
         }
+        let moved = plan.region != self.plan.region;
         self.region = region;
+        if moved {
+            self.rebuild_tracker();
+        }
         self.focus = focus;
         self.plan = plan;
         self.plan_dirty = true;

@@ -22,10 +22,13 @@ impl Robot {
         };
         for rd in readings {
             let r = Record::measured(self.cfg.id, self.seq, rd, self.cfg.calibration);
-            if self.map.merge(&r).is_ok() {
+            if self.absorb(&r).is_ok() {
                 self.seq += 1;
                 self.pending.push(to_wire(&r));
             }
+        }
+        if let Some(t) = self.tracker.as_mut() {
+            t.step();
         }
         let timeout = self.cfg.timings.neighbour_timeout_s;
         self.neighbours.retain(|_, n| now - n.heard <= timeout);
@@ -33,7 +36,7 @@ impl Robot {
             Mode::Recalled
         } else if self.plan.paused {
             Mode::Paused
-        } else if self.map.complete() {
+        } else if self.check_complete() {
             Mode::Complete
         } else {
             Mode::Surveying

@@ -7,7 +7,7 @@ use clap::Args;
 use radsurf_harness::joint;
 use radsurf_harness::lockstep::{self, Options, Outcome};
 use radsurf_map::{JointLayer, JointSnapshot, Layer, Overlay, Snapshot};
-use radsurf_sim::{Scenario, Strategy};
+use radsurf_sim::{MapModel, Scenario, Strategy};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -39,9 +39,13 @@ pub struct SimArgs {
     sources_every: f64,
     /// Also solve the joint (model-driven) map of every record at the end and score it
     /// beside the robots' per-cell map (memory grows with records times the model's reach:
-    /// about 0.5 GB for the default scenario's 6 000 records).
+    /// about 0.5 GB for the default scenario's 6 000 records). Implied by `--model joint`.
     #[arg(long)]
     joint: bool,
+    /// The map the robots build and steer by, replacing the scenario's `[map] model`: cell
+    /// (the seed's per-cell model) or joint (the model-driven map).
+    #[arg(long)]
+    model: Option<MapModel>,
 }
 
 /// Loads the scenario with the overrides of the command line.
@@ -49,8 +53,12 @@ pub fn prepare(
     path: Option<&Path>,
     strategy: Option<Strategy>,
     robots: Option<usize>,
+    model: Option<MapModel>,
 ) -> Result<Scenario> {
     let mut s = scenario_cmd::load(path)?;
+    if let Some(m) = model {
+        s.file.map.model = m;
+    }
     if let Some(k) = strategy {
         s = s.with_strategy(k);
     }
@@ -97,13 +105,28 @@ fn add_field_scores(
     o: &mut Outcome,
     joint: bool,
 ) -> Result<Option<JointSnapshot>> {
+    let model = s.file.map.model;
+    v["model"] = model.name().into();
     let cell = joint::score(s, &joint::cell_field(s, &mut o.union)?);
-    v["model"] = "cell".into();
     v["phantom_activity_fraction"] = cell.phantom_activity_fraction.into();
     v["count_rate_rel_rmse"] = cell.count_rate_rel_rmse.into();
     v["areas"] = serde_json::to_value(&cell.areas)?;
-    if joint {
+    if joint || model == MapModel::Joint {
         let (snap, summary) = joint_of(s, &o.union)?;
+        if model == MapModel::Joint {
+            // The robots' map is the joint one: its scores are the run's, and the per-cell
+            // map of the same records is reported beside them.
+            v["cell"] = serde_json::json!({
+                "model": "cell",
+                "phantom_activity_fraction": cell.phantom_activity_fraction,
+                "count_rate_rel_rmse": cell.count_rate_rel_rmse,
+                "areas": cell.areas,
+            });
+            for k in ["phantom_activity_fraction", "count_rate_rel_rmse", "areas"] {
+                v[k] = summary[k].clone();
+            }
+            v["layers_digest"] = summary["layers_digest"].clone();
+        }
         v["joint"] = summary;
         return Ok(Some(snap));
     }
@@ -238,7 +261,7 @@ pub(crate) fn progress_alive(t: f64, total: f64, fraction: f64, alive: usize, of
 
 /// Runs `radsurf sim`.
 pub fn run(a: SimArgs) -> Result<()> {
-    let mut s = prepare(a.scenario.as_deref(), a.strategy, a.robots)?;
+    let mut s = prepare(a.scenario.as_deref(), a.strategy, a.robots, a.model)?;
     anyhow::ensure!(
         a.sources_every.is_finite() && a.sources_every >= 0.0,
         "--sources-every must be a finite number of seconds >= 0, got {}",

@@ -45,9 +45,13 @@ pub struct RunArgs {
     #[arg(long)]
     json: bool,
     /// Also solve the joint (model-driven) map of every record at the end and write its
-    /// layers beside the per-cell map's.
+    /// layers beside the per-cell map's. Implied by `--model joint`.
     #[arg(long)]
     joint: bool,
+    /// The map the robots build and steer by, replacing the scenario's `[map] model`: cell
+    /// or joint.
+    #[arg(long)]
+    model: Option<radsurf_sim::MapModel>,
 }
 
 fn free_port() -> Result<u16> {
@@ -146,13 +150,12 @@ struct Observed {
 
 /// Starts one daemon per robot; returns the scenario, the daemons, the endpoints and the epoch.
 fn launch(a: &RunArgs) -> Result<(Scenario, Daemons, Vec<String>, f64)> {
-    let mut s = prepare(a.scenario.as_deref(), a.strategy, a.robots)?;
+    let mut s = prepare(a.scenario.as_deref(), a.strategy, a.robots, a.model)?;
     if let Some(ts) = a.time_scale {
         anyhow::ensure!(ts.is_finite() && ts > 0.0, "--time-scale must be positive");
         s.file.time_scale = ts;
     }
     Keys::new(&a.swarm)?;
-    radsurf_harness::config::check_model(&s)?;
     let bin = daemon_binary()?;
     let state_dir = a.out.join("swarm");
     std::fs::create_dir_all(&state_dir)
@@ -313,7 +316,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         true_sources: s.sources.iter().map(|x| x.position).collect(),
     };
     sim_cmd::write_snapshot(&a.out, &s, &mut obs.union, &found, &overlay, &obs.series)?;
-    let joint = if a.joint {
+    let joint = if a.joint || s.file.map.model == radsurf_sim::MapModel::Joint {
         let (snap, summary) = sim_cmd::joint_of(&s, &obs.union)?;
         sim_cmd::write_joint(&a.out, &snap, &overlay)?;
         Some(summary)
@@ -331,6 +334,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         "scenario": s.file.name,
         "strategy": s.file.control.strategy.name(),
         "robots": s.robots.len(),
+        "model": s.file.map.model.name(),
         "complete": obs.complete,
         "sim_time_s": obs.sim_time_s,
         "fraction_at_target": st.fraction_at_target,

@@ -107,10 +107,9 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
         .iter()
         .find(|r| r.id == c.robot)
         .ok_or_else(|| anyhow!("robot {} is not in the scenario", c.robot))?;
-    radsurf_harness::config::check_model(s)?;
     let keys = Keys::new(&c.swarm)?;
     let mut brain =
-        Robot::new(robot_config(s, c.robot), start.start).map_err(|e| anyhow!("{e}"))?;
+        Robot::new(robot_config(s, c.robot)?, start.start).map_err(|e| anyhow!("{e}"))?;
     let (mut journal, saved, dropped) =
         Journal::open(&c.data_dir.join(format!("robot-{}", c.robot)))?;
     if dropped > 0 {
