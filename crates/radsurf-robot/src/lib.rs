@@ -268,11 +268,7 @@ impl Robot {
     pub(crate) fn absorb(&mut self, r: &Record) -> Result<Merged, RecordError> {
         let m = self.map.merge(r)?;
         match (m, self.tracker.as_mut()) {
-            (Merged::New, Some(t)) => {
-                if t.add(r).is_err() {
-                    self.refused += 1;
-                }
-            }
+            (Merged::New, Some(t)) if t.add(r).is_err() => self.refused += 1,
             (Merged::Replaced, Some(_)) => self.rebuild_tracker(),
             _ => {}
         }
