@@ -267,10 +267,16 @@ impl Robot {
     /// to take a record back out of it).
     pub(crate) fn absorb(&mut self, r: &Record) -> Result<Merged, RecordError> {
         let m = self.map.merge(r)?;
-        match (m, self.tracker.as_mut()) {
-            (Merged::New, Some(t)) if t.add(r).is_err() => self.refused += 1,
-            (Merged::Replaced, Some(_)) => self.rebuild_tracker(),
-            _ => {}
+        let added = match (m, self.tracker.as_mut()) {
+            (Merged::New, Some(t)) => t.add(r).is_ok(),
+            (Merged::Replaced, Some(_)) => {
+                self.rebuild_tracker();
+                true
+            }
+            _ => true,
+        };
+        if !added {
+            self.refused += 1;
         }
         Ok(m)
     }
