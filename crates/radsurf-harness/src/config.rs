@@ -23,7 +23,7 @@ pub fn map_config(s: &Scenario) -> Result<MapConfig, HarnessError> {
 
 /// Matrix entries a robot's joint map may visit per tick (its bounded work): about a
 /// millisecond of one core.
-pub const JOINT_WORK_PER_TICK: usize = 200_000;
+pub const JOINT_WORK_PER_TICK: usize = 50_000;
 
 /// The settings of the joint map a robot carries, when the scenario's `[map] model` is
 /// `"joint"`; `None` for the cell model.

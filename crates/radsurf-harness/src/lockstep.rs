@@ -9,7 +9,7 @@
 
 use crate::config::{self, SimHardware};
 use crate::HarnessError;
-use radsurf_map::{locate, score, FootprintCache, FoundSource, LocateConfig, Map, Score};
+use radsurf_map::{ActivityField, RowCache, locate, score, FootprintCache, FoundSource, LocateConfig, Map, Score};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::{Point, Reading, Strategy};
 use radsurf_proto::{encode, Command, Mode};
@@ -28,11 +28,15 @@ pub struct Options {
     /// Look for the sources in the union map every this many simulated seconds, for
     /// `t_sources_s` (0: only at the end).
     pub sources_every_s: f64,
-    /// Called after every step with (time, fraction at target) for progress display.
+    /// Called after every step with (time, duration, fraction done) for progress display.
     pub progress: Option<fn(f64, f64, f64)>,
     /// Stop at the mission's end, without the settling that lets the maps agree (for speed
     /// measurements: the digests are then not compared).
     pub skip_settle: bool,
+    /// With the first sample of the series at or after every this many simulated seconds,
+    /// also score the first live robot's map against the truth (its count-rate error; not
+    /// counted in the mission's wall time). 0: never.
+    pub score_every_s: f64,
 }
 
 /// One point of the time series.
@@ -44,6 +48,12 @@ pub struct Sample {
     pub fraction_at_target: f64,
     /// Mean entropy over the region, bits.
     pub mean_entropy_bits: f64,
+    /// Fraction of the region the first live robot counts as done by its own model: at
+    /// target (cell), cleared or explained (joint).
+    pub fraction_done: f64,
+    /// `count_rate_rel_rmse` of the first live robot's map (its per-cell means, or its joint
+    /// map's estimates), on the samples [`Options::score_every_s`] asks for.
+    pub count_rate_rel_rmse: Option<f64>,
 }
 
 /// What a run produced.
@@ -158,6 +168,20 @@ fn deliver(
     }
 }
 
+/// The count-rate error of a robot's own map against the scenario's truth.
+fn robot_field_rmse(s: &Scenario, brain: &mut Robot) -> Result<f64, HarnessError> {
+    let field = match brain.tracker() {
+        Some(t) => ActivityField::new(
+            *t.grid(),
+            t.activities(),
+            s.calibration(),
+            t.config().joint.reach_m,
+        ),
+        None => crate::joint::cell_field(s, brain.map_mut())?,
+    };
+    Ok(crate::joint::score(s, &field).count_rate_rel_rmse)
+}
+
 /// Runs the scenario to completion or its time limit.
 pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     let f = &s.file;
@@ -179,8 +203,13 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     // meeting, so the memo keeps the last 512 records per robot (about 4 MB per robot; with a
     // few seconds' worth, 64 robots on 1 km² ran at 50 simulated s per wall s, with this 68).
     let footprints = FootprintCache::new(512 * units.len().max(1) + 1024);
+    // Likewise the rows of the joint model (about 24 kB each on the default grid).
+    let rows = RowCache::new(512 * units.len().max(1) + 1024);
     for u in units.iter_mut() {
         u.brain.map_mut().share_footprints(footprints.clone());
+        if let Some(t) = u.brain.tracker_mut() {
+            t.share_rows(rows.clone());
+        }
     }
     let mut union = Map::new(config::map_config(s)?)?;
     union.share_footprints(footprints.clone());
@@ -190,6 +219,7 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     let mut msg_counter: u64 = 0;
     let mut series = Vec::new();
     let mut next_sample = 0.0;
+    let mut next_score = 0.0;
     let mut retask = opts.retask.clone();
     let mut complete = false;
     let mut tick_us: Vec<f64> = Vec::new();
@@ -258,10 +288,28 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         deliver(&mut units, outbox, &radio, &mut msg_counter, t);
         if opts.series_every_s > 0.0 && t + 1e-9 >= next_sample {
             let st = union.stats();
+            let clock = std::time::Instant::now();
+            let (fraction_done, count_rate_rel_rmse) =
+                match units.iter_mut().find(|u| u.alive) {
+                    Some(u) => {
+                        let done = u.brain.fraction_done();
+                        let rmse = if opts.score_every_s > 0.0 && t + 1e-9 >= next_score {
+                            next_score += opts.score_every_s;
+                            Some(robot_field_rmse(s, &mut u.brain)?)
+                        } else {
+                            None
+                        };
+                        (done, rmse)
+                    }
+                    None => (0.0, None),
+                };
+            look_wall += clock.elapsed().as_secs_f64();
             series.push(Sample {
                 t,
                 fraction_at_target: st.fraction_at_target,
                 mean_entropy_bits: st.mean_entropy_bits,
+                fraction_done,
+                count_rate_rel_rmse,
             });
             next_sample += opts.series_every_s;
         }
@@ -277,8 +325,13 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
             next_look += opts.sources_every_s;
         }
         if let Some(p) = opts.progress {
-            let st = union.stats();
-            p(t, f.duration_s, st.fraction_at_target);
+            // The first live robot's own count of the region done (cheap: the joint map
+            // recounts at most every ten simulated seconds).
+            let done = units
+                .iter_mut()
+                .find(|u| u.alive)
+                .map_or(0.0, |u| u.brain.fraction_done());
+            p(t, f.duration_s, done);
         }
         let live: Vec<&Unit> = units.iter().filter(|u| u.alive).collect();
         if !live.is_empty() && live.iter().all(|u| u.brain.mode() == Mode::Complete) {

@@ -102,11 +102,11 @@ pub(crate) fn fingerprint(grid: &Grid, perf: &Performance) -> Fingerprint {
     ]
 }
 
-#[derive(Debug, Default)]
-struct Inner {
-    /// Footprints by map configuration and record key, with the record they belong to (two
+#[derive(Debug)]
+struct Inner<V> {
+    /// Values by map configuration and record key, with the record they belong to (two
     /// records may share a key).
-    entries: HashMap<(Fingerprint, RecordKey), (Record, Arc<Footprint>)>,
+    entries: HashMap<(Fingerprint, RecordKey), (Record, Arc<V>)>,
     /// Insertion order, for evicting the oldest first.
     order: VecDeque<(Fingerprint, RecordKey)>,
     /// Most entries held.
@@ -117,18 +117,31 @@ struct Inner {
     misses: u64,
 }
 
-/// A bounded memo of footprints shared by the maps of one process. Cloning shares it.
-#[derive(Debug, Clone)]
-pub struct FootprintCache(Arc<Mutex<Inner>>);
+/// A bounded memo of what maps compute from one record alone (a footprint, a row of the
+/// joint model), shared by the maps of one process. Cloning shares it.
+#[derive(Debug)]
+pub struct Memo<V>(Arc<Mutex<Inner<V>>>);
 
-impl FootprintCache {
+impl<V> Clone for Memo<V> {
+    fn clone(&self) -> Self {
+        Self(Arc::clone(&self.0))
+    }
+}
+
+/// The memo of the per-cell model's footprints.
+pub type FootprintCache = Memo<Footprint>;
+
+impl<V> Memo<V> {
     /// A memo holding at most `capacity` footprints (oldest evicted first). Records are
     /// merged by the maps that hear them within moments of their making, so a few seconds'
     /// worth of the swarm's records is enough.
     pub fn new(capacity: usize) -> Self {
         Self(Arc::new(Mutex::new(Inner {
+            entries: HashMap::new(),
+            order: VecDeque::new(),
             capacity: capacity.max(1),
-            ..Inner::default()
+            hits: 0,
+            misses: 0,
         })))
     }
 
@@ -138,13 +151,13 @@ impl FootprintCache {
         (g.hits, g.misses)
     }
 
-    /// The footprint of `r` for a map with `fp`, computed by `make` on a miss.
+    /// The value of `r` for a map with `fp`, computed by `make` on a miss.
     pub(crate) fn get_or_insert(
         &self,
         fp: Fingerprint,
         r: &Record,
-        make: impl FnOnce() -> Footprint,
-    ) -> Arc<Footprint> {
+        make: impl FnOnce() -> V,
+    ) -> Arc<V> {
         let key = (fp, r.key());
         {
             let mut g = self.0.lock().unwrap_or_else(|e| e.into_inner());

@@ -24,7 +24,7 @@ pub use joint_export::{JointLayer, JointSnapshot};
 pub use locate::{locate, score, FoundSource, LocateConfig, Score};
 pub use map::{CellCursor, CellState, Map, MapConfig, MapError, MapStats, Merged};
 pub use record::{Record, RecordError, RecordKey};
-pub use tracker::{TrackedCell, TrackedSource, Tracker, TrackerConfig};
+pub use tracker::{RowCache, TrackedCell, TrackedSource, Tracker, TrackerConfig};
 #[cfg(test)]
 mod locate_tests;
 #[cfg(test)]

@@ -27,7 +27,9 @@
 //! records within reach, the other cells fixed). A robot is done when every cell of the
 //! region is cleared or explained.
 
+use crate::footprint::{Fingerprint, Memo};
 use crate::joint::{coordinate_update, derivatives3, JointConfig, JointError, SparsityPrior};
+use radsurf_math::measurement::splitmix64;
 use crate::record::Record;
 use nalgebra::{Matrix3, Vector3};
 use radsurf_math::exposure::{distance_to_segment, segment_exposure};
@@ -141,6 +143,14 @@ pub struct TrackedSource {
     pub localised: bool,
 }
 
+/// A record's row of the joint model: `(grid index, A_rj)` of every cell it sees.
+#[derive(Debug)]
+pub struct Row(Vec<(u32, f32)>);
+
+/// The memo of rows shared by the trackers of one process (the lockstep simulator's robots
+/// hear the same records).
+pub type RowCache = Memo<Row>;
+
 /// One record as the tracker keeps it.
 #[derive(Debug, Clone, Copy)]
 struct Obs {
@@ -192,6 +202,8 @@ pub struct Tracker {
     changes: u64,
     /// The cell [`Tracker::complete`] last found undone: where it looks first.
     undone_hint: usize,
+    /// The memo of rows, if shared, and this tracker's key into it (grid, region, reach).
+    rows_memo: Option<(RowCache, Fingerprint)>,
 }
 
 impl Tracker {
@@ -225,7 +237,32 @@ impl Tracker {
             sources: None,
             changes: 0,
             undone_hint: 0,
+            rows_memo: None,
         })
+    }
+
+    /// Shares a memo of rows with other trackers (on the same grid, region and reach, or
+    /// not: the key tells them apart).
+    pub fn share_rows(&mut self, memo: RowCache) {
+        let g = &self.grid;
+        let mut shape = self.cfg.joint.reach_m.to_bits();
+        for v in self.region.vertices() {
+            shape = splitmix64(shape ^ v.x.to_bits());
+            shape = splitmix64(shape ^ v.y.to_bits());
+        }
+        let fp = [
+            g.origin().x.to_bits(),
+            g.origin().y.to_bits(),
+            g.cell().to_bits(),
+            g.nx() as u64 ^ ((g.ny() as u64) << 32),
+            shape,
+        ];
+        self.rows_memo = Some((memo, fp));
+    }
+
+    /// The memo of rows this tracker shares, if any.
+    pub fn rows_memo(&self) -> Option<RowCache> {
+        self.rows_memo.as_ref().map(|m| m.0.clone())
     }
 
     /// The settings.
@@ -271,24 +308,11 @@ impl Tracker {
             chi: r.chi,
             standoff: r.standoff_m,
         };
-        let reach = self.cfg.joint.reach_m;
-        let c = Point::new(0.5 * (o.p0.x + o.p1.x), 0.5 * (o.p0.y + o.p1.y));
-        let half = 0.5 * (o.p1 - o.p0).norm();
-        let nx = self.grid.nx();
-        let mut row: Vec<(usize, f64)> = Vec::new();
-        let grid = self.grid;
-        grid.for_each_span(&self.region, Some((c, reach + half)), |j, cols| {
-            for i in cols {
-                let q = grid.center(i, j);
-                if distance_to_segment(q, o.p0, o.p1) > reach {
-                    continue;
-                }
-                let v = (o.chi * segment_exposure(q, o.p0, o.p1, o.dt, o.standoff)) as f32;
-                if v > 0.0 && v.is_finite() {
-                    row.push((j * nx + i, f64::from(v)));
-                }
-            }
-        });
+        let row = match &self.rows_memo {
+            Some((memo, fp)) => memo.get_or_insert(*fp, r, || self.row(&o)),
+            None => std::sync::Arc::new(self.row(&o)),
+        };
+        let row: Vec<(usize, f64)> = row.0.iter().map(|&(g, v)| (g as usize, f64::from(v))).collect();
         let ri = self.k.len() as u32;
         let k = r.counts as f64;
         let m = base + row.iter().map(|&(g, v)| v * self.a[g]).sum::<f64>();
@@ -308,6 +332,29 @@ impl Tracker {
         }
         self.sources = None;
         Ok(())
+    }
+
+    /// Record `o`'s row: every cell of the region within the model's reach of its segment.
+    fn row(&self, o: &Obs) -> Row {
+        let reach = self.cfg.joint.reach_m;
+        let c = Point::new(0.5 * (o.p0.x + o.p1.x), 0.5 * (o.p0.y + o.p1.y));
+        let half = 0.5 * (o.p1 - o.p0).norm();
+        let nx = self.grid.nx();
+        let mut row = Vec::new();
+        let grid = self.grid;
+        grid.for_each_span(&self.region, Some((c, reach + half)), |j, cols| {
+            for i in cols {
+                let q = grid.center(i, j);
+                if distance_to_segment(q, o.p0, o.p1) > reach {
+                    continue;
+                }
+                let v = (o.chi * segment_exposure(q, o.p0, o.p1, o.dt, o.standoff)) as f32;
+                if v > 0.0 && v.is_finite() {
+                    row.push(((j * nx + i) as u32, v));
+                }
+            }
+        });
+        Row(row)
     }
 
     fn prior(&self) -> SparsityPrior {
@@ -510,7 +557,13 @@ impl Tracker {
         let sd = 1.0 / h.sqrt();
         let m = self.a[g] + self.g[g] / h;
         let l = self.cfg.detection_limit;
-        let top = normal_upper_tail((l - m) / sd);
+        let z = (l - m) / sd;
+        // Far out in either tail the answer is plain without the error function: above
+        // eight sd the top is below 1e-15 (and the mass is at least half of it since m < l).
+        if z > 8.0 && m >= 0.0 {
+            return 0.0;
+        }
+        let top = normal_upper_tail(z);
         let mass = normal_upper_tail(-m / sd);
         if mass > 0.0 {
             (top / mass).clamp(0.0, 1.0)

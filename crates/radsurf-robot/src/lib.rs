@@ -287,7 +287,11 @@ impl Robot {
             return;
         };
         let cfg = *old.config();
+        let memo = old.rows_memo();
         if let Ok(mut t) = Tracker::new(*self.map.grid(), self.region.clone(), cfg) {
+            if let Some(m) = memo {
+                t.share_rows(m);
+            }
             for r in self.map.records() {
                 let _ = t.add(r);
             }

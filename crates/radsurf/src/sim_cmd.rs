@@ -37,6 +37,10 @@ pub struct SimArgs {
     /// is a full source fit: finer is slower; 0: only at the end).
     #[arg(long, default_value_t = 300.0)]
     sources_every: f64,
+    /// Score the first robot's map against the truth every this many simulated seconds,
+    /// for `series.csv` and `mean_count_rate_rel_rmse` (0: never).
+    #[arg(long, default_value_t = 60.0)]
+    score_every: f64,
     /// Also solve the joint (model-driven) map of every record at the end and score it
     /// beside the robots' per-cell map (memory grows with records times the model's reach:
     /// about 0.5 GB for the default scenario's 6 000 records). Implied by `--model joint`.
@@ -92,6 +96,7 @@ pub fn summary_json(o: &mut Outcome, wall_s: f64) -> serde_json::Value {
         "mission_wall_s": o.mission_wall_s,
         "t_complete_s": if o.complete { Some(o.sim_time_s) } else { None },
         "t_sources_s": o.t_sources_s,
+        "mean_count_rate_rel_rmse": mean_rmse(&o.series),
         "sim_s_per_wall_s": o.sim_time_s / o.mission_wall_s.max(1e-9),
     })
 }
@@ -163,6 +168,13 @@ pub fn joint_of(
     Ok((snap, summary))
 }
 
+/// The mission's mean of the sampled count-rate errors of the first robot's map, if any
+/// were sampled.
+pub fn mean_rmse(series: &[lockstep::Sample]) -> Option<f64> {
+    let v: Vec<f64> = series.iter().filter_map(|x| x.count_rate_rel_rmse).collect();
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
 /// Mean, median and 99th percentile of per-tick wall microseconds.
 fn tick_stats(v: &[f64]) -> serde_json::Value {
     if v.is_empty() {
@@ -182,23 +194,44 @@ pub fn write_out(dir: &Path, s: &Scenario, o: &mut Outcome) -> Result<()> {
         robots: o.positions.clone(),
         true_sources: s.sources.iter().map(|x| x.position).collect(),
     };
-    let series: Vec<(f64, f64, f64)> = o
+    let series: Vec<SeriesRow> = o
         .series
         .iter()
-        .map(|x| (x.t, x.fraction_at_target, x.mean_entropy_bits))
+        .map(|x| SeriesRow {
+            t: x.t,
+            fraction_at_target: x.fraction_at_target,
+            mean_entropy_bits: x.mean_entropy_bits,
+            fraction_done: Some(x.fraction_done),
+            count_rate_rel_rmse: x.count_rate_rel_rmse,
+        })
         .collect();
     write_snapshot(dir, s, &mut o.union, &o.found, &overlay, &series)
 }
 
+/// One line of `series.csv`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeriesRow {
+    /// Simulated time, s.
+    pub t: f64,
+    /// Fraction of the region at the cell model's target (all records).
+    pub fraction_at_target: f64,
+    /// Mean cell-model entropy, bits.
+    pub mean_entropy_bits: f64,
+    /// Fraction of the region the first robot counts as done by its own model.
+    pub fraction_done: Option<f64>,
+    /// The first robot's map's count-rate error against the truth.
+    pub count_rate_rel_rmse: Option<f64>,
+}
+
 /// Writes `map.json`, the PNG layers and `series.csv` (time, fraction at target, mean
-/// entropy) of a map to `dir`.
+/// entropy, fraction done, count-rate error; a blank where not sampled) of a map to `dir`.
 pub fn write_snapshot(
     dir: &Path,
     s: &Scenario,
     map: &mut radsurf_map::Map,
     found: &[radsurf_map::FoundSource],
     overlay: &Overlay,
-    series: &[(f64, f64, f64)],
+    series: &[SeriesRow],
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let snap = Snapshot::new(&s.file.name, map, found.to_vec());
@@ -210,9 +243,19 @@ pub fn write_snapshot(
     for layer in Layer::ALL {
         write(&format!("{}.png", layer.name()), &snap.png(layer, overlay))?;
     }
-    let mut csv = String::from("t_s,fraction_at_target,mean_entropy_bits\n");
-    for (t, f, h) in series {
-        csv.push_str(&format!("{t},{f},{h}\n"));
+    let mut csv = String::from(
+        "t_s,fraction_at_target,mean_entropy_bits,fraction_done,count_rate_rel_rmse\n",
+    );
+    let opt = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
+    for r in series {
+        csv.push_str(&format!(
+            "{},{},{},{},{}\n",
+            r.t,
+            r.fraction_at_target,
+            r.mean_entropy_bits,
+            opt(r.fraction_done),
+            opt(r.count_rate_rel_rmse)
+        ));
     }
     write("series.csv", csv.as_bytes())
 }
@@ -254,7 +297,7 @@ pub(crate) fn progress_alive(t: f64, total: f64, fraction: f64, alive: usize, of
         String::new()
     };
     bar.set_message(format!(
-        "{:5.1}% at target, t = {t:.0} s of {total:.0} s{who}",
+        "{:5.1}% done, t = {t:.0} s of {total:.0} s{who}",
         fraction * 100.0
     ));
 }
@@ -267,6 +310,11 @@ pub fn run(a: SimArgs) -> Result<()> {
         "--sources-every must be a finite number of seconds >= 0, got {}",
         a.sources_every
     );
+    anyhow::ensure!(
+        a.score_every.is_finite() && a.score_every >= 0.0,
+        "--score-every must be a finite number of seconds >= 0, got {}",
+        a.score_every
+    );
     if let Some(seed) = a.seed {
         s.file.seed = seed;
     }
@@ -274,6 +322,7 @@ pub fn run(a: SimArgs) -> Result<()> {
     let opts = Options {
         series_every_s: 10.0,
         sources_every_s: a.sources_every,
+        score_every_s: a.score_every,
         progress: show.then_some(progress as fn(f64, f64, f64)),
         ..Options::default()
     };
@@ -348,6 +397,13 @@ pub struct StrategiesArgs {
     /// solved from the same records (a second table).
     #[arg(long)]
     joint: bool,
+    /// The maps the robots build, comma-separated: cell, joint (default: each scenario's
+    /// own). Each model runs every strategy.
+    #[arg(long, value_delimiter = ',')]
+    models: Vec<MapModel>,
+    /// The strategies to run, comma-separated (default: all four).
+    #[arg(long, value_delimiter = ',')]
+    strategies: Vec<Strategy>,
 }
 
 /// What the maps of one strategy's runs on one scenario scored against the truth.
@@ -415,7 +471,7 @@ impl FieldTally {
 }
 
 /// The shipped scenarios, embedded so that the benchmark runs from any directory.
-const SHIPPED: [(&str, &str); 5] = [
+const SHIPPED: [(&str, &str); 7] = [
     ("default", radsurf_sim::DEFAULT_SCENARIO),
     (
         "hexagon",
@@ -432,6 +488,14 @@ const SHIPPED: [(&str, &str); 5] = [
     (
         "long_strip",
         include_str!("../../../deploy/scenarios/long_strip.toml"),
+    ),
+    (
+        "road_spill",
+        include_str!("../../../deploy/scenarios/road_spill.toml"),
+    ),
+    (
+        "patch_and_source",
+        include_str!("../../../deploy/scenarios/patch_and_source.toml"),
     ),
 ];
 
@@ -453,10 +517,59 @@ struct Tally {
     distance_m: f64,
     escapes: u64,
     wall_s: f64,
+    /// Σ `t_sources_s` (or the run's time when never), and runs where it was never met.
+    t_sources_s: f64,
+    t_sources_missed: usize,
+    /// Σ of the mission's mean count-rate error of the first robot's map, and runs sampled.
+    mean_rmse: f64,
+    rmse_runs: usize,
+    /// Σ final phantom fraction and count-rate error of the robots' model's map.
+    phantom: f64,
+    final_rmse: f64,
 }
 
 impl Tally {
-    fn row(&self, scenario: &str, robots: usize, strategy: &str) -> String {
+    /// Adds one run.
+    fn add(&mut self, s: &Scenario, o: &mut Outcome) -> Result<()> {
+        let t90 = o
+            .series
+            .iter()
+            .find(|x| x.fraction_done >= 0.9)
+            .map(|x| x.t);
+        self.runs += 1;
+        self.complete += usize::from(o.complete);
+        self.time_s += o.sim_time_s;
+        self.t90_s += t90.unwrap_or(o.sim_time_s);
+        self.t90_missed += usize::from(t90.is_none());
+        self.fraction += o.series.last().map_or(0.0, |x| x.fraction_done);
+        self.matched += o.score.matched;
+        self.truth += o.score.truth;
+        if o.score.matched > 0 {
+            self.position_error += o.score.mean_position_error_m;
+            self.located += 1;
+        }
+        self.distance_m += o.distance_m;
+        self.escapes += o.escapes;
+        self.t_sources_s += o.t_sources_s.unwrap_or(o.sim_time_s);
+        self.t_sources_missed += usize::from(o.t_sources_s.is_none());
+        if let Some(m) = mean_rmse(&o.series) {
+            self.mean_rmse += m;
+            self.rmse_runs += 1;
+        }
+        let field = match s.file.map.model {
+            MapModel::Cell => joint::cell_field(s, &mut o.union)?,
+            MapModel::Joint => {
+                let records: Vec<radsurf_map::Record> = o.union.records().copied().collect();
+                joint::reconstruct_with(s, &records, &joint::joint_config(s)?)?.field()
+            }
+        };
+        let sc = joint::score(s, &field);
+        self.phantom += sc.phantom_activity_fraction;
+        self.final_rmse += sc.count_rate_rel_rmse;
+        Ok(())
+    }
+
+    fn row(&self, scenario: &str, robots: usize, model: &str, strategy: &str) -> String {
         let n = self.runs.max(1) as f64;
         let bound = |v: f64, missed: bool| {
             if missed {
@@ -466,12 +579,20 @@ impl Tally {
             }
         };
         format!(
-            "| {scenario} | {robots} | {strategy} | {} / {} | {} | {} | {:.3} | {} / {} | {} | {:.0} | {:.0} | {:.1} |\n",
+            "| {scenario} | {robots} | {model} | {strategy} | {} / {} | {} | {} | {} | {:.3} | {} | {:.3} / {:.3} | {} / {} | {} | {:.0} | {:.0} | {:.1} |\n",
             self.complete,
             self.runs,
             bound(self.time_s, self.complete < self.runs),
+            bound(self.t_sources_s, self.t_sources_missed > 0),
             bound(self.t90_s, self.t90_missed > 0),
             self.fraction / n,
+            if self.rmse_runs > 0 {
+                format!("{:.3}", self.mean_rmse / self.rmse_runs as f64)
+            } else {
+                "-".into()
+            },
+            self.phantom / n,
+            self.final_rmse / n,
             self.matched,
             self.truth,
             if self.located > 0 {
@@ -502,7 +623,7 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
     let mut fields_md = String::from("| scenario | robots | strategy | per-cell map: phantom / count-rate RMSE | joint map of the same records: phantom / count-rate RMSE | joint: source activity within 3 m, mean abs. rel. error | joint: area total, mean abs. rel. error | joint solve (s) |\n|---|---|---|---|---|---|---|---|\n");
-    let mut md = String::from("| scenario | robots | strategy | complete | time (s) | 90% at target (s) | at target | sources found / true | position error (m) | distance (m) | escapes | wall (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut md = String::from("| scenario | robots | model | strategy | complete | time (s) | sources right from (s) | 90% done (s) | done | mean count-rate RMSE along | final phantom / count-rate RMSE | sources found / true | position error (m) | distance (m) | escapes | wall (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for s in &scenarios {
         let seeds = if a.seeds.is_empty() {
             vec![s.file.seed]
@@ -510,72 +631,73 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
             a.seeds.clone()
         };
         let mut curves = Vec::new();
-        for k in Strategy::ALL {
-            let mut tally = Tally::default();
-            let mut fields = FieldTally::default();
-            for (n, &seed) in seeds.iter().enumerate() {
-                let mut sk = s.clone().with_strategy(k);
-                sk.file.seed = seed;
-                let t = Instant::now();
-                let mut o = lockstep::run(
-                    &sk,
-                    &Options {
-                        series_every_s: 30.0,
-                        ..Options::default()
-                    },
-                )?;
-                tally.wall_s += t.elapsed().as_secs_f64();
-                let st = o.union.stats();
-                let t90 = o
-                    .series
-                    .iter()
-                    .find(|x| x.fraction_at_target >= 0.9)
-                    .map(|x| x.t);
-                tally.runs += 1;
-                tally.complete += usize::from(o.complete);
-                tally.time_s += o.sim_time_s;
-                tally.t90_s += t90.unwrap_or(o.sim_time_s);
-                tally.t90_missed += usize::from(t90.is_none());
-                tally.fraction += st.fraction_at_target;
-                tally.matched += o.score.matched;
-                tally.truth += o.score.truth;
-                if o.score.matched > 0 {
-                    tally.position_error += o.score.mean_position_error_m;
-                    tally.located += 1;
+        let models = if a.models.is_empty() {
+            vec![s.file.map.model]
+        } else {
+            a.models.clone()
+        };
+        let strategies = if a.strategies.is_empty() {
+            Strategy::ALL.to_vec()
+        } else {
+            a.strategies.clone()
+        };
+        for &model in &models {
+            for &k in &strategies {
+                let mut tally = Tally::default();
+                let mut fields = FieldTally::default();
+                for (n, &seed) in seeds.iter().enumerate() {
+                    let mut sk = s.clone().with_strategy(k);
+                    sk.file.seed = seed;
+                    sk.file.map.model = model;
+                    let t = Instant::now();
+                    let mut o = lockstep::run(
+                        &sk,
+                        &Options {
+                            series_every_s: 30.0,
+                            sources_every_s: 60.0,
+                            score_every_s: 60.0,
+                            ..Options::default()
+                        },
+                    )?;
+                    tally.wall_s += t.elapsed().as_secs_f64();
+                    tally.add(&sk, &mut o)?;
+                    if a.joint {
+                        fields.add(&sk, &mut o)?;
+                    }
+                    if n == 0 {
+                        curves.push((
+                            format!("{} {}", model.name(), k.name()),
+                            o.series.iter().map(|x| (x.t, x.fraction_done)).collect(),
+                        ));
+                    }
+                    eprintln!(
+                        "{} / {} / {} / seed {seed}: {}",
+                        s.file.name,
+                        model.name(),
+                        k.name(),
+                        if o.complete {
+                            format!("complete at {:.0} s", o.sim_time_s)
+                        } else {
+                            format!(
+                                "{:.3} done",
+                                o.series.last().map_or(0.0, |x| x.fraction_done)
+                            )
+                        }
+                    );
                 }
-                tally.distance_m += o.distance_m;
-                tally.escapes += o.escapes;
+                md.push_str(&tally.row(&s.file.name, s.robots.len(), model.name(), k.name()));
                 if a.joint {
-                    fields.add(&sk, &mut o)?;
-                }
-                if n == 0 {
-                    curves.push((
-                        k.name().to_string(),
-                        o.series
-                            .iter()
-                            .map(|x| (x.t, x.fraction_at_target))
-                            .collect(),
+                    fields_md.push_str(&fields.row(
+                        &s.file.name,
+                        s.robots.len(),
+                        &format!("{} {}", model.name(), k.name()),
                     ));
                 }
-                eprintln!(
-                    "{} / {} / seed {seed}: {}",
-                    s.file.name,
-                    k.name(),
-                    if o.complete {
-                        format!("complete at {:.0} s", o.sim_time_s)
-                    } else {
-                        format!("{:.3} at target", st.fraction_at_target)
-                    }
-                );
-            }
-            md.push_str(&tally.row(&s.file.name, s.robots.len(), k.name()));
-            if a.joint {
-                fields_md.push_str(&fields.row(&s.file.name, s.robots.len(), k.name()));
             }
         }
         let png = radsurf_map::plot_fractions(
             &format!(
-                "FRACTION AT TARGET: {} (SEED {})",
+                "FRACTION DONE: {} (SEED {})",
                 s.file.name.to_uppercase(),
                 seeds[0]
             ),

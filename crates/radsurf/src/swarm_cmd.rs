@@ -145,7 +145,7 @@ struct Observed {
     complete: bool,
     sim_time_s: f64,
     bytes: BTreeMap<u32, u64>,
-    series: Vec<(f64, f64, f64)>,
+    series: Vec<sim_cmd::SeriesRow>,
 }
 
 /// Starts one daemon per robot; returns the scenario, the daemons, the endpoints and the epoch.
@@ -480,10 +480,16 @@ impl<'a> Observer<'a> {
         let f = &self.s.file;
         let n = self.s.robots.len();
         let st = self.seen.union.stats();
+        // What the robots count as done by their own model (the first robot heard).
+        let done = self.seen.states.values().next().map(|x| x.fraction_at_target);
         if t >= self.next_sample {
-            self.seen
-                .series
-                .push((t.max(0.0), st.fraction_at_target, st.mean_entropy_bits));
+            self.seen.series.push(sim_cmd::SeriesRow {
+                t: t.max(0.0),
+                fraction_at_target: st.fraction_at_target,
+                mean_entropy_bits: st.mean_entropy_bits,
+                fraction_done: done,
+                count_rate_rel_rmse: None,
+            });
             self.next_sample += 10.0;
         }
         if show {
@@ -493,7 +499,11 @@ impl<'a> Observer<'a> {
                 .values()
                 .filter(|x| t - x.t < 3.0 * f.time_scale)
                 .count();
-            sim_cmd::progress_alive(t.max(0.0), f.duration_s, st.fraction_at_target, live, n);
+            let shown = match f.map.model {
+                radsurf_sim::MapModel::Cell => st.fraction_at_target,
+                radsurf_sim::MapModel::Joint => done.unwrap_or(0.0),
+            };
+            sim_cmd::progress_alive(t.max(0.0), f.duration_s, shown, live, n);
         }
         let states = &self.seen.states;
         let all_complete = states.len() == n && states.values().all(|x| x.mode == Mode::Complete);

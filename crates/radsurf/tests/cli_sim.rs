@@ -120,7 +120,9 @@ fn sim_out_writes_snapshot_and_series() {
         assert!(out_dir.join(f).exists(), "{f} missing");
     }
     let csv = std::fs::read_to_string(out_dir.join("series.csv")).unwrap();
-    assert!(csv.starts_with("t_s,fraction_at_target,mean_entropy_bits\n"));
+    assert!(csv.starts_with(
+        "t_s,fraction_at_target,mean_entropy_bits,fraction_done,count_rate_rel_rmse\n"
+    ));
     assert!(csv.lines().count() >= 10);
     std::fs::remove_dir_all(&dir).ok();
 }
