@@ -9,7 +9,9 @@
 
 use crate::config::{self, SimHardware};
 use crate::HarnessError;
-use radsurf_map::{ActivityField, RowCache, locate, score, FootprintCache, FoundSource, LocateConfig, Map, Score};
+use radsurf_map::{
+    locate, score, ActivityField, FootprintCache, FoundSource, LocateConfig, Map, RowCache, Score,
+};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::{Point, Reading, Strategy};
 use radsurf_proto::{encode, Command, Mode};
@@ -289,20 +291,19 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         if opts.series_every_s > 0.0 && t + 1e-9 >= next_sample {
             let st = union.stats();
             let clock = std::time::Instant::now();
-            let (fraction_done, count_rate_rel_rmse) =
-                match units.iter_mut().find(|u| u.alive) {
-                    Some(u) => {
-                        let done = u.brain.fraction_done();
-                        let rmse = if opts.score_every_s > 0.0 && t + 1e-9 >= next_score {
-                            next_score += opts.score_every_s;
-                            Some(robot_field_rmse(s, &mut u.brain)?)
-                        } else {
-                            None
-                        };
-                        (done, rmse)
-                    }
-                    None => (0.0, None),
-                };
+            let (fraction_done, count_rate_rel_rmse) = match units.iter_mut().find(|u| u.alive) {
+                Some(u) => {
+                    let done = u.brain.fraction_done();
+                    let rmse = if opts.score_every_s > 0.0 && t + 1e-9 >= next_score {
+                        next_score += opts.score_every_s;
+                        Some(robot_field_rmse(s, &mut u.brain)?)
+                    } else {
+                        None
+                    };
+                    (done, rmse)
+                }
+                None => (0.0, None),
+            };
             look_wall += clock.elapsed().as_secs_f64();
             series.push(Sample {
                 t,

@@ -29,11 +29,11 @@
 
 use crate::footprint::{Fingerprint, Memo};
 use crate::joint::{coordinate_update, derivatives3, JointConfig, JointError, SparsityPrior};
-use radsurf_math::measurement::splitmix64;
 use crate::record::Record;
 use nalgebra::{Matrix3, Vector3};
 use radsurf_math::exposure::{distance_to_segment, segment_exposure};
 use radsurf_math::grid::Grid;
+use radsurf_math::measurement::splitmix64;
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::special::normal_upper_tail;
 use radsurf_math::Point;
@@ -312,7 +312,11 @@ impl Tracker {
             Some((memo, fp)) => memo.get_or_insert(*fp, r, || self.row(&o)),
             None => std::sync::Arc::new(self.row(&o)),
         };
-        let row: Vec<(usize, f64)> = row.0.iter().map(|&(g, v)| (g as usize, f64::from(v))).collect();
+        let row: Vec<(usize, f64)> = row
+            .0
+            .iter()
+            .map(|&(g, v)| (g as usize, f64::from(v)))
+            .collect();
         let ri = self.k.len() as u32;
         let k = r.counts as f64;
         let m = base + row.iter().map(|&(g, v)| v * self.a[g]).sum::<f64>();

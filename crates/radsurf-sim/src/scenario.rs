@@ -634,8 +634,8 @@ mod tests {
             move |t: &mut String| *t = t.replacen(from, to, 1)
         };
         let r = with(edit(
-            "entropy_bits = 3.0",
-            "entropy_bits = 3.0\ndetection_limit_cps = 0.0",
+            "detection_limit_cps = 40.0",
+            "detection_limit_cps = 0.0",
         ));
         assert_eq!(field_of(r), "target.detection_limit_cps");
         let r = with(edit(

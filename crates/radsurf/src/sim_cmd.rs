@@ -171,7 +171,10 @@ pub fn joint_of(
 /// The mission's mean of the sampled count-rate errors of the first robot's map, if any
 /// were sampled.
 pub fn mean_rmse(series: &[lockstep::Sample]) -> Option<f64> {
-    let v: Vec<f64> = series.iter().filter_map(|x| x.count_rate_rel_rmse).collect();
+    let v: Vec<f64> = series
+        .iter()
+        .filter_map(|x| x.count_rate_rel_rmse)
+        .collect();
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 

@@ -481,7 +481,12 @@ impl<'a> Observer<'a> {
         let n = self.s.robots.len();
         let st = self.seen.union.stats();
         // What the robots count as done by their own model (the first robot heard).
-        let done = self.seen.states.values().next().map(|x| x.fraction_at_target);
+        let done = self
+            .seen
+            .states
+            .values()
+            .next()
+            .map(|x| x.fraction_at_target);
         if t >= self.next_sample {
             self.seen.series.push(sim_cmd::SeriesRow {
                 t: t.max(0.0),

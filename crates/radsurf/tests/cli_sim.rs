@@ -234,37 +234,46 @@ fn sim_joint_scores_the_joint_map_of_the_same_records_beside_the_cell_map() {
 }
 
 #[test]
-fn a_scenario_asking_for_joint_robots_is_refused_clearly() {
+fn robots_map_and_finish_with_the_joint_model_when_the_scenario_says_so() {
     let dir = temp("joint-robots");
     let text = std::fs::read_to_string(shipped("quick")).unwrap() + "\n[map]\nmodel = \"joint\"\n";
     let scn = dir.join("joint.toml");
     std::fs::write(&scn, text).unwrap();
-    // The scenario itself is valid (other tools read it) ...
-    let ok = radsurf(&["scenario", "check", scn.to_str().unwrap()]);
+    let o = radsurf(&["sim", "--scenario", scn.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["model"], "joint", "{v}");
+    // The one robot clears the region and localises the 150 cps source within the time.
+    assert_eq!(v["complete"], true, "{v}");
+    assert_eq!(v["sources"]["recall"], 1.0, "{v}");
+    assert_eq!(v["sources"]["precision"], 1.0, "{v}");
+    let phantom = v["phantom_activity_fraction"].as_f64().unwrap();
+    let rmse = v["count_rate_rel_rmse"].as_f64().unwrap();
+    assert!(phantom <= 0.05 && rmse <= 0.2, "{v}");
+    // The run's canonical joint map: its layers' digest and cleared ground.
     assert!(
-        ok.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
+        v["layers_digest"].as_str().is_some_and(|d| d.len() == 64),
+        "{v}"
     );
-    // ... but no run pretends its robots use a model they do not have yet.
-    for args in [
-        vec!["sim", "--scenario", scn.to_str().unwrap(), "--json"],
-        vec![
-            "swarm",
-            "run",
-            "--scenario",
-            scn.to_str().unwrap(),
-            "--out",
-            dir.join("out").to_str().unwrap(),
-        ],
-    ] {
-        let o = radsurf(&args);
-        assert!(!o.status.success(), "{args:?} succeeded");
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(
-            err.contains("map.model") && err.contains("per-cell"),
-            "{args:?}: {err}"
-        );
-    }
+    assert!(
+        v["joint"]["cleared_region_fraction"].as_f64().unwrap() > 0.95,
+        "{v}"
+    );
+    // The per-cell map of the same records is reported beside it.
+    assert_eq!(v["cell"]["model"], "cell", "{v}");
+    // --model overrides the scenario.
+    let o = radsurf(&[
+        "sim",
+        "--scenario",
+        scn.to_str().unwrap(),
+        "--model",
+        "cell",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["model"], "cell", "{v}");
+    let bad = radsurf(&["sim", "--model", "voxel"]);
+    assert!(!bad.status.success());
     std::fs::remove_dir_all(&dir).ok();
 }
