@@ -81,7 +81,14 @@ fn swarm_run_maps_the_quick_scenario_with_three_daemons() {
         v["sources"]["mean_position_error_m"].as_f64().unwrap() < 1.0,
         "{v}"
     );
-    assert!(v["fraction_at_target"].as_f64().unwrap() >= 0.999, "{v}");
+    // The daemons map with the joint model by default: each counted the whole region
+    // cleared or explained when it stopped, and so does the canonical map of the records.
+    assert_eq!(v["model"], "joint", "{v}");
+    assert!(v["fraction_done"].as_f64().unwrap() >= 0.999, "{v}");
+    assert!(
+        v["joint"]["cleared_region_fraction"].as_f64().unwrap() >= 0.95,
+        "{v}"
+    );
     // Every daemon answered its stats queryable before it was stopped: its peers' records
     // reached it, with a latency.
     let peers = v["record_latency_to_peers_ms"].as_array().expect("a list");

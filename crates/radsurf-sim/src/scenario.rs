@@ -190,10 +190,11 @@ pub struct AreaSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum MapModel {
-    /// The seed's per-cell model.
-    #[default]
+    /// The seed's per-cell model, with its entropy target.
     Cell,
-    /// The joint reconstruction of the activity field.
+    /// The joint reconstruction of the activity field, cleared by the detection limit: the
+    /// default, since it beat the cell model in `radsurf bench strategies` (docs/strategies.md).
+    #[default]
     Joint,
 }
 

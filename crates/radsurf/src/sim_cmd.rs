@@ -739,6 +739,9 @@ pub fn speed(a: SpeedArgs) -> Result<()> {
     let mut km = Scenario::from_toml(include_str!("../../../deploy/scenarios/square_km.toml"))
         .context("shipped scenario square_km")?
         .with_robot_count(64)?;
+    // 64 joint maps of 1 km² each would hold 64 copies of every record's row of the model
+    // (about 10 GB over 900 s): the swarm-scale run measures the per-cell model.
+    km.file.map.model = MapModel::Cell;
     anyhow::ensure!(
         a.km_duration_s.is_finite() && a.km_duration_s > 0.0,
         "--km-duration-s must be a finite number > 0, got {}",
@@ -746,8 +749,8 @@ pub fn speed(a: SpeedArgs) -> Result<()> {
     );
     km.file.duration_s = a.km_duration_s;
     if !a.json {
-        println!("| scenario | robots | simulated s | mission wall s | simulated s per wall s | tick mean / p50 / p99 (us) |");
-        println!("|---|---|---|---|---|---|");
+        println!("| scenario | robots | model | simulated s | mission wall s | simulated s per wall s | tick mean / p50 / p99 (us) |");
+        println!("|---|---|---|---|---|---|---|");
     }
     for s in [default, km] {
         let o = lockstep::run(
@@ -765,6 +768,7 @@ pub fn speed(a: SpeedArgs) -> Result<()> {
                 serde_json::json!({
                     "scenario": s.file.name,
                     "robots": s.robots.len(),
+                    "model": s.file.map.model.name(),
                     "sim_time_s": o.sim_time_s,
                     "mission_wall_s": o.mission_wall_s,
                     "sim_s_per_wall_s": rate,
@@ -773,9 +777,10 @@ pub fn speed(a: SpeedArgs) -> Result<()> {
             );
         } else {
             println!(
-                "| {} | {} | {:.0} | {:.2} | {:.0} | {:.0} / {:.0} / {:.0} |",
+                "| {} | {} | {} | {:.0} | {:.2} | {:.0} | {:.0} / {:.0} / {:.0} |",
                 s.file.name,
                 s.robots.len(),
+                s.file.map.model.name(),
                 o.sim_time_s,
                 o.mission_wall_s,
                 rate,

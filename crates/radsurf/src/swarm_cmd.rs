@@ -338,6 +338,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         "complete": obs.complete,
         "sim_time_s": obs.sim_time_s,
         "fraction_at_target": st.fraction_at_target,
+        "fraction_done": obs.states.values().map(|x| x.fraction_at_target).fold(1.0, f64::min),
         "mean_entropy_bits": st.mean_entropy_bits,
         "sources": sc,
         "found": found,

@@ -58,10 +58,14 @@ fn sim_json_has_every_field_and_repeats_exactly() {
             "phantom_activity_fraction",
             "count_rate_rel_rmse",
             "areas",
+            "mean_count_rate_rel_rmse",
+            "layers_digest",
+            "cell",
         ] {
             assert!(v.get(k).is_some(), "missing {k}: {v}");
         }
-        assert_eq!(v["model"], "cell", "{v}");
+        // The joint model is the default.
+        assert_eq!(v["model"], "joint", "{v}");
         for k in [
             "true",
             "found",
@@ -76,6 +80,7 @@ fn sim_json_has_every_field_and_repeats_exactly() {
         for k in ["wall_s", "tick_us", "mission_wall_s", "sim_s_per_wall_s"] {
             v.as_object_mut().unwrap().remove(k);
         }
+        v["joint"].as_object_mut().unwrap().remove("solve_s");
         v
     };
     let (a, b) = (run(), run());
@@ -208,7 +213,10 @@ fn sim_joint_scores_the_joint_map_of_the_same_records_beside_the_cell_map() {
         "2",
         "--json",
         "--joint",
+        "--model",
+        "cell",
     ]);
+    assert_eq!(v["model"], "cell", "{v}");
     let j = &v["joint"];
     assert_eq!(j["model"], "joint", "{v}");
     assert_eq!(j["converged"], true, "{j}");
