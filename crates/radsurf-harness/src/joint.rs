@@ -52,6 +52,22 @@ pub fn solve_and_score(
     Ok((r, sc, solve_s))
 }
 
+/// The positions of the found sources localised to the scenario's target standard
+/// deviations (`target.position_sd_m` in x and y, `target.activity_rel_sd`): the sources
+/// whose surroundings the joint map's `cleared` layer counts as explained.
+pub fn localised(s: &Scenario, found: &[radsurf_map::FoundSource]) -> Vec<Point> {
+    let t = &s.file.target;
+    found
+        .iter()
+        .filter(|f| {
+            f.position_sd[0] <= t.position_sd_m
+                && f.position_sd[1] <= t.position_sd_m
+                && f.activity_sd <= t.activity_rel_sd * f.activity
+        })
+        .map(|f| Point::new(f.position[0], f.position[1]))
+        .collect()
+}
+
 /// One true point source against the reconstruction.
 #[derive(Debug, Clone, Serialize)]
 pub struct SourceScore {

@@ -7,7 +7,9 @@
 use crate::export::{render, Frame, Overlay, Scale};
 use crate::joint::Reconstruction;
 use crate::locate::FoundSource;
+use crate::tracker::ATTRIBUTION_RADIUS_M;
 use radsurf_math::polygon::ConvexPolygon;
+use radsurf_math::Point;
 use serde::Serialize;
 use sha2::{Digest, Sha256};
 
@@ -74,8 +76,11 @@ pub struct JointSnapshot {
     pub ny: usize,
     /// The detection limit the `cleared` layer uses, cps at 1 m.
     pub detection_limit_cps: f64,
-    /// Fraction of the region's cells cleared.
+    /// Fraction of the region's cells cleared or explained by a localised source.
     pub cleared_fraction: f64,
+    /// Of those, the fraction explained by a localised source (within
+    /// [`ATTRIBUTION_RADIUS_M`] of one) and not cleared by themselves.
+    pub explained_fraction: f64,
     /// SHA-256 of every layer's values (as IEEE bits, row-major, layer by layer), hex.
     pub digest: String,
     /// `activity`.
@@ -84,7 +89,7 @@ pub struct JointSnapshot {
     pub activity_upper95: Vec<Option<f64>>,
     /// `count_rate`.
     pub count_rate: Vec<Option<f64>>,
-    /// `cleared`.
+    /// `cleared`: 1 cleared, 0.5 explained by a localised source, 0 neither.
     pub cleared: Vec<Option<f64>>,
     /// Exposure.
     pub exposure: Vec<Option<f64>>,
@@ -93,12 +98,19 @@ pub struct JointSnapshot {
 impl JointSnapshot {
     /// The layers of `r` over `region`, cleared against `detection_limit` (the limit the
     /// reconstruction's `p_above` was computed for).
+    ///
+    /// `sources` are the positions of the sources found and localised to the target's
+    /// standard deviations: cells within [`ATTRIBUTION_RADIUS_M`] of one are explained by it.
     pub fn new(
         name: &str,
         r: &Reconstruction,
         region: &ConvexPolygon,
         detection_limit: f64,
+        sources: &[Point],
     ) -> Self {
+        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
+        let near = |q: Point| sources.iter().any(|p| (*p - q).norm_squared() <= r2);
+        let mut explained_cells = 0usize;
         let g = *r.grid();
         let field = r.field();
         let n = g.len();
@@ -120,8 +132,16 @@ impl JointSnapshot {
                         activity[k] = Some(c.activity);
                         upper[k] = Some(c.upper95);
                         let ok = c.p_above < 0.05;
-                        cleared_cells += usize::from(ok);
-                        cleared[k] = Some(if ok { 1.0 } else { 0.0 });
+                        let why = !ok && near(g.center(i, j));
+                        cleared_cells += usize::from(ok || why);
+                        explained_cells += usize::from(why);
+                        cleared[k] = Some(if ok {
+                            1.0
+                        } else if why {
+                            0.5
+                        } else {
+                            0.0
+                        });
                         exposure[k] = Some(c.exposure);
                     }
                     None => {
@@ -148,6 +168,7 @@ impl JointSnapshot {
             ny: g.ny(),
             detection_limit_cps: detection_limit,
             cleared_fraction: cleared_cells as f64 / region_cells.max(1) as f64,
+            explained_fraction: explained_cells as f64 / region_cells.max(1) as f64,
             digest: h.finalize().iter().map(|b| format!("{b:02x}")).collect(),
             activity,
             activity_upper95: upper,

@@ -59,7 +59,8 @@ enum Command {
         /// Output directory.
         #[arg(long)]
         out: std::path::PathBuf,
-        /// Also solve the joint (model-driven) map of the records and write its layers.
+        /// Also solve the joint (model-driven) map of the records and write its layers (always
+        /// when the swarm maps with the joint model, the default).
         #[arg(long)]
         joint: bool,
     },

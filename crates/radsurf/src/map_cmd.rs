@@ -108,7 +108,9 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let (r, sc, solve_s) = joint::solve_and_score(&s, &records, &cfg)?;
     let limit = s.file.target.detection_limit_cps;
     let cleared = r.cells().filter(|c| c.2.p_above < 0.05).count();
-    let snap = JointSnapshot::new(&s.file.name, &r, &s.region, limit);
+    // No source fit here (the comparison with the MLEM baseline times the solve alone): the
+    // `cleared` layer holds the cells cleared by their own posterior.
+    let snap = JointSnapshot::new(&s.file.name, &r, &s.region, limit, &[]);
     if let Some(dir) = &a.out {
         let overlay = Overlay {
             true_sources: s.sources.iter().map(|x| x.position).collect(),

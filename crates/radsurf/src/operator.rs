@@ -344,8 +344,8 @@ pub fn snapshot(dir: SwarmDir, out: PathBuf, joint: bool) -> Result<()> {
     sim_cmd::write_snapshot(&out, &scenario, &mut map, &found, &overlay, &[])?;
     let st = map.stats();
     println!("snapshot of robot {id}'s map: {} records, {:.1}% at target, {} source(s) found; written to {}", st.records, 100.0 * st.fraction_at_target, found.len(), out.display());
-    if joint {
-        let (snap, _) = sim_cmd::joint_of(&scenario, &map)?;
+    if joint || scenario.file.map.model == radsurf_sim::MapModel::Joint {
+        let (snap, _) = sim_cmd::joint_of(&scenario, &map, &found)?;
         sim_cmd::write_joint(&out, &snap, &overlay)?;
         println!(
             "joint map: {:.1}% of the region cleared at {} cps; layers digest {}",

@@ -117,7 +117,7 @@ fn add_field_scores(
     v["count_rate_rel_rmse"] = cell.count_rate_rel_rmse.into();
     v["areas"] = serde_json::to_value(&cell.areas)?;
     if joint || model == MapModel::Joint {
-        let (snap, summary) = joint_of(s, &o.union)?;
+        let (snap, summary) = joint_of(s, &o.union, &o.found)?;
         if model == MapModel::Joint {
             // The robots' map is the joint one: its scores are the run's, and the per-cell
             // map of the same records is reported beside them.
@@ -143,6 +143,7 @@ fn add_field_scores(
 pub fn joint_of(
     s: &Scenario,
     map: &radsurf_map::Map,
+    found: &[radsurf_map::FoundSource],
 ) -> Result<(JointSnapshot, serde_json::Value)> {
     let records: Vec<radsurf_map::Record> = map.records().copied().collect();
     let (r, sc, solve_s) = joint::solve_and_score(s, &records, &joint::joint_config(s)?)?;
@@ -151,11 +152,13 @@ pub fn joint_of(
         &r,
         &s.region,
         s.file.target.detection_limit_cps,
+        &joint::localised(s, found),
     );
     let summary = serde_json::json!({
         "model": "joint",
         "layers_digest": snap.digest,
         "cleared_region_fraction": snap.cleared_fraction,
+        "explained_region_fraction": snap.explained_fraction,
         "solve_s": solve_s,
         "sweeps": r.sweeps,
         "converged": r.converged,
@@ -407,6 +410,14 @@ pub struct StrategiesArgs {
     /// The strategies to run, comma-separated (default: all four).
     #[arg(long, value_delimiter = ',')]
     strategies: Vec<Strategy>,
+    /// Look for the sources every this many simulated seconds, for the time from which
+    /// they are right (a full source fit each: finer is slower; 0: only at the end).
+    #[arg(long, default_value_t = 120.0)]
+    sources_every: f64,
+    /// Score the first robot's map every this many simulated seconds, for the mission's
+    /// mean count-rate error (0: never).
+    #[arg(long, default_value_t = 120.0)]
+    score_every: f64,
 }
 
 /// What the maps of one strategy's runs on one scenario scored against the truth.
@@ -657,8 +668,8 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
                         &sk,
                         &Options {
                             series_every_s: 30.0,
-                            sources_every_s: 60.0,
-                            score_every_s: 60.0,
+                            sources_every_s: a.sources_every,
+                            score_every_s: a.score_every,
                             ..Options::default()
                         },
                     )?;

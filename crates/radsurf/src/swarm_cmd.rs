@@ -317,7 +317,7 @@ pub fn run(a: RunArgs) -> Result<()> {
     };
     sim_cmd::write_snapshot(&a.out, &s, &mut obs.union, &found, &overlay, &obs.series)?;
     let joint = if a.joint || s.file.map.model == radsurf_sim::MapModel::Joint {
-        let (snap, summary) = sim_cmd::joint_of(&s, &obs.union)?;
+        let (snap, summary) = sim_cmd::joint_of(&s, &obs.union, &found)?;
         sim_cmd::write_joint(&a.out, &snap, &overlay)?;
         Some(summary)
     } else {
