@@ -48,6 +48,12 @@ pub const CLEARED_BELOW: f64 = 0.05;
 /// limit: `L sqrt(h) >= PLANNING_Z` clears a cell whose data put it `1.645` sd above zero (95%
 /// of empty cells) at the 5% level (`1.96 + 1.645`).
 pub const PLANNING_Z: f64 = 3.605;
+/// The found sources are recomputed after this many changes (records added, estimates moved):
+/// each time a few milliseconds, and a source's precision hardly moves with one record.
+pub const SOURCES_STALE_AFTER: usize = 16;
+/// Records farther than this from a source add nothing noticeable to its precision (its
+/// Fisher information falls as the sixth power of the distance), metres.
+const PRECISION_REACH_M: f64 = 15.0;
 /// The density of a cell with enough information that is neither cleared nor explained (it
 /// holds activity that no localised source accounts for yet), bits.
 const UNEXPLAINED_BITS: f64 = 0.5;
@@ -196,8 +202,10 @@ pub struct Tracker {
     queued: Vec<bool>,
     /// Next cell of the round-robin refresh.
     sweep_at: usize,
-    /// Found sources, if computed since the last change.
+    /// Found sources, if ever computed.
     sources: Option<Vec<TrackedSource>>,
+    /// Changes since they were computed.
+    sources_stale: usize,
     /// Coordinate updates that changed an estimate, ever (for `settle`).
     changes: u64,
     /// The cell [`Tracker::complete`] last found undone: where it looks first.
@@ -235,6 +243,7 @@ impl Tracker {
             queued: vec![false; n],
             sweep_at: 0,
             sources: None,
+            sources_stale: 0,
             changes: 0,
             undone_hint: 0,
             rows_memo: None,
@@ -312,21 +321,22 @@ impl Tracker {
             Some((memo, fp)) => memo.get_or_insert(*fp, r, || self.row(&o)),
             None => std::sync::Arc::new(self.row(&o)),
         };
-        let row: Vec<(usize, f64)> = row
-            .0
-            .iter()
-            .map(|&(g, v)| (g as usize, f64::from(v)))
-            .collect();
         let ri = self.k.len() as u32;
         let k = r.counts as f64;
-        let m = base + row.iter().map(|&(g, v)| v * self.a[g]).sum::<f64>();
+        let m = base
+            + row
+                .0
+                .iter()
+                .map(|&(g, v)| f64::from(v) * self.a[g as usize])
+                .sum::<f64>();
         self.obs.push(o);
         self.k.push(k);
         self.mu.push(m);
         let prior = self.prior();
-        for &(g, v) in &row {
+        for &(g, v32) in &row.0 {
+            let (g, v) = (g as usize, f64::from(v32));
             self.rows[g].push(ri);
-            self.vals[g].push(v as f32);
+            self.vals[g].push(v32);
             self.s[g] += v;
             self.g[g] += v * (k / m - 1.0);
             self.h[g] += v * v * k / (m * m);
@@ -334,7 +344,7 @@ impl Tracker {
                 self.enqueue(g);
             }
         }
-        self.sources = None;
+        self.sources_stale += 1;
         Ok(())
     }
 
@@ -465,7 +475,7 @@ impl Tracker {
             }
             let next = self.a[g];
             if next != now {
-                self.sources = None;
+                self.sources_stale += 1;
                 if (next - now).abs() > 1e-6 * now.max(prior.eps) {
                     self.changes += 1;
                 }
@@ -541,7 +551,7 @@ impl Tracker {
                 self.a[q] = a;
                 spent += self.refresh_cell(g) + self.refresh_cell(q);
                 self.enqueue(q);
-                self.sources = None;
+                self.sources_stale += 1;
                 self.changes += 1;
                 return spent;
             }
@@ -577,12 +587,20 @@ impl Tracker {
         }
     }
 
-    /// The found sources (cached until the next change).
+    /// The found sources: recomputed once [`SOURCES_STALE_AFTER`] changes (records added,
+    /// estimates moved) have accumulated since the last time, or when never computed
+    /// ([`complete`](Self::complete) recomputes them before it says yes).
     pub fn sources(&mut self) -> &[TrackedSource] {
-        if self.sources.is_none() {
-            self.sources = Some(self.find_sources());
+        if self.sources.is_none() || self.sources_stale >= SOURCES_STALE_AFTER {
+            self.refresh_sources();
         }
         self.sources.as_deref().unwrap_or(&[])
+    }
+
+    /// Recomputes the found sources now.
+    pub fn refresh_sources(&mut self) {
+        self.sources = Some(self.find_sources());
+        self.sources_stale = 0;
     }
 
     fn find_sources(&self) -> Vec<TrackedSource> {
@@ -634,6 +652,9 @@ impl Tracker {
         let mut f = Matrix3::<f64>::zeros();
         for &r in &self.rows[seed] {
             let o = &self.obs[r as usize];
+            if distance_to_segment(p, o.p0, o.p1) > PRECISION_REACH_M {
+                continue;
+            }
             let e = |q: Point| o.chi * segment_exposure(q, o.p0, o.p1, o.dt, o.standoff);
             let ex = (e(Point::new(p.x + D, p.y)) - e(Point::new(p.x - D, p.y))) / (2.0 * D);
             let ey = (e(Point::new(p.x, p.y + D)) - e(Point::new(p.x, p.y - D))) / (2.0 * D);
@@ -799,6 +820,18 @@ impl Tracker {
     /// Whether every cell of the region is cleared or explained. Starts at the cell found
     /// undone last time, so that while work remains the answer costs one cell.
     pub fn complete(&mut self) -> bool {
+        if !self.complete_with_sources() {
+            return false;
+        }
+        // Say yes only with the sources as they are now.
+        if self.sources_stale > 0 {
+            self.refresh_sources();
+            return self.complete_with_sources();
+        }
+        true
+    }
+
+    fn complete_with_sources(&mut self) -> bool {
         let found: Vec<Point> = self
             .sources()
             .iter()
@@ -837,7 +870,12 @@ impl Tracker {
 /// gain by holding activity: the data term's quadratic gain at its Newton step `x = g / h`,
 /// `g^2 / 2h`, beats the prior's cost `nu ln(1 + x / eps)`.
 fn wants_activity(g: f64, h: f64, prior: &SparsityPrior) -> bool {
-    g > 0.0 && h > 0.0 && g * g / (2.0 * h) > prior.nu * (g / (h * prior.eps)).ln_1p()
+    if g.is_nan() || h.is_nan() || g <= 0.0 || h <= 0.0 {
+        return false;
+    }
+    let (gain, y) = (g * g / (2.0 * h), g / (h * prior.eps));
+    // ln(1 + y) >= y / (1 + y): most cells fail this bound without a logarithm.
+    gain > prior.nu * y / (1.0 + y) && gain > prior.nu * y.ln_1p()
 }
 
 #[cfg(test)]
