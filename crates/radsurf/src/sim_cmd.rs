@@ -720,6 +720,10 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
         );
         let p = a.out.join(format!("fraction_{}.png", s.file.name));
         std::fs::write(&p, png).with_context(|| format!("cannot write {}", p.display()))?;
+        // The table so far, after every scenario: a long benchmark stopped early keeps what
+        // it measured.
+        let p = a.out.join("strategies.partial.md");
+        std::fs::write(&p, &md).with_context(|| format!("cannot write {}", p.display()))?;
     }
     if a.joint {
         md.push('\n');
