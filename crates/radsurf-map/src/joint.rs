@@ -337,18 +337,10 @@ impl Reconstruction {
         if !(detection_limit.is_finite() && detection_limit > 0.0) {
             return Err(JointError::Parameter("detection_limit", detection_limit));
         }
-        let mut base = Vec::with_capacity(records.len());
-        for r in records {
-            let b = r.background_cps * r.duration();
-            if !(b > 0.0 && b.is_finite()) {
-                return Err(JointError::Background(
-                    r.key(),
-                    r.background_cps,
-                    r.duration(),
-                ));
-            }
-            base.push(b);
-        }
+        let base = records
+            .iter()
+            .map(expected_background)
+            .collect::<Result<Vec<f64>, _>>()?;
         let k: Vec<f64> = records.iter().map(|r| r.counts as f64).collect();
         let (cells, cols) = build(records, grid, region, cfg.reach_m);
         let n = cells.len();
@@ -542,6 +534,21 @@ impl Solver<'_> {
         let d = best - self.a[j];
         self.a[j] = best;
         d.abs()
+    }
+}
+
+/// A record's expected background counts `b dt`; an error when they are not positive (a count
+/// of zero would have no finite likelihood).
+pub(crate) fn expected_background(r: &Record) -> Result<f64, JointError> {
+    let b = r.background_cps * r.duration();
+    if b > 0.0 && b.is_finite() {
+        Ok(b)
+    } else {
+        Err(JointError::Background(
+            r.key(),
+            r.background_cps,
+            r.duration(),
+        ))
     }
 }
 

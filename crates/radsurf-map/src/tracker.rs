@@ -28,7 +28,9 @@
 //! region is cleared or explained.
 
 use crate::footprint::{Fingerprint, Memo};
-use crate::joint::{coordinate_update, derivatives3, JointConfig, JointError, SparsityPrior};
+use crate::joint::{
+    coordinate_update, derivatives3, expected_background, JointConfig, JointError, SparsityPrior,
+};
 use crate::record::Record;
 use nalgebra::{Matrix3, Vector3};
 use radsurf_math::exposure::{distance_to_segment, segment_exposure};
@@ -302,14 +304,7 @@ impl Tracker {
     /// Adds a record new to the map: its row of the model, its expected counts under the
     /// current activities, and its share of every cell's statistics.
     pub fn add(&mut self, r: &Record) -> Result<(), JointError> {
-        let base = r.background_cps * r.duration();
-        if !(base > 0.0 && base.is_finite()) {
-            return Err(JointError::Background(
-                r.key(),
-                r.background_cps,
-                r.duration(),
-            ));
-        }
+        let base = expected_background(r)?;
         let o = Obs {
             p0: Point::new(r.p0[0], r.p0[1]),
             p1: Point::new(r.p1[0], r.p1[1]),
@@ -671,17 +666,45 @@ impl Tracker {
         }
     }
 
+    /// The grid index of cell `(i, j)`, if its centre is in the region.
+    fn index(&self, i: usize, j: usize) -> Option<usize> {
+        let g = j * self.grid.nx() + i;
+        (i < self.grid.nx() && j < self.grid.ny() && self.inside[g]).then_some(g)
+    }
+
+    /// The centre of grid cell `g`.
+    fn center_of(&self, g: usize) -> Point {
+        self.grid.center(g % self.grid.nx(), g / self.grid.nx())
+    }
+
+    /// The localised sources as found now (recomputed if stale).
+    fn found(&mut self) -> Found {
+        self.sources();
+        self.found_cached()
+    }
+
+    /// The localised sources as last computed.
+    fn found_cached(&self) -> Found {
+        Found(
+            self.sources
+                .as_deref()
+                .unwrap_or(&[])
+                .iter()
+                .filter(|s| s.localised)
+                .map(|s| s.position)
+                .collect(),
+        )
+    }
+
+    /// Whether cell `g` is done: cleared, or explained by one of `found`.
+    fn done(&self, g: usize, found: &Found) -> bool {
+        self.p_above(g) < CLEARED_BELOW || found.explains(self.center_of(g))
+    }
+
     /// Cell `(i, j)`, if its centre is in the region.
     pub fn cell(&mut self, i: usize, j: usize) -> Option<TrackedCell> {
-        if i >= self.grid.nx() || j >= self.grid.ny() {
-            return None;
-        }
-        let g = j * self.grid.nx() + i;
-        if !self.inside[g] {
-            return None;
-        }
-        let q = self.grid.center(i, j);
-        let explained = self.explained_at(q);
+        let g = self.index(i, j)?;
+        let explained = self.found().explains(self.center_of(g));
         Some(self.cell_with(g, explained))
     }
 
@@ -697,13 +720,6 @@ impl Tracker {
         }
     }
 
-    fn explained_at(&mut self, q: Point) -> bool {
-        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
-        self.sources()
-            .iter()
-            .any(|s| s.localised && (s.position - q).norm_squared() <= r2)
-    }
-
     /// Whether cell `(i, j)` is in the region and still has work: neither cleared nor
     /// explained. With its exposure.
     pub fn unfinished(&mut self, i: usize, j: usize) -> Option<(bool, f64)> {
@@ -715,21 +731,8 @@ impl Tracker {
     /// they were not computed since the last change): for scans that call
     /// [`sources`](Self::sources) once first.
     pub fn unfinished_cached(&self, i: usize, j: usize) -> Option<(bool, f64)> {
-        if i >= self.grid.nx() || j >= self.grid.ny() {
-            return None;
-        }
-        let g = j * self.grid.nx() + i;
-        if !self.inside[g] {
-            return None;
-        }
-        let q = self.grid.center(i, j);
-        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
-        let explained = self
-            .sources
-            .as_deref()
-            .unwrap_or(&[])
-            .iter()
-            .any(|s| s.localised && (s.position - q).norm_squared() <= r2);
+        let g = self.index(i, j)?;
+        let explained = self.found_cached().explains(self.center_of(g));
         let c = self.cell_with(g, explained);
         Some((!(c.cleared || c.explained), c.exposure))
     }
@@ -767,25 +770,14 @@ impl Tracker {
         rows: std::ops::Range<usize>,
         weight: impl Fn(Point) -> f64,
     ) -> Vec<f64> {
-        let nx = self.grid.nx();
-        let found: Vec<Point> = self
-            .sources()
-            .iter()
-            .filter(|s| s.localised)
-            .map(|s| s.position)
-            .collect();
-        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
+        let found = self.found();
         let mut out = Vec::with_capacity(cols.len() * rows.len());
         for j in rows {
             for i in cols.clone() {
-                let g = j * nx + i;
-                if i >= nx || j >= self.grid.ny() || !self.inside[g] {
-                    out.push(0.0);
-                    continue;
-                }
-                let q = self.grid.center(i, j);
-                let explained = found.iter().any(|p| (*p - q).norm_squared() <= r2);
-                out.push(self.phi(g, explained) * weight(q));
+                out.push(self.index(i, j).map_or(0.0, |g| {
+                    let q = self.center_of(g);
+                    self.phi(g, found.explains(q)) * weight(q)
+                }));
             }
         }
         out
@@ -793,27 +785,11 @@ impl Tracker {
 
     /// How many of the region's cells are cleared or explained, and how many cells it has.
     pub fn progress(&mut self) -> (usize, usize) {
-        let found: Vec<Point> = self
-            .sources()
-            .iter()
-            .filter(|s| s.localised)
-            .map(|s| s.position)
-            .collect();
-        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
-        let nx = self.grid.nx();
-        let (mut done, mut all) = (0, 0);
-        for g in 0..self.a.len() {
-            if !self.inside[g] {
-                continue;
-            }
-            all += 1;
-            let q = self.grid.center(g % nx, g / nx);
-            if self.p_above(g) < CLEARED_BELOW
-                || found.iter().any(|p| (*p - q).norm_squared() <= r2)
-            {
-                done += 1;
-            }
-        }
+        let found = self.found();
+        let region = (0..self.a.len()).filter(|&g| self.inside[g]);
+        let (done, all) = region.fold((0, 0), |(d, n), g| {
+            (d + usize::from(self.done(g, &found)), n + 1)
+        });
         (done, all)
     }
 
@@ -832,24 +808,11 @@ impl Tracker {
     }
 
     fn complete_with_sources(&mut self) -> bool {
-        let found: Vec<Point> = self
-            .sources()
-            .iter()
-            .filter(|s| s.localised)
-            .map(|s| s.position)
-            .collect();
-        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
-        let nx = self.grid.nx();
+        let found = self.found();
         let n = self.a.len();
         for step in 0..n {
             let g = (self.undone_hint + step) % n;
-            if !self.inside[g] {
-                continue;
-            }
-            let q = self.grid.center(g % nx, g / nx);
-            let done = self.p_above(g) < CLEARED_BELOW
-                || found.iter().any(|p| (*p - q).norm_squared() <= r2);
-            if !done {
+            if self.inside[g] && !self.done(g, &found) {
                 self.undone_hint = g;
                 return false;
             }
@@ -863,6 +826,18 @@ impl Tracker {
         (0..self.a.len())
             .filter(|&g| self.a[g] > 0.0)
             .map(move |g| (g % nx, g / nx, self.a[g]))
+    }
+}
+
+/// The positions of the localised found sources: cells within [`ATTRIBUTION_RADIUS_M`] of
+/// one are explained.
+struct Found(Vec<Point>);
+
+impl Found {
+    /// Whether `q` is explained by one of them.
+    fn explains(&self, q: Point) -> bool {
+        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
+        self.0.iter().any(|p| (*p - q).norm_squared() <= r2)
     }
 }
 
