@@ -199,7 +199,7 @@ fn operator_commands_against_a_running_swarm() {
 
     // retask, every kind: each is confirmed by all three robots.
     let kinds: [&[&str]; 8] = [
-        &["region", "0,0", "30,0", "30,40", "0,40"],
+        &["region", "0,0 30,0 30,40 0,40"],
         &["focus", "--weight", "3", "0,0", "10,0", "10,10", "0,10"],
         &["clear-focus"],
         &["target", "3.5"],
@@ -208,13 +208,12 @@ fn operator_commands_against_a_running_swarm() {
         &["recall"],
         &["release"],
     ];
-    for (k, args) in kinds.iter().enumerate() {
+    for args in kinds {
         let o = retask(&dir, args);
         assert!(o.status.success(), "retask {args:?}: {}", show(&o));
         let said = String::from_utf8_lossy(&o.stdout);
         assert!(
-            said.contains(&format!("sent as plan {}", k + 1))
-                && said.contains("adopted by robot(s) [1, 2, 3]"),
+            said.contains("sent as plan @") && said.contains("adopted by robot(s) [1, 2, 3]"),
             "retask {args:?}: {said}"
         );
         // What the robots do shows in their state.
@@ -242,8 +241,23 @@ fn operator_commands_against_a_running_swarm() {
     assert!(err.contains("region"), "{err}");
     let bad = retask(&dir, &["region", "0,0", "x", "1,1"]);
     assert!(!bad.status.success(), "{}", show(&bad));
-    for r in status_of(&dir, 3) {
-        assert_eq!(r["plan_version"], 8, "{r}");
+    let bad = retask(&dir, &["target", "NaN"]);
+    assert!(!bad.status.success(), "{}", show(&bad));
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("refused before sending"),
+        "{}",
+        show(&bad)
+    );
+    // Every robot follows the same plan: the last one sent (release), on the region given.
+    let rs = status_of(&dir, 3);
+    let v = rs[0]["plan_version"].as_u64().unwrap();
+    assert!(v > 0);
+    for r in &rs {
+        assert_eq!(r["plan_version"], v, "{r}");
+        for field in ["map", "digest", "lacks_records", "refused", "flagged_by"] {
+            assert!(!r[field].is_null(), "{field} missing in {r}");
+        }
+        assert_ne!(r["map"], "different", "{r}");
     }
 
     // snapshot: the merged map of a live robot, written out.
@@ -256,6 +270,20 @@ fn operator_commands_against_a_running_swarm() {
         "{said}"
     );
     assert_snapshot_files(std::path::Path::new(&snap));
+    // ...under the plan in force: the new region, target 3.5, released.
+    let plan: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(format!("{snap}/plan.json")).unwrap()).unwrap();
+    assert_eq!(plan["version"], v, "{plan}");
+    assert_eq!(plan["target_bits"], 3.5, "{plan}");
+    assert_eq!(plan["recalled"], false, "{plan}");
+    assert_eq!(plan["region"][1][0], 30.0, "{plan}");
+    let map: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(format!("{snap}/map.json")).unwrap()).unwrap();
+    assert_eq!(
+        map["nx"], 30,
+        "the map covers the plan's region: {}",
+        map["nx"]
+    );
 
     // swarm down stops them all; afterwards no robot answers.
     let o = radsurf(&["swarm", "down", "--swarm-dir", &dir]);

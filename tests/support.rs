@@ -3,6 +3,8 @@
 //! `radsurf` binaries as separate processes, as a user would.
 #![deny(missing_docs)]
 
+pub mod local_swarm;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};

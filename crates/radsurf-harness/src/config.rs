@@ -6,8 +6,10 @@ use crate::HarnessError;
 use radsurf_map::{MapConfig, TrackerConfig};
 use radsurf_math::sensor::Performance;
 use radsurf_math::Point;
+use radsurf_proto::trust::{Identity, Roster, SignedRoster, Windows};
 use radsurf_robot::{RobotConfig, Timings};
 use radsurf_sim::{DriveCommand, MapModel, Radio, Scenario, SimDetector, SimDrive};
+use std::collections::BTreeMap;
 
 /// The map configuration of a scenario (region, cells, prior, sensing range, target).
 pub fn map_config(s: &Scenario) -> Result<MapConfig, HarnessError> {
@@ -43,8 +45,85 @@ pub fn tracker_config(s: &Scenario) -> Result<Option<TrackerConfig>, HarnessErro
     }
 }
 
-/// The brain's configuration for robot `id` of a scenario.
-pub fn robot_config(s: &Scenario, id: u32) -> Result<RobotConfig, HarnessError> {
+/// What a robot needs to speak and to listen on the bus: its key pair, the operator's
+/// roster, and how old and early messages may be.
+#[derive(Debug, Clone)]
+pub struct Credentials {
+    /// The robot's key pair.
+    pub identity: Identity,
+    /// The swarm's roster, signed by the operator.
+    pub roster: SignedRoster,
+    /// Tolerances, seconds of the swarm clock.
+    pub windows: Windows,
+}
+
+/// The lockstep simulator's tolerances: five minutes old, thirty seconds early (its robots
+/// share one clock, and no one replays).
+pub const SIM_WINDOWS: Windows = Windows {
+    max_age_s: 300.0,
+    max_skew_s: 30.0,
+};
+
+/// The simulated swarm's keys, derived from the scenario's seed: reproducible, and public,
+/// which is right for a simulation in one process and for nothing else (real swarms draw
+/// their keys from the operating system at enrolment: `radsurf keys`).
+#[derive(Debug, Clone)]
+pub struct SimKeys {
+    /// The operator's key pair.
+    pub operator: Identity,
+    /// Every robot's key pair.
+    pub robots: BTreeMap<u32, Identity>,
+    /// The roster of all of them, signed by the operator.
+    pub roster: SignedRoster,
+}
+
+fn derived(seed: u64, who: u32) -> Identity {
+    let mut b = [0u8; 32];
+    b[..8].copy_from_slice(&seed.to_le_bytes());
+    b[8..12].copy_from_slice(&who.to_le_bytes());
+    const TAG: &[u8; 20] = b"radsurf sim key v1 :";
+    b[12..].copy_from_slice(TAG);
+    Identity::from_seed(b)
+}
+
+impl SimKeys {
+    /// The keys of swarm `swarm` over the scenario's robots.
+    pub fn new(s: &Scenario, swarm: &str) -> Result<Self, HarnessError> {
+        let operator = derived(s.file.seed, 0);
+        let robots: BTreeMap<u32, Identity> = s
+            .robots
+            .iter()
+            .map(|r| (r.id, derived(s.file.seed, r.id)))
+            .collect();
+        let roster = Roster {
+            swarm: swarm.to_string(),
+            operator: operator.public(),
+            robots: robots.iter().map(|(id, k)| (*id, k.public())).collect(),
+        }
+        .sign(&operator)?;
+        Ok(Self {
+            operator,
+            robots,
+            roster,
+        })
+    }
+
+    /// Robot `id`'s credentials (with [`SIM_WINDOWS`]).
+    pub fn credentials(&self, id: u32) -> Option<Credentials> {
+        Some(Credentials {
+            identity: self.robots.get(&id)?.clone(),
+            roster: self.roster.clone(),
+            windows: SIM_WINDOWS,
+        })
+    }
+}
+
+/// The brain's configuration for robot `id` of a scenario, speaking with `credentials`.
+pub fn robot_config(
+    s: &Scenario,
+    id: u32,
+    credentials: Credentials,
+) -> Result<RobotConfig, HarnessError> {
     let f = &s.file;
     let c = &f.control;
     Ok(RobotConfig {
@@ -69,6 +148,9 @@ pub fn robot_config(s: &Scenario, id: u32) -> Result<RobotConfig, HarnessError> 
         stagnation_fraction: c.stagnation_fraction,
         seed: f.seed,
         joint: tracker_config(s)?,
+        identity: credentials.identity,
+        roster: credentials.roster,
+        windows: credentials.windows,
     })
 }
 
@@ -117,7 +199,8 @@ mod tests {
         let mut s = Scenario::default_scenario();
         s.file.control.request_period_s = 4.0;
         s.file.control.stagnation_fraction = 0.2;
-        let c = robot_config(&s, 1).unwrap();
+        let keys = SimKeys::new(&s, "test").unwrap();
+        let c = robot_config(&s, 1, keys.credentials(1).unwrap()).unwrap();
         assert_eq!(c.timings.request_period_s, 4.0);
         assert_eq!(c.timings.state_period_s, 1.0);
         assert_eq!(c.timings.neighbour_timeout_s, 5.0);

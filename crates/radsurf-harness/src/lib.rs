@@ -23,7 +23,7 @@ use radsurf_math::sensor::InvalidRange;
 use radsurf_robot::RobotError;
 use thiserror::Error;
 
-pub use config::{map_config, radio, robot_config, SimHardware};
+pub use config::{map_config, radio, robot_config, Credentials, SimHardware, SimKeys, SIM_WINDOWS};
 pub use sense::{sense, Sensed};
 
 /// Why a simulation could not run.
@@ -46,6 +46,9 @@ pub enum HarnessError {
     /// A retask was refused by a brain.
     #[error("retask: {0}")]
     Retask(RobotError),
+    /// The simulated swarm's roster cannot be made.
+    #[error("roster: {0}")]
+    Roster(#[from] radsurf_proto::trust::TrustError),
     /// A retask's region is not a usable convex polygon.
     #[error("retask region: {0}")]
     Region(#[from] PolygonError),

@@ -14,16 +14,21 @@ use radsurf_map::{
 };
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::{Point, Reading, Strategy};
+use radsurf_proto::trust::{plan_version, SignedPlan};
 use radsurf_proto::{encode, Command, Mode};
 use radsurf_robot::{Destination, Outgoing, Robot};
 use radsurf_sim::{DriveBase, DriveCommand, Radio, Scenario};
+
+/// The lockstep simulator's swarm name (its signatures cover it).
+pub const SIM_SWARM: &str = "sim";
 
 /// Options beyond the scenario.
 #[derive(Debug, Clone, Default)]
 pub struct Options {
     /// Remove this robot (power loss: no more ticks, no more messages) at this time.
     pub remove: Option<(u32, f64)>,
-    /// Send this operator command to every robot at this time, as plan version 1.
+    /// Send this operator command to every robot at this time, signed by the simulated
+    /// operator.
     pub retask: Option<(f64, Command)>,
     /// Sample the time series every this many simulated seconds (0: no series).
     pub series_every_s: f64,
@@ -143,7 +148,7 @@ fn deliver(
         rounds += 1;
         let mut replies = Vec::new();
         for (from, out) in outbox.drain(..) {
-            units[from].bytes += encode(&out.message).len() as u64;
+            units[from].bytes += encode(&out.sealed).len() as u64;
             let from_pos = units[from].hw.drive.actual_position();
             let targets: Vec<usize> = match out.to {
                 Destination::Broadcast => (0..units.len()).filter(|&k| k != from).collect(),
@@ -162,7 +167,7 @@ fn deliver(
                 {
                     continue;
                 }
-                let rs = units[k].brain.on_message(t, &out.message);
+                let rs = units[k].brain.on_message(t, &out.sealed);
                 replies.extend(rs.into_iter().map(|m| (k, m)));
             }
         }
@@ -189,9 +194,13 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     let f = &s.file;
     let radio = config::radio(s);
     let mut units: Vec<Unit> = Vec::with_capacity(s.robots.len());
+    let keys = config::SimKeys::new(s, SIM_SWARM)?;
     for r in &s.robots {
+        let credentials = keys
+            .credentials(r.id)
+            .expect("every scenario robot has keys");
         units.push(Unit {
-            brain: Robot::new(config::robot_config(s, r.id)?, r.start)
+            brain: Robot::new(config::robot_config(s, r.id, credentials)?, r.start)
                 .map_err(|source| HarnessError::Robot { id: r.id, source })?,
             hw: SimHardware::new(s, r.id, r.start, f.seed),
             command: DriveCommand::STOP,
@@ -258,8 +267,16 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         }
         if let Some((at, cmd)) = &retask {
             if t >= *at {
+                // The operator's plan, made from the plan in force (every robot's: they all
+                // follow the initial plan until now).
+                let base = units[0].brain.plan();
+                let mut plan = base.apply(cmd);
+                plan.version = plan_version(t, base.version);
+                let signed = SignedPlan::sign(plan, cmd.clone(), SIM_SWARM, &keys.operator);
                 for u in units.iter_mut().filter(|u| u.alive) {
-                    u.brain.on_command(1, cmd).map_err(HarnessError::Retask)?;
+                    u.brain
+                        .on_plan(t, &signed, true)
+                        .map_err(HarnessError::Retask)?;
                 }
                 // The union map follows the new region too.
                 if let Command::SetRegion(v) = cmd {
@@ -490,8 +507,10 @@ mod tests {
             },
         )
         .unwrap();
+        // Every robot follows the operator's plan, issued at 200 s (its version: the issue
+        // time in milliseconds).
         assert!(
-            o.plan_versions.iter().all(|&(_, v)| v == 1),
+            o.plan_versions.iter().all(|&(_, v)| v == 200_000),
             "{:?}",
             o.plan_versions
         );

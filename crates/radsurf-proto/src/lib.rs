@@ -5,7 +5,9 @@
 #![deny(missing_docs)]
 
 pub mod keys;
-pub mod signing;
+pub mod trust;
+
+pub use trust::{Sealed, SignedPlan, SignedRecord};
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -16,7 +18,7 @@ pub const FORMAT_VERSION: u8 = 1;
 /// record batches; snapshots are chunked).
 pub const MAX_PAYLOAD: usize = 60 * 1024;
 /// Most records in one batch, so that a batch stays under [`MAX_PAYLOAD`].
-pub const MAX_BATCH: usize = 400;
+pub const MAX_BATCH: usize = 300;
 
 /// A measurement record on the wire (see `radsurf-map`'s `Record`; same fields).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -85,7 +87,27 @@ pub struct Plan {
     pub recalled: bool,
 }
 
-/// An operator command, as plain data (signing is added on the bus).
+impl Plan {
+    /// The plan this command makes of this one (same version: the operator sets the new
+    /// plan's version when signing it). Validation is the robot's and the operator tool's.
+    pub fn apply(&self, command: &Command) -> Plan {
+        let mut p = self.clone();
+        match command {
+            Command::SetRegion(v) => p.region = v.clone(),
+            Command::SetFocus { polygon, weight } => p.focus = Some((polygon.clone(), *weight)),
+            Command::ClearFocus => p.focus = None,
+            Command::SetTarget(t) => p.target_bits = *t,
+            Command::Pause => p.paused = true,
+            Command::Resume => p.paused = false,
+            Command::Recall => p.recalled = true,
+            Command::Release => p.recalled = false,
+        }
+        p
+    }
+}
+
+/// An operator command, as plain data (the operator signs the plan it makes: see
+/// [`trust::SignedPlan`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Command {
     /// Map this region instead.
@@ -134,6 +156,12 @@ pub struct State {
     pub fraction_at_target: f64,
     /// Stagnation escapes so far.
     pub escapes: u64,
+    /// Messages and records it refused so far (forged, replayed, unknown, invalid).
+    pub refused: u64,
+    /// Origins it caught signing two different records under one sequence number.
+    pub equivocators: Vec<u32>,
+    /// The last operator plan it refused, with why (so that the operator's tool can say).
+    pub refused_plan: Option<(u64, String)>,
 }
 
 /// A daemon's telemetry, the answer of its stats queryable (`Keys::stats_query`): what
@@ -152,6 +180,8 @@ pub struct DaemonStats {
     pub latency_p50_ms: Option<f64>,
     /// 99th percentile of the same.
     pub latency_p99_ms: Option<f64>,
+    /// Refusals by kind (`radsurf-proto`'s `trust::Refused::kind`, and the daemon's own).
+    pub refusals: Vec<(String, u64)>,
 }
 
 /// A request for records `[from, to)` of `origin`.
@@ -170,8 +200,9 @@ pub struct Range {
 pub enum Message {
     /// Periodic state.
     State(State),
-    /// A batch of records (new ones, or an answer to a request).
-    Records(Vec<WireRecord>),
+    /// A batch of records, each under its origin's signature (new ones, or an answer to a
+    /// request).
+    Records(Vec<SignedRecord>),
     /// "Send me these records, of any origin, if you hold them."
     Request {
         /// Who asks.
@@ -181,8 +212,10 @@ pub enum Message {
         /// What it lacks.
         ranges: Vec<Range>,
     },
-    /// A plan, spread robot to robot.
-    Plan(Plan),
+    /// The operator's signed plan, passed on robot to robot.
+    Plan(SignedPlan),
+    /// A daemon's telemetry (the answer of its stats queryable).
+    Stats(DaemonStats),
 }
 
 /// Why a payload was refused.
@@ -241,6 +274,13 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    fn signed(r: WireRecord) -> SignedRecord {
+        SignedRecord {
+            record: r,
+            sig: trust::Sig([7; 64]),
+        }
+    }
+
     fn record() -> WireRecord {
         WireRecord {
             origin: 3,
@@ -271,8 +311,8 @@ mod tests {
         // (Request), from 2, to 5, a one-element vector: origin 1, from 3, and to 300 as a
         // varint (values of 251 and above: the marker 251, then a little-endian u16).
         assert_eq!(bytes, vec![1, 2, 2, 5, 1, 1, 3, 251, 44, 1]);
-        let bytes = encode(&Message::Records(vec![record()]));
-        assert_eq!(bytes.len(), 1 + 1 + 1 + 1 + 1 + 8 * 6 + 1 + 8 * 3);
+        let bytes = encode(&Message::Records(vec![signed(record())]));
+        assert_eq!(bytes.len(), 1 + 1 + 1 + 1 + 1 + 8 * 6 + 1 + 8 * 3 + 64);
         assert_eq!(&bytes[..5], &[1, 1, 1, 3, 17]);
     }
 
@@ -285,12 +325,16 @@ mod tests {
             peer_records: 2,
             latency_p50_ms: Some(1.5),
             latency_p99_ms: None,
+            refusals: vec![("replayed".into(), 3)],
         });
         // Version 1; id 4; records 300 as a varint (251, then little-endian u16 300 = 44, 1);
-        // refused 0; peer_records 2; Some (1) then the f64 1.5 little-endian; None (0).
+        // refused 0; peer_records 2; Some (1) then the f64 1.5 little-endian; None (0); one
+        // refusal kind: the string's length 8, its bytes, the count 3.
         let mut want = vec![1, 4, 251, 44, 1, 0, 2, 1];
         want.extend_from_slice(&1.5f64.to_le_bytes());
-        want.push(0);
+        want.extend_from_slice(&[0, 1, 8]);
+        want.extend_from_slice(b"replayed");
+        want.push(3);
         assert_eq!(bytes, want);
     }
 
@@ -302,10 +346,10 @@ mod tests {
             decode::<Message>(&[1, 77]),
             Err(DecodeError::Malformed(_))
         ));
-        let mut ok = encode(&Message::Records(vec![record()]));
+        let mut ok = encode(&Message::Records(vec![signed(record())]));
         ok.push(0);
         assert_eq!(decode::<Message>(&ok), Err(DecodeError::Trailing(1)));
-        let ok = encode(&Message::Records(vec![record()]));
+        let ok = encode(&Message::Records(vec![signed(record())]));
         assert!(matches!(
             decode::<Message>(&ok[..ok.len() - 3]),
             Err(DecodeError::Malformed(_))
@@ -320,7 +364,15 @@ mod tests {
 
     #[test]
     fn a_full_batch_fits() {
-        let batch = Message::Records(vec![record(); MAX_BATCH]);
+        let batch = Message::Records(vec![
+            signed(WireRecord {
+                seq: u64::MAX,
+                counts: u64::MAX,
+                origin: u32::MAX,
+                ..record()
+            });
+            MAX_BATCH
+        ]);
         assert!(encode(&batch).len() <= MAX_PAYLOAD);
     }
 
@@ -328,16 +380,16 @@ mod tests {
         #[test]
         fn round_trip(origin in any::<u32>(), seq in any::<u64>(), k in any::<u64>(), x in -1e6f64..1e6, mode in 0u8..4, v in any::<u64>()) {
             let r = WireRecord { origin, seq, counts: k, p0: [x, -x], ..record() };
-            let m = Message::Records(vec![r, r]);
+            let m = Message::Records(vec![signed(r), signed(r)]);
             prop_assert_eq!(decode::<Message>(&encode(&m)).unwrap(), m);
             let mode = [Mode::Surveying, Mode::Complete, Mode::Paused, Mode::Recalled][mode as usize];
-            let s = Message::State(State { id: origin, t: x, position: [x, x], mode, plan_version: v, digest: [7; 32], versions: vec![(origin, seq)], records: k, fraction_at_target: 0.5, escapes: v });
+            let s = Message::State(State { id: origin, t: x, position: [x, x], mode, plan_version: v, digest: [7; 32], versions: vec![(origin, seq)], records: k, fraction_at_target: 0.5, escapes: v, refused: k, equivocators: vec![origin], refused_plan: Some((v, "stale".into())) });
             prop_assert_eq!(decode::<Message>(&encode(&s)).unwrap(), s);
         }
 
         #[test]
         fn daemon_stats_round_trip(id in any::<u32>(), records in any::<u64>(), refused in any::<u64>(), peer in any::<u64>(), p50 in proptest::option::of(0.0f64..1e6), p99 in proptest::option::of(0.0f64..1e6)) {
-            let s = DaemonStats { id, records, refused, peer_records: peer, latency_p50_ms: p50, latency_p99_ms: p99 };
+            let s = DaemonStats { id, records, refused, peer_records: peer, latency_p50_ms: p50, latency_p99_ms: p99, refusals: vec![("stale".into(), refused)] };
             prop_assert_eq!(decode::<DaemonStats>(&encode(&s)).unwrap(), s);
         }
 

@@ -3,6 +3,7 @@
 use radsurf_map::{JointError, MapError};
 use radsurf_math::polygon::PolygonError;
 use radsurf_math::sensor::InvalidRange;
+use radsurf_proto::trust::{Refused, TrustError};
 use thiserror::Error;
 
 /// Errors building a robot or adopting a plan; an error changes nothing.
@@ -29,4 +30,13 @@ pub enum RobotError {
     /// The joint map cannot be built (its settings).
     #[error("joint map: {0}")]
     Joint(#[from] JointError),
+    /// The roster cannot be used.
+    #[error("roster: {0}")]
+    Trust(#[from] TrustError),
+    /// The roster does not hold this robot under its key.
+    #[error("robot {0} is not in the roster under its own key: enrol it first")]
+    NotEnrolled(u32),
+    /// A plan that the trust check refused.
+    #[error("{0}")]
+    Refused(#[from] Refused),
 }

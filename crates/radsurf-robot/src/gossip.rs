@@ -1,21 +1,57 @@
 //! Gossip and anti-entropy: states heard build the neighbour table; a peer whose digest
 //! differs is asked for the ranges it holds and we lack; requests are served from any
-//! origin's records, in batches; records heard are merged; plans spread.
+//! origin's records, in batches, with their origins' signatures; records heard are merged
+//! when their origin's signature holds; the operator's plans spread.
+//!
+//! Every message passes the trust check first ([`Robot::on_message`]).
 
-use crate::wire::{from_wire, to_wire};
+use crate::wire::from_wire;
 use crate::{Destination, Neighbour, Outgoing, Robot};
 use radsurf_math::Point;
-use radsurf_proto::{Message, Range, State, MAX_BATCH};
+use radsurf_proto::trust::Refused;
+use radsurf_proto::{Message, Range, Sealed, State, MAX_BATCH};
 
 impl Robot {
-    /// Handles a message from a peer; returns replies.
-    pub fn on_message(&mut self, now: f64, msg: &Message) -> Vec<Outgoing> {
+    /// Handles a sealed message from a peer at `now`; returns replies. A message that fails
+    /// the trust check (unknown sender, bad seal, stale, replayed, content in another
+    /// robot's name), and every record in it without its origin's valid signature, changes
+    /// nothing and is counted and kept for the log.
+    pub fn on_message(&mut self, now: f64, sealed: &Sealed) -> Vec<Outgoing> {
+        if sealed.sender == self.cfg.id {
+            // Our own echo (only we hold our key); nothing to learn.
+            return Vec::new();
+        }
+        if let Err(e) = self.gate.open(sealed, now) {
+            self.keep(e);
+            return Vec::new();
+        }
+        let sender = sealed.sender;
+        let drafts = match &sealed.message {
+            Message::State(s) if s.id != sender => Err(Refused::Impersonation {
+                sender,
+                claimed: s.id,
+            }),
+            Message::Request { from, .. } if *from != sender => Err(Refused::Impersonation {
+                sender,
+                claimed: *from,
+            }),
+            Message::Stats(_) => Err(Refused::Unexpected("stats")),
+            msg => Ok(self.on_trusted(now, msg)),
+        };
+        match drafts {
+            Ok(d) => d.into_iter().map(|(to, m)| self.seal(now, to, m)).collect(),
+            Err(e) => {
+                self.note(e);
+                Vec::new()
+            }
+        }
+    }
+
+    /// Handles a message that passed the trust check; returns the replies to seal.
+    fn on_trusted(&mut self, now: f64, msg: &Message) -> Vec<(Destination, Message)> {
         let mut out = Vec::new();
         match msg {
             Message::State(s) => {
-                if s.id == self.cfg.id {
-                    return out;
-                }
                 let position = Point::new(s.position[0], s.position[1]);
                 if !(position.x.is_finite() && position.y.is_finite()) {
                     return out;
@@ -47,26 +83,29 @@ impl Robot {
                         if let Some(n) = self.neighbours.get_mut(&s.id) {
                             n.last_request = now;
                         }
-                        out.push(Outgoing {
-                            to: Destination::Peer(s.id),
-                            message: Message::Request {
+                        out.push((
+                            Destination::Peer(s.id),
+                            Message::Request {
                                 from: self.cfg.id,
                                 to: s.id,
                                 ranges,
                             },
-                        });
+                        ));
                     }
                 }
                 if s.plan_version < self.plan.version {
-                    out.push(Outgoing {
-                        to: Destination::Peer(s.id),
-                        message: Message::Plan(self.plan.clone()),
-                    });
+                    if let Some(p) = self.signed_plan.clone() {
+                        out.push((Destination::Peer(s.id), Message::Plan(p)));
+                    }
                 }
             }
             Message::Records(rs) => {
                 for r in rs {
-                    if self.absorb(&from_wire(r)).is_err() {
+                    if let Err(e) = self.gate.check_record(r) {
+                        self.note(e);
+                        continue;
+                    }
+                    if self.absorb(&from_wire(&r.record), r.sig).is_err() {
                         self.refused += 1;
                     }
                 }
@@ -79,13 +118,19 @@ impl Robot {
                 let mut served = 0usize;
                 'ranges: for rg in ranges {
                     for r in self.map.range(rg.origin, rg.from, rg.to) {
-                        batch.push(to_wire(r));
+                        let Some(sig) = self.sigs.get(&(r.origin, r.seq)) else {
+                            continue;
+                        };
+                        batch.push(radsurf_proto::SignedRecord {
+                            record: crate::to_wire(r),
+                            sig: *sig,
+                        });
                         served += 1;
                         if batch.len() == MAX_BATCH {
-                            out.push(Outgoing {
-                                to: Destination::Peer(*from),
-                                message: Message::Records(std::mem::take(&mut batch)),
-                            });
+                            out.push((
+                                Destination::Peer(*from),
+                                Message::Records(std::mem::take(&mut batch)),
+                            ));
                         }
                         if served >= 4 * MAX_BATCH {
                             break 'ranges;
@@ -93,16 +138,15 @@ impl Robot {
                     }
                 }
                 if !batch.is_empty() {
-                    out.push(Outgoing {
-                        to: Destination::Peer(*from),
-                        message: Message::Records(batch),
-                    });
+                    out.push((Destination::Peer(*from), Message::Records(batch)));
                 }
             }
             Message::Plan(p) => {
-                // An invalid plan from a peer is ignored.
-                let _ = self.adopt(p.clone());
+                // A refused plan is counted and kept by `on_plan`; an invalid one (signed by
+                // the operator, but not a usable plan) changes nothing either.
+                let _ = self.on_plan(now, p, false);
             }
+            Message::Stats(_) => {}
         }
         out
     }
@@ -144,6 +188,9 @@ impl Robot {
                 stats.fraction_at_target
             },
             escapes: self.ctl.escapes,
+            refused: self.refused(),
+            equivocators: self.equivocators.iter().copied().collect(),
+            refused_plan: self.refused_plan.clone(),
         }
     }
 }
@@ -163,17 +210,105 @@ mod tests {
             Point::new(10.0, 10.0),
             &park(Point::new(10.0, 10.0), 10, 0.0),
         );
-        let state = Message::State(a.state(10.0));
-        let replies = b.on_message(10.0, &state);
+        let state = a.state(10.0);
+        let state = a.seal(10.0, Destination::Broadcast, Message::State(state));
+        let replies = b.on_message(10.0, &state.sealed);
         let request = replies
             .iter()
-            .find(|m| matches!(m.message, Message::Request { .. }))
+            .find(|m| matches!(m.message(), Message::Request { .. }))
             .expect("b asks for what it lacks");
         assert_eq!(request.to, Destination::Peer(1));
-        let served = a.on_message(10.0, &request.message);
+        let served = a.on_message(10.0, &request.sealed);
         for m in &served {
-            b.on_message(10.0, &m.message);
+            b.on_message(10.0, &m.sealed);
         }
         assert_eq!(a.map().digest(), b.map().digest());
+        assert_eq!(b.refused(), 0);
+    }
+
+    #[test]
+    fn forged_replayed_and_impersonating_messages_change_nothing() {
+        use crate::test_support::identity;
+        use radsurf_proto::trust::Refused;
+        use radsurf_proto::{Sealed, SignedRecord, WireRecord};
+        let (mut a, mut b) = pair();
+        let rec = |seq, counts| WireRecord {
+            origin: 1,
+            seq,
+            t0: 1.0,
+            t1: 2.0,
+            p0: [10.0, 10.0],
+            p1: [11.0, 10.0],
+            counts,
+            chi: 1.0,
+            standoff_m: 0.5,
+            background_cps: 2.0,
+        };
+        let digest = b.map().digest();
+        // Robot 1's record signed by robot 2, in robot 2's valid seal: dropped.
+        let forged = SignedRecord::sign(rec(0, 500_000), "test", &identity(2));
+        let s = Sealed::seal(
+            Message::Records(vec![forged]),
+            2,
+            1.0,
+            0,
+            "test",
+            &identity(2),
+        );
+        a.on_message(1.0, &s);
+        // A ghost robot 7 (not in the roster), and robot 2 speaking as robot 1.
+        let ghost = Sealed::seal(Message::Records(vec![]), 7, 1.0, 0, "test", &identity(7));
+        b.on_message(1.0, &ghost);
+        let st = a.state(1.0);
+        let posing = Sealed::seal(Message::State(st), 3, 1.0, 1, "test", &identity(3));
+        b.on_message(1.0, &posing);
+        assert!(b.neighbours().is_empty());
+        assert_eq!(b.map().digest(), digest);
+        let kinds: Vec<&str> = b.take_refusals().0.iter().map(Refused::kind).collect();
+        assert_eq!(kinds, ["unknown_sender", "impersonation"]);
+        assert_eq!(
+            a.take_refusals().0,
+            vec![Refused::BadRecord { origin: 1, seq: 0 }]
+        );
+        // A real message passes once; the same bytes again are a replay.
+        let real = SignedRecord::sign(rec(0, 3), "test", &identity(1));
+        let s = Sealed::seal(
+            Message::Records(vec![real]),
+            1,
+            2.0,
+            0,
+            "test",
+            &identity(1),
+        );
+        b.on_message(2.0, &s);
+        b.on_message(2.5, &s);
+        assert_eq!(b.map().len(), 1);
+        assert_eq!(b.take_refusals().0, vec![Refused::Replayed(1)]);
+        // Robot 1 signs another record under the same number: it equivocates.
+        let other = SignedRecord::sign(rec(0, 4), "test", &identity(1));
+        let s = Sealed::seal(
+            Message::Records(vec![other]),
+            1,
+            3.0,
+            1,
+            "test",
+            &identity(1),
+        );
+        b.on_message(3.0, &s);
+        assert_eq!(b.map().len(), 1);
+        assert!(b.equivocators().contains(&1));
+        assert_eq!(b.state(3.0).equivocators, vec![1]);
+        // Whichever arrived first, the same record is kept (the map's fixed rule).
+        let (_, mut c) = pair();
+        let c_first = Sealed::seal(
+            Message::Records(vec![other, real]),
+            1,
+            4.0,
+            2,
+            "test",
+            &identity(1),
+        );
+        c.on_message(4.0, &c_first);
+        assert_eq!(c.map().digest(), b.map().digest());
     }
 }

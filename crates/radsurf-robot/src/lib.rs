@@ -7,16 +7,23 @@
 //! information-surfing law (or a baseline strategy). It touches no network, clock, disk or
 //! thread: the daemon and the lockstep simulator drive the very same code.
 //!
+//! Trust is the brain's too (`radsurf-proto`'s `trust`): it seals what it sends and signs its
+//! records with its own key, and every message it is given passes its [`Gate`] first: a
+//! roster sender, a valid seal, fresh, not a replay; records carry their origin's signature;
+//! plans are the operator's. What fails changes nothing, and is counted and kept for the
+//! shell to log ([`Robot::take_refusals`]).
+//!
 //! One module per concern: [`tick`](crate::Robot::on_tick) (readings to records, mode,
 //! control step), `gossip` (states, anti-entropy requests and their answers), `plans`
-//! (operator commands and plan adoption), `control` (the strategies), `wire` (records to and
-//! from the wire), `error`.
+//! (the operator's signed plans and their adoption), `control` (the strategies), `wire`
+//! (records to and from the wire, signing and sealing), `error`.
 #![deny(missing_docs)]
 
 mod control;
 mod error;
 mod gossip;
 mod plans;
+pub use plans::validate;
 mod tick;
 mod wire;
 
@@ -25,8 +32,9 @@ use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::sensor::Performance;
 use radsurf_math::voronoi::{bounded_cell, Site};
 use radsurf_math::{Calibration, Point, Prior, Vector};
-use radsurf_proto::{Message, Mode, Plan, WireRecord};
-use std::collections::BTreeMap;
+use radsurf_proto::trust::{Gate, Identity, Refused, Sig, SignedRoster, Windows};
+use radsurf_proto::{Message, Mode, Plan, Sealed, SignedPlan, SignedRecord};
+use std::collections::{BTreeMap, BTreeSet};
 
 pub use error::RobotError;
 pub use radsurf_math::{Reading, Strategy};
@@ -35,6 +43,10 @@ pub use wire::{from_wire, to_wire};
 /// The joint map's progress (a count over every cell) is recounted at most this often for
 /// the state message, simulated seconds.
 pub const PROGRESS_PERIOD_S: f64 = 10.0;
+
+/// Refusals kept for the shell to log between two [`Robot::take_refusals`]; more are only
+/// counted.
+pub const REFUSALS_KEPT: usize = 64;
 
 /// The brain's clocks, simulated seconds (the scenario's `[control]` sets them).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,6 +100,12 @@ pub struct RobotConfig {
     /// The joint model's settings when the robot maps with it (`map.model = "joint"`);
     /// `None` maps with the seed's per-cell model and its entropy target.
     pub joint: Option<TrackerConfig>,
+    /// This robot's key pair: it signs its records and seals its messages.
+    pub identity: Identity,
+    /// The swarm's roster, signed by the operator: who may speak, and the operator's key.
+    pub roster: SignedRoster,
+    /// How old and how early a message may be, seconds of the swarm clock.
+    pub windows: Windows,
 }
 
 /// Where a message goes.
@@ -99,13 +117,20 @@ pub enum Destination {
     Peer(u32),
 }
 
-/// A message to send.
+/// A message to send, sealed by this robot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outgoing {
     /// Destination.
     pub to: Destination,
-    /// Content.
-    pub message: Message,
+    /// Content, under this robot's seal.
+    pub sealed: Sealed,
+}
+
+impl Outgoing {
+    /// The message inside the seal.
+    pub fn message(&self) -> &Message {
+        &self.sealed.message
+    }
 }
 
 /// What a tick asks of the shell.
@@ -169,7 +194,7 @@ pub struct Robot {
     /// Neighbours heard.
     neighbours: BTreeMap<u32, Neighbour>,
     /// Own records not yet broadcast.
-    pending: Vec<WireRecord>,
+    pending: Vec<SignedRecord>,
     /// When state was last sent.
     last_state: f64,
     /// Controller state.
@@ -183,6 +208,22 @@ pub struct Robot {
     /// Restarted from disk and not yet told by a peer how far its own sequence numbers went:
     /// it makes no records meanwhile, so that none reuses a number peers already hold.
     resuming: bool,
+    /// The trust check every message passes (roster, replay windows, refusal counts).
+    gate: Gate,
+    /// The origin's signature of every record the map holds, to pass records on verifiable.
+    sigs: BTreeMap<(u32, u64), Sig>,
+    /// Counter of sealed messages (with the send time, what makes a copy a replay).
+    counter: u64,
+    /// The operator's signed plan in force (`None`: the scenario's initial plan).
+    signed_plan: Option<SignedPlan>,
+    /// Origins caught signing two different records under one sequence number.
+    equivocators: BTreeSet<u32>,
+    /// The last operator plan refused as a direct command, and why.
+    refused_plan: Option<(u64, String)>,
+    /// Refusals not yet taken by the shell (at most [`REFUSALS_KEPT`]).
+    refusal_log: Vec<Refused>,
+    /// Refusals not kept in `refusal_log` because it was full.
+    refusals_dropped: u64,
 }
 
 impl Robot {
@@ -204,6 +245,19 @@ impl Robot {
             performance: perf,
             target_bits: cfg.target_bits,
         })?;
+        let gate = Gate::new(cfg.roster.clone(), cfg.windows)?;
+        if !gate.is_member(cfg.id)
+            || gate
+                .roster()
+                .roster
+                .robots
+                .iter()
+                .find(|(i, _)| *i == cfg.id)
+                .map(|(_, k)| *k)
+                != Some(cfg.identity.public())
+        {
+            return Err(RobotError::NotEnrolled(cfg.id));
+        }
         let tracker = match cfg.joint {
             Some(tc) => Some(Tracker::new(*map.grid(), cfg.region.clone(), tc)?),
             None => None,
@@ -228,6 +282,14 @@ impl Robot {
             plan_dirty: false,
             now: 0.0,
             resuming: false,
+            gate,
+            sigs: BTreeMap::new(),
+            counter: 0,
+            signed_plan: None,
+            equivocators: BTreeSet::new(),
+            refused_plan: None,
+            refusal_log: Vec::new(),
+            refusals_dropped: 0,
             plan,
             cfg,
         })
@@ -262,11 +324,26 @@ impl Robot {
         self.tracker.as_mut()
     }
 
-    /// Merges a record into the map, and into the joint map when it is new there (a record
-    /// that replaced a conflicting one rebuilds the joint map: rare, and the only exact way
-    /// to take a record back out of it).
-    pub(crate) fn absorb(&mut self, r: &Record) -> Result<Merged, RecordError> {
+    /// Merges a record, whose origin's signature `sig` has been checked, into the map, and
+    /// into the joint map when it is new there (a record that replaced a conflicting one
+    /// rebuilds the joint map: rare, and the only exact way to take a record back out of
+    /// it). Two different records under one key, both validly signed, mean their origin
+    /// equivocates: one is kept by the map's fixed rule, and the origin is flagged.
+    pub(crate) fn absorb(&mut self, r: &Record, sig: Sig) -> Result<Merged, RecordError> {
         let m = self.map.merge(r)?;
+        match m {
+            Merged::New | Merged::Replaced => {
+                self.sigs.insert((r.origin, r.seq), sig);
+            }
+            Merged::Duplicate | Merged::Conflicting => {}
+        }
+        if matches!(m, Merged::Replaced | Merged::Conflicting) && self.equivocators.insert(r.origin)
+        {
+            self.note(Refused::Equivocation {
+                origin: r.origin,
+                seq: r.seq,
+            });
+        }
         let added = match (m, self.tracker.as_mut()) {
             (Merged::New, Some(t)) => t.add(r).is_ok(),
             (Merged::Replaced, Some(_)) => {
@@ -338,9 +415,77 @@ impl Robot {
     pub fn escapes(&self) -> u64 {
         self.ctl.escapes
     }
-    /// Records from peers refused as invalid.
+    /// Records from peers refused as invalid, and messages refused by the trust check.
     pub fn refused(&self) -> u64 {
-        self.refused
+        self.refused + self.gate.refusals().values().sum::<u64>()
+    }
+
+    /// Refusals by kind (the trust check's; `invalid_record` for records that pass it and
+    /// that the map refuses).
+    pub fn refusals(&self) -> BTreeMap<&'static str, u64> {
+        let mut m = self.gate.refusals().clone();
+        if self.refused > 0 {
+            m.insert("invalid_record", self.refused);
+        }
+        m
+    }
+
+    /// The refusals since the last call (at most [`REFUSALS_KEPT`]) and how many more there
+    /// were, for the shell to log.
+    pub fn take_refusals(&mut self) -> (Vec<Refused>, u64) {
+        let dropped = std::mem::take(&mut self.refusals_dropped);
+        (std::mem::take(&mut self.refusal_log), dropped)
+    }
+
+    /// Counts a refusal the shell found (a message on the wrong key, say) and keeps it for
+    /// the log.
+    pub fn note_refusal(&mut self, r: Refused) {
+        let r = self.gate.refuse(r);
+        self.keep(r);
+    }
+
+    /// Counts (through the gate) and keeps a refusal.
+    pub(crate) fn note(&mut self, r: Refused) {
+        self.note_refusal(r);
+    }
+
+    /// Keeps a refusal that was already counted.
+    pub(crate) fn keep(&mut self, r: Refused) {
+        if self.refusal_log.len() < REFUSALS_KEPT {
+            self.refusal_log.push(r);
+        } else {
+            self.refusals_dropped += 1;
+        }
+    }
+
+    /// Origins caught equivocating.
+    pub fn equivocators(&self) -> &BTreeSet<u32> {
+        &self.equivocators
+    }
+
+    /// The trust check (its roster, replay windows and counts).
+    pub fn gate(&self) -> &Gate {
+        &self.gate
+    }
+
+    /// Restores persisted replay windows (a restart).
+    pub fn restore_replay(&mut self, state: BTreeMap<u32, radsurf_proto::trust::Replay>) {
+        self.gate.restore_replay(state);
+    }
+
+    /// The operator's signed plan in force, if the operator has issued one.
+    pub fn signed_plan(&self) -> Option<&SignedPlan> {
+        self.signed_plan.as_ref()
+    }
+
+    /// Every record held, with its origin's signature, in the map's order.
+    pub fn signed_records(&self) -> impl Iterator<Item = SignedRecord> + '_ {
+        self.map.records().filter_map(|r| {
+            self.sigs.get(&(r.origin, r.seq)).map(|sig| SignedRecord {
+                record: to_wire(r),
+                sig: *sig,
+            })
+        })
     }
     /// The neighbour table.
     pub fn neighbours(&self) -> &BTreeMap<u32, Neighbour> {
@@ -371,13 +516,17 @@ impl Robot {
         self.neighbours.remove(&id);
     }
 
-    /// Restores records from disk (a restart): merges them and continues this robot's own
-    /// sequence numbers after the highest one held. Returns how many were new.
-    pub fn restore(&mut self, records: &[WireRecord]) -> usize {
-        let rs: Vec<Record> = records.iter().map(from_wire).collect();
+    /// Restores records from disk (a restart): merges those that carry their origin's
+    /// signature and continues this robot's own sequence numbers after the highest one
+    /// held. Returns how many were new.
+    pub fn restore(&mut self, records: &[SignedRecord]) -> usize {
         let mut added = 0;
-        for r in &rs {
-            match self.absorb(r) {
+        for sr in records {
+            if let Err(e) = self.gate.check_record(sr) {
+                self.note(e);
+                continue;
+            }
+            match self.absorb(&from_wire(&sr.record), sr.sig) {
                 Ok(Merged::New | Merged::Replaced) => added += 1,
                 Ok(_) => {}
                 Err(_) => self.refused += 1,
@@ -417,6 +566,33 @@ impl Robot {
 #[cfg(test)]
 pub(crate) mod test_support {
     use super::*;
+    use radsurf_proto::trust::{plan_version, Roster};
+    use radsurf_proto::Command;
+
+    /// Robot `id`'s key pair in the tests.
+    pub(crate) fn identity(id: u32) -> Identity {
+        Identity::from_seed([id as u8; 32])
+    }
+    /// The operator's key pair in the tests.
+    pub(crate) fn operator() -> Identity {
+        Identity::from_seed([100; 32])
+    }
+    /// Swarm `test` with robots 1 to 4.
+    pub(crate) fn roster() -> SignedRoster {
+        Roster {
+            swarm: "test".into(),
+            operator: operator().public(),
+            robots: (1..=4).map(|i| (i, identity(i).public())).collect(),
+        }
+        .sign(&operator())
+        .unwrap()
+    }
+    /// The operator's plan made of `r`'s plan in force by `command`, issued at `t`.
+    pub(crate) fn plan(r: &Robot, t: f64, command: Command) -> SignedPlan {
+        let mut p = r.plan().apply(&command);
+        p.version = plan_version(t, r.plan().version);
+        SignedPlan::sign(p, command, "test", &operator())
+    }
     pub(crate) fn config(strategy: Strategy) -> RobotConfig {
         RobotConfig {
             id: 1,
@@ -444,6 +620,12 @@ pub(crate) mod test_support {
             stagnation_fraction: 0.3,
             seed: 1,
             joint: None,
+            identity: identity(1),
+            roster: roster(),
+            windows: Windows {
+                max_age_s: 60.0,
+                max_skew_s: 5.0,
+            },
         }
     }
 
@@ -468,6 +650,7 @@ pub(crate) mod test_support {
         let b = Robot::new(
             RobotConfig {
                 id: 2,
+                identity: identity(2),
                 ..config(Strategy::Surf)
             },
             Point::new(20.0, 10.0),

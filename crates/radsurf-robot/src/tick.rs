@@ -1,8 +1,7 @@
 //! The tick: readings become own records, stale neighbours go, the mode follows the plan
 //! and the map, and the controller asks for a velocity, saturated and kept in the region.
 
-use crate::wire::to_wire;
-use crate::{control, Actions, Destination, Outgoing, Robot};
+use crate::{control, Actions, Destination, Robot};
 use radsurf_map::Record;
 use radsurf_math::{Point, Reading, Vector};
 use radsurf_proto::{Message, Mode, MAX_BATCH};
@@ -22,9 +21,10 @@ impl Robot {
         };
         for rd in readings {
             let r = Record::measured(self.cfg.id, self.seq, rd, self.cfg.calibration);
-            if self.absorb(&r).is_ok() {
+            let signed = self.sign(&r);
+            if self.absorb(&r, signed.sig).is_ok() {
                 self.seq += 1;
-                self.pending.push(to_wire(&r));
+                self.pending.push(signed);
             }
         }
         if let Some(t) = self.tracker.as_mut() {
@@ -54,27 +54,24 @@ impl Robot {
             self.heading = Some(velocity.y.atan2(velocity.x));
         }
         let mut messages = Vec::new();
-        for chunk in self.pending.chunks(MAX_BATCH) {
-            messages.push(Outgoing {
-                to: Destination::Broadcast,
-                message: Message::Records(chunk.to_vec()),
-            });
+        let pending = std::mem::take(&mut self.pending);
+        for chunk in pending.chunks(MAX_BATCH) {
+            messages.push(self.seal(
+                now,
+                Destination::Broadcast,
+                Message::Records(chunk.to_vec()),
+            ));
         }
-        self.pending.clear();
         if now - self.last_state >= self.cfg.timings.state_period_s {
             self.last_state = now;
             let s = self.state(now);
-            messages.push(Outgoing {
-                to: Destination::Broadcast,
-                message: Message::State(s),
-            });
+            messages.push(self.seal(now, Destination::Broadcast, Message::State(s)));
         }
         if self.plan_dirty {
             self.plan_dirty = false;
-            messages.push(Outgoing {
-                to: Destination::Broadcast,
-                message: Message::Plan(self.plan.clone()),
-            });
+            if let Some(p) = self.signed_plan.clone() {
+                messages.push(self.seal(now, Destination::Broadcast, Message::Plan(p)));
+            }
         }
         Actions { velocity, messages }
     }
@@ -129,17 +126,23 @@ mod tests {
         assert!(a
             .messages
             .iter()
-            .any(|m| matches!(m.message, Message::Records(_))));
+            .any(|m| matches!(m.message(), Message::Records(_))));
         assert!(a
             .messages
             .iter()
-            .any(|m| matches!(m.message, Message::State(_))));
+            .any(|m| matches!(m.message(), Message::State(_))));
     }
 
     #[test]
     fn recall_sends_the_robot_to_the_rally_point() {
         let mut r = Robot::new(config(Strategy::Lawnmower), Point::new(30.0, 30.0)).unwrap();
-        r.on_command(1, &Command::Recall).unwrap();
+        assert!(r
+            .on_plan(
+                1.0,
+                &crate::test_support::plan(&r, 1.0, Command::Recall),
+                true
+            )
+            .unwrap());
         let a = r.on_tick(1.0, Point::new(30.0, 30.0), &[]);
         assert_eq!(r.mode(), Mode::Recalled);
         assert!(a.velocity.x < 0.0 && a.velocity.y < 0.0);

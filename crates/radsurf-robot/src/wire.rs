@@ -1,8 +1,35 @@
 //! The conversion between the map's records and the wire's: the same fields, in two crates
 //! because the map may not depend on the wire format.
 
+use crate::{Destination, Outgoing, Robot};
 use radsurf_map::Record;
-use radsurf_proto::WireRecord;
+use radsurf_proto::{Message, Sealed, SignedRecord, WireRecord};
+
+impl Robot {
+    /// Seals a message as this robot at `now`.
+    pub(crate) fn seal(&mut self, now: f64, to: Destination, message: Message) -> Outgoing {
+        let sealed = Sealed::seal(
+            message,
+            self.cfg.id,
+            now,
+            self.counter,
+            self.gate.swarm(),
+            &self.cfg.identity,
+        );
+        self.counter += 1;
+        Outgoing { to, sealed }
+    }
+
+    /// Seals a reply to a query (a snapshot chunk, telemetry) as this robot at `now`.
+    pub fn seal_reply(&mut self, now: f64, message: Message) -> Sealed {
+        self.seal(now, Destination::Broadcast, message).sealed
+    }
+
+    /// Signs one of this robot's own records.
+    pub(crate) fn sign(&self, r: &Record) -> SignedRecord {
+        SignedRecord::sign(to_wire(r), self.gate.swarm(), &self.cfg.identity)
+    }
+}
 
 /// A conversion between the two record types, from the one list of their shared fields (a
 /// field added to one and not the other is a compile error here).

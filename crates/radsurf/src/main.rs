@@ -1,5 +1,7 @@
 //! `radsurf`: the operator and developer command line.
 
+mod keys_cmd;
+mod listen;
 mod map_cmd;
 mod math_cmd;
 mod operator;
@@ -49,6 +51,8 @@ enum Command {
     Retask {
         #[command(flatten)]
         dir: operator::SwarmDir,
+        #[command(flatten)]
+        wait: operator::RetaskWait,
         #[command(subcommand)]
         command: operator::Retask,
     },
@@ -64,6 +68,9 @@ enum Command {
         #[arg(long)]
         joint: bool,
     },
+    /// Key pairs and rosters: enrol robots by hand.
+    #[command(subcommand)]
+    Keys(keys_cmd::KeysCommand),
     /// Run a scenario's robots in one process on a virtual clock (deterministic).
     Sim(sim_cmd::SimArgs),
     /// Survey a scenario into a map, and benchmark merging.
@@ -86,6 +93,16 @@ enum SwarmCommand {
         #[arg(long, default_value = "out/swarm/swarm")]
         swarm_dir: std::path::PathBuf,
     },
+    /// Restart one robot's daemon of a `swarm up` swarm (it resumes from its journal; `swarm
+    /// down` stops the new process).
+    Restart {
+        /// The swarm's state directory.
+        #[arg(long, default_value = "out/swarm/swarm")]
+        swarm_dir: std::path::PathBuf,
+        /// The robot's id.
+        #[arg(long)]
+        robot: u32,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -100,6 +117,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Math(cmd) => math_cmd::run(cmd),
+        Command::Keys(cmd) => keys_cmd::run(cmd),
         Command::Scenario(cmd) => scenario_cmd::run(cmd),
         Command::Map(cmd) => map_cmd::run(cmd),
         Command::Sim(a) => sim_cmd::run(a),
@@ -108,9 +126,12 @@ fn main() -> Result<()> {
         Command::Swarm(SwarmCommand::Run(a)) => swarm_cmd::run(a),
         Command::Swarm(SwarmCommand::Up(a)) => swarm_cmd::up(a),
         Command::Swarm(SwarmCommand::Down { swarm_dir }) => swarm_cmd::down(&swarm_dir),
+        Command::Swarm(SwarmCommand::Restart { swarm_dir, robot }) => {
+            swarm_cmd::restart(&swarm_dir, robot)
+        }
         Command::Status { dir, json } => operator::status(dir, json),
         Command::Watch { dir, updates } => operator::watch(dir, updates),
-        Command::Retask { dir, command } => operator::retask(dir, command),
+        Command::Retask { dir, wait, command } => operator::retask(dir, wait, command),
         Command::Snapshot { dir, out, joint } => operator::snapshot(dir, out, joint),
     }
 }

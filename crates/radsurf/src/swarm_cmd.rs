@@ -2,6 +2,7 @@
 //! (ports of its own choosing, no multicast), watched by an observer session until the
 //! mission completes; then the daemons are stopped and the merged map is written.
 
+use crate::listen::Listener;
 use crate::sim_cmd::{self, prepare};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
@@ -9,8 +10,9 @@ use radsurf_harness::map_config;
 use radsurf_map::{locate, score, LocateConfig, Map, Overlay};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::Point;
-use radsurf_proto::keys::{Key, Keys};
-use radsurf_proto::{decode, DaemonStats, Message, Mode, State};
+use radsurf_proto::keys::Keys;
+use radsurf_proto::trust::SignedRoster;
+use radsurf_proto::{DaemonStats, Message, Mode, State};
 use radsurf_robot::from_wire;
 use radsurf_sim::{Scenario, Strategy};
 use radsurfd::clock::{sim_now, unix_now};
@@ -148,8 +150,9 @@ struct Observed {
     series: Vec<sim_cmd::SeriesRow>,
 }
 
-/// Starts one daemon per robot; returns the scenario, the daemons, the endpoints and the epoch.
-fn launch(a: &RunArgs) -> Result<(Scenario, Daemons, Vec<String>, f64)> {
+/// Starts one daemon per robot; returns the scenario, the daemons, the endpoints, the epoch
+/// and the roster.
+fn launch(a: &RunArgs) -> Result<(Scenario, Daemons, Vec<String>, f64, SignedRoster)> {
     let mut s = prepare(a.scenario.as_deref(), a.strategy, a.robots, a.model)?;
     if let Some(ts) = a.time_scale {
         anyhow::ensure!(ts.is_finite() && ts > 0.0, "--time-scale must be positive");
@@ -162,11 +165,9 @@ fn launch(a: &RunArgs) -> Result<(Scenario, Daemons, Vec<String>, f64)> {
         .with_context(|| format!("cannot create {}", state_dir.display()))?;
     let scenario_file = state_dir.join("scenario.toml");
     std::fs::write(&scenario_file, s.to_toml())?;
-    let key_file = state_dir.join("swarm.key");
-    if !key_file.exists() {
-        let key = radsurf_proto::signing::SwarmKey::from_bytes(rand::random());
-        std::fs::write(&key_file, key.to_hex())?;
-    }
+    // Enrolment: the operator's key, each robot's, and the roster the operator signs.
+    let ids: Vec<u32> = s.robots.iter().map(|r| r.id).collect();
+    let roster = crate::keys_cmd::enrol_local(&state_dir, &a.swarm, &ids)?;
     let ports: Vec<u16> = (0..s.robots.len())
         .map(|_| free_port())
         .collect::<Result<_>>()?;
@@ -176,8 +177,8 @@ fn launch(a: &RunArgs) -> Result<(Scenario, Daemons, Vec<String>, f64)> {
         children: Vec::new(),
     };
     for (k, r) in s.robots.iter().enumerate() {
-        let log = std::fs::File::create(state_dir.join(format!("robot-{}.log", r.id)))?;
-        let mut cmd = Command::new(&bin);
+        let mut args: Vec<String> = Vec::new();
+        let mut cmd = ArgList(&mut args);
         cmd.arg("--robot")
             .arg(r.id.to_string())
             .arg("--scenario")
@@ -188,39 +189,158 @@ fn launch(a: &RunArgs) -> Result<(Scenario, Daemons, Vec<String>, f64)> {
             .arg(&endpoints[k])
             .arg("--data-dir")
             .arg(&state_dir)
-            .arg("--key")
-            .arg(&key_file)
+            .arg("--identity")
+            .arg(state_dir.join(crate::keys_cmd::robot_key(r.id)))
+            .arg("--roster")
+            .arg(state_dir.join(crate::keys_cmd::ROSTER))
             .arg("--epoch")
             .arg(format!("{epoch:.6}"));
         if k > 0 {
             cmd.arg("--connect").arg(&endpoints[0]);
         }
-        let child = cmd
-            .stdin(Stdio::null())
-            .stdout(log.try_clone()?)
-            .stderr(log)
-            .spawn()
-            .with_context(|| format!("cannot start {}", bin.display()))?;
+        // Kept so that `swarm restart` starts the robot again exactly so.
+        std::fs::write(
+            state_dir.join(format!("robot-{}.args", r.id)),
+            serde_json::to_string(&args)?,
+        )?;
+        let child = spawn_daemon(&bin, &state_dir, r.id, &args, false)?;
         daemons.children.push((r.id, child));
     }
     std::fs::write(state_dir.join("endpoints"), endpoints.join("\n"))?;
     std::fs::write(state_dir.join("name"), &a.swarm)?;
     std::fs::write(state_dir.join("epoch"), format!("{epoch:.6}"))?;
-    std::fs::write(
-        state_dir.join("pids"),
-        daemons
+    write_pids(
+        &state_dir,
+        &daemons
             .children
             .iter()
-            .map(|(_, c)| c.id().to_string())
-            .collect::<Vec<_>>()
-            .join("\n"),
+            .map(|(id, c)| (*id, c.id()))
+            .collect(),
     )?;
-    Ok((s, daemons, endpoints, epoch))
+    Ok((s, daemons, endpoints, epoch, roster))
+}
+
+/// Collects a daemon's arguments (as strings, to keep them for a restart).
+struct ArgList<'a>(&'a mut Vec<String>);
+
+impl ArgList<'_> {
+    fn arg(&mut self, a: impl AsRef<std::ffi::OsStr>) -> &mut Self {
+        self.0.push(a.as_ref().to_string_lossy().into_owned());
+        self
+    }
+}
+
+/// Starts robot `id`'s daemon with `args`, its output to `robot-<id>.log` in `dir`
+/// (appended to on a restart).
+fn spawn_daemon(
+    bin: &std::path::Path,
+    dir: &std::path::Path,
+    id: u32,
+    args: &[String],
+    append: bool,
+) -> Result<Child> {
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(append)
+        .write(true)
+        .truncate(!append)
+        .open(dir.join(format!("robot-{id}.log")))?;
+    Command::new(bin)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .with_context(|| format!("cannot start {}", bin.display()))
+}
+
+/// The `pids` file of a state directory: one `robot pid` line per daemon.
+fn write_pids(dir: &std::path::Path, pids: &BTreeMap<u32, u32>) -> Result<()> {
+    let text: Vec<String> = pids.iter().map(|(id, p)| format!("{id} {p}")).collect();
+    std::fs::write(dir.join("pids"), text.join("\n") + "\n")?;
+    Ok(())
+}
+
+fn read_pids(dir: &std::path::Path) -> Result<BTreeMap<u32, u32>> {
+    let f = dir.join("pids");
+    let text = std::fs::read_to_string(&f)
+        .with_context(|| format!("cannot read {} (no swarm up here?)", f.display()))?;
+    let mut out = BTreeMap::new();
+    for l in text.lines().filter(|l| !l.trim().is_empty()) {
+        let (id, pid) = l
+            .split_once(' ')
+            .and_then(|(a, b)| Some((a.parse().ok()?, b.trim().parse().ok()?)))
+            .with_context(|| format!("{}: bad line `{l}`", f.display()))?;
+        out.insert(id, pid);
+    }
+    Ok(out)
+}
+
+/// Whether process `p` runs (and is not a zombie).
+fn pid_alive(p: u32) -> bool {
+    std::path::Path::new(&format!("/proc/{p}")).exists()
+        && !std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|s| s.contains(") Z "))
+}
+
+/// SIGTERM to `pids`, then SIGKILL to those still running after 15 s.
+fn terminate(pids: &[u32]) {
+    for p in pids {
+        let _ = Command::new("kill")
+            .arg("-TERM")
+            .arg(p.to_string())
+            .stderr(Stdio::null())
+            .status();
+    }
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while Instant::now() < deadline && pids.iter().any(|p| pid_alive(*p)) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    for p in pids.iter().filter(|p| pid_alive(**p)) {
+        let _ = Command::new("kill")
+            .arg("-KILL")
+            .arg(p.to_string())
+            .status();
+    }
+}
+
+/// Runs `radsurf swarm restart --robot N`: stops robot N's daemon of a `swarm up` swarm (if
+/// it runs) and starts it again with the same arguments, from its journal; `swarm down`
+/// then stops the new process.
+pub fn restart(dir: &std::path::Path, robot: u32) -> Result<()> {
+    let mut pids = read_pids(dir)?;
+    let args_file = dir.join(format!("robot-{robot}.args"));
+    let args: Vec<String> =
+        serde_json::from_str(&std::fs::read_to_string(&args_file).with_context(|| {
+            format!(
+                "no robot {robot} in this swarm ({} missing)",
+                args_file.display()
+            )
+        })?)
+        .with_context(|| format!("unreadable {}", args_file.display()))?;
+    let was_running = pids.get(&robot).is_some_and(|p| pid_alive(*p));
+    if let Some(p) = pids.get(&robot) {
+        terminate(&[*p]);
+    }
+    let child = spawn_daemon(&daemon_binary()?, dir, robot, &args, true)?;
+    let pid = child.id();
+    pids.insert(robot, pid);
+    write_pids(dir, &pids)?;
+    // Detach (dropping a `Child` leaves the process running): `swarm down` stops it by pid.
+    drop(child);
+    println!(
+        "robot {robot} {} (pid {pid}); it resumes from its journal",
+        if was_running {
+            "restarted"
+        } else {
+            "was not running; started"
+        }
+    );
+    Ok(())
 }
 
 /// Runs `radsurf swarm up`: starts the daemons and leaves them running.
 pub fn up(a: RunArgs) -> Result<()> {
-    let (s, mut daemons, endpoints, _) = launch(&a)?;
+    let (s, mut daemons, endpoints, _, _) = launch(&a)?;
     let n = daemons.children.len();
     // Detach: the daemons outlive this process; `swarm down` stops them by pid.
     daemons.children.clear();
@@ -234,42 +354,21 @@ pub fn up(a: RunArgs) -> Result<()> {
     Ok(())
 }
 
-/// Runs `radsurf swarm down`: SIGTERM to every daemon of the state directory, then waits.
+/// Runs `radsurf swarm down`: SIGTERM to every daemon of the state directory (those
+/// `swarm restart` started too), then waits; SIGKILL after 15 s.
 pub fn down(dir: &std::path::Path) -> Result<()> {
-    let pids_file = dir.join("pids");
-    let text = std::fs::read_to_string(&pids_file)
-        .with_context(|| format!("cannot read {} (no swarm up here?)", pids_file.display()))?;
-    let pids: Vec<u32> = text.lines().filter_map(|l| l.trim().parse().ok()).collect();
-    for p in &pids {
-        let _ = Command::new("kill")
-            .arg("-TERM")
-            .arg(p.to_string())
-            .stderr(Stdio::null())
-            .status();
-    }
-    let alive = |p: &u32| {
-        std::path::Path::new(&format!("/proc/{p}")).exists()
-            && !std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|s| s.contains(") Z "))
-    };
-    let deadline = Instant::now() + Duration::from_secs(15);
-    while Instant::now() < deadline && pids.iter().any(alive) {
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    for p in pids.iter().filter(|p| alive(p)) {
-        let _ = Command::new("kill")
-            .arg("-KILL")
-            .arg(p.to_string())
-            .status();
-    }
-    std::fs::remove_file(&pids_file).ok();
+    let pids: Vec<u32> = read_pids(dir)?.into_values().collect();
+    terminate(&pids);
+    std::fs::remove_file(dir.join("pids")).ok();
     println!("stopped {} daemon(s)", pids.len());
     Ok(())
 }
 
 /// Runs `radsurf swarm run`.
 pub fn run(a: RunArgs) -> Result<()> {
-    let (s, mut daemons, endpoints, epoch) = launch(&a)?;
+    let (s, mut daemons, endpoints, epoch, roster) = launch(&a)?;
     let keys = Keys::new(&a.swarm)?;
+    let listener = Listener::new(keys.clone(), roster, s.file.time_scale)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -277,7 +376,7 @@ pub fn run(a: RunArgs) -> Result<()> {
     let start = Instant::now();
     let show = !a.json && std::io::stderr().is_terminal();
     let (mut obs, stats) =
-        rt.block_on(observe(&s, &keys, &endpoints, epoch, show, &mut daemons))?;
+        rt.block_on(observe(&s, listener, &endpoints, epoch, show, &mut daemons))?;
     let wall = start.elapsed().as_secs_f64();
     let usage: Vec<serde_json::Value> = daemons.children.iter().map(|(id, c)| {
         let (cpu_s, rss_mb) = proc_usage(c.id());
@@ -288,7 +387,7 @@ pub fn run(a: RunArgs) -> Result<()> {
     // on their stats queryables before they were stopped.
     let peer_latency: Vec<serde_json::Value> = stats
         .iter()
-        .map(|st| serde_json::json!({"id": st.id, "p50_ms": st.latency_p50_ms, "p99_ms": st.latency_p99_ms, "records": st.records, "peer_records": st.peer_records, "refused": st.refused}))
+        .map(|st| serde_json::json!({"id": st.id, "p50_ms": st.latency_p50_ms, "p99_ms": st.latency_p99_ms, "records": st.records, "peer_records": st.peer_records, "refused": st.refused, "refusals": st.refusals.iter().cloned().collect::<BTreeMap<String, u64>>()}))
         .collect();
     if show {
         eprintln!();
@@ -389,8 +488,8 @@ pub fn run(a: RunArgs) -> Result<()> {
 struct Observer<'a> {
     /// The scenario run.
     s: &'a Scenario,
-    /// The swarm's keys.
-    keys: &'a Keys,
+    /// What it hears, verified.
+    listener: Listener,
     /// The shared epoch of simulated time.
     epoch: f64,
     /// Everything seen so far, in its maps and counters.
@@ -406,10 +505,10 @@ struct Observer<'a> {
 }
 
 impl<'a> Observer<'a> {
-    fn new(s: &'a Scenario, keys: &'a Keys, epoch: f64) -> Result<Self> {
+    fn new(s: &'a Scenario, listener: Listener, epoch: f64) -> Result<Self> {
         Ok(Self {
             s,
-            keys,
+            listener,
             epoch,
             seen: Observed {
                 latencies_ms: Vec::new(),
@@ -427,17 +526,19 @@ impl<'a> Observer<'a> {
         })
     }
 
-    /// A sample heard on the bus.
+    /// A sample heard on the bus (believed only once verified).
     fn on_sample(&mut self, key: &str, payload: &[u8]) {
-        let Some(id) = self.keys.parse(key).and_then(Key::robot) else {
+        let now = sim_now(self.epoch, self.s.file.time_scale);
+        let Some((id, msg)) = self.listener.open(key, payload, now) else {
             return;
         };
         *self.seen.bytes.entry(id).or_default() += payload.len() as u64;
-        match decode::<Message>(payload) {
-            Ok(Message::State(st)) => {
+        match msg {
+            Message::State(st) => {
                 self.seen.states.insert(st.id, st);
             }
-            Ok(Message::Plan(p)) if p.version > self.plan_version => {
+            Message::Plan(sp) if sp.plan.version > self.plan_version => {
+                let p = sp.plan;
                 // A retask: the map the observer shows follows the new region and target.
                 if let Ok(region) = ConvexPolygon::from_xy(&p.region) {
                     if let Ok(m) = self.seen.union.rebuilt(region, p.target_bits) {
@@ -446,11 +547,11 @@ impl<'a> Observer<'a> {
                     }
                 }
             }
-            Ok(Message::Records(rs)) => {
+            Message::Records(rs) => {
                 let now = unix_now();
                 let scale = self.s.file.time_scale;
-                for r in &rs {
-                    if r.origin == id {
+                for r in rs.iter().map(|r| &r.record) {
+                    if r.origin == id && self.seen.latencies_ms.len() < 100_000 {
                         self.seen
                             .latencies_ms
                             .push((now - (self.epoch + r.t1 / scale)) * 1000.0);
@@ -536,7 +637,7 @@ impl<'a> Observer<'a> {
 /// [`Observer::on_tick`]), then fetches the merged map and every daemon's telemetry.
 async fn observe(
     s: &Scenario,
-    keys: &Keys,
+    listener: Listener,
     endpoints: &[String],
     epoch: f64,
     show: bool,
@@ -546,8 +647,10 @@ async fn observe(
     let session = zenoh::open(z)
         .await
         .map_err(|e| anyhow!("zenoh open: {e}"))?;
-    let (_sub, mut rx) = radsurfd::subscribe_all(&session, keys).await?;
-    let mut obs = Observer::new(s, keys, epoch)?;
+    let keys = listener.keys().clone();
+    let dropped = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let (_sub, mut rx) = radsurfd::subscribe_all(&session, &keys, 4096, dropped).await?;
+    let mut obs = Observer::new(s, listener, epoch)?;
     let mut tick = tokio::time::interval(Duration::from_millis(250));
     loop {
         tokio::select! {
@@ -564,16 +667,32 @@ async fn observe(
             }
         }
     }
+    let mut listener = obs.listener;
     let mut seen = obs.seen;
-    fetch_snapshot(&session, keys, s, &mut seen.union).await;
-    let stats = fetch_stats(&session, keys, s).await;
+    let now = sim_now(epoch, s.file.time_scale);
+    fetch_snapshot(&session, &keys, s, &mut listener, now, &mut seen.union).await;
+    let stats = fetch_stats(&session, &keys, s, &mut listener, now).await;
+    if listener.ignored_total() > 0 {
+        eprintln!(
+            "ignored {} message(s) that failed verification: {:?}",
+            listener.ignored_total(),
+            listener.ignored
+        );
+    }
     let _ = tokio::time::timeout(Duration::from_secs(3), session.close()).await;
     Ok((seen, stats))
 }
 
 /// Merges the map of the first robot that answers its snapshot query (records published
 /// before the observer's subscription matched are not lost to the snapshot).
-async fn fetch_snapshot(session: &zenoh::Session, keys: &Keys, s: &Scenario, union: &mut Map) {
+async fn fetch_snapshot(
+    session: &zenoh::Session,
+    keys: &Keys,
+    s: &Scenario,
+    listener: &mut Listener,
+    now: f64,
+    union: &mut Map,
+) {
     for r in &s.robots {
         if let Ok(replies) = session
             .get(keys.snapshot_query(r.id))
@@ -582,11 +701,11 @@ async fn fetch_snapshot(session: &zenoh::Session, keys: &Keys, s: &Scenario, uni
         {
             while let Ok(reply) = replies.recv_async().await {
                 if let Ok(sample) = reply.result() {
-                    if let Ok(Message::Records(rs)) =
-                        decode::<Message>(&sample.payload().to_bytes())
+                    if let Some((_, Message::Records(rs))) =
+                        listener.open_reply(r.id, &sample.payload().to_bytes(), now)
                     {
                         for w in rs {
-                            let _ = union.merge(&from_wire(&w));
+                            let _ = union.merge(&from_wire(&w.record));
                         }
                     }
                 }
@@ -597,7 +716,13 @@ async fn fetch_snapshot(session: &zenoh::Session, keys: &Keys, s: &Scenario, uni
 }
 
 /// Every daemon's telemetry, from its stats queryable (those that answer within 5 s).
-async fn fetch_stats(session: &zenoh::Session, keys: &Keys, s: &Scenario) -> Vec<DaemonStats> {
+async fn fetch_stats(
+    session: &zenoh::Session,
+    keys: &Keys,
+    s: &Scenario,
+    listener: &mut Listener,
+    now: f64,
+) -> Vec<DaemonStats> {
     let mut out = Vec::new();
     for r in &s.robots {
         let Ok(replies) = session
@@ -609,9 +734,12 @@ async fn fetch_stats(session: &zenoh::Session, keys: &Keys, s: &Scenario) -> Vec
         };
         while let Ok(reply) = replies.recv_async().await {
             if let Ok(sample) = reply.result() {
-                match decode::<DaemonStats>(&sample.payload().to_bytes()) {
-                    Ok(st) => out.push(st),
-                    Err(e) => eprintln!("robot {}: undecodable stats: {e}", r.id),
+                match listener.open_reply(r.id, &sample.payload().to_bytes(), now) {
+                    Some((_, Message::Stats(st))) => out.push(st),
+                    _ => eprintln!(
+                        "robot {}: stats reply refused (see the ignored counts)",
+                        r.id
+                    ),
                 }
             }
         }

@@ -1,18 +1,30 @@
 //! The daemon's one loop over a closed set of events: a tick of simulated time, a peer
 //! joining or gone, a sample from the bus, a snapshot or stats query, a journal flush,
 //! shutdown.
+//!
+//! Trust is the brain's (its gate checks every message); the shell adds what only it sees:
+//! the key expression a sample came on must be its sender's, undecodable payloads are
+//! refused, samples beyond [`INBOX`] waiting are dropped (counted) rather than queued without
+//! bound, and refusals are logged at most [`LOG_BURST`] lines per kind per
+//! [`LOG_PERIOD`], the rest summarised. The plan in force and the replay windows are kept in
+//! the data directory, so that a restart neither forgets nor regresses.
 
 use crate::clock::unix_now;
 use crate::journal::Journal;
 use anyhow::{anyhow, Context, Result};
-use radsurf_harness::{robot_config, SimHardware};
+use radsurf_harness::{robot_config, Credentials, SimHardware};
 use radsurf_proto::keys::{Key, Keys};
-use radsurf_proto::signing::{SignedCommand, SwarmKey, Verifier};
-use radsurf_proto::{decode, encode, DaemonStats, Message, WireRecord, MAX_BATCH};
+use radsurf_proto::trust::{Identity, Refused, SignedRoster, Windows};
+use radsurf_proto::{
+    decode, encode, DaemonStats, Message, Sealed, SignedPlan, SignedRecord, MAX_BATCH,
+};
 use radsurf_robot::{Destination, Outgoing, Robot};
 use radsurf_sim::{DriveBase, DriveCommand, Scenario};
-use std::path::PathBuf;
-use std::time::Duration;
+use std::collections::{BTreeMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 use tokio_util::sync::CancellationToken;
 use zenoh::qos::CongestionControl;
 
@@ -33,11 +45,27 @@ pub struct Config {
     pub connect: Vec<String>,
     /// Journal directory.
     pub data_dir: PathBuf,
-    /// The swarm key, if commands are to be accepted.
-    pub key: Option<SwarmKey>,
+    /// This robot's key pair (it signs its records and seals its messages).
+    pub identity: Identity,
+    /// The swarm's roster, signed by the operator.
+    pub roster: SignedRoster,
+    /// Messages and operator commands older than this are stale, wall seconds.
+    pub max_age_wall_s: f64,
+    /// Messages from further in the future than this are refused, wall seconds.
+    pub max_skew_wall_s: f64,
     /// Shared epoch of simulated time, Unix seconds.
     pub epoch: f64,
 }
+
+/// Samples waiting for the loop beyond which new ones are dropped (and counted): a flood
+/// costs at most this many payloads of memory, and anti-entropy recovers dropped records.
+pub const INBOX: usize = 1024;
+/// Log lines per refusal kind per [`LOG_PERIOD`]; the rest are summarised.
+pub const LOG_BURST: u64 = 5;
+/// The period of the log's rate limit.
+pub const LOG_PERIOD: Duration = Duration::from_secs(10);
+/// Latency samples kept (the newest), for the stats' percentiles.
+pub const LATENCY_SAMPLES: usize = 4096;
 
 /// Everything the loop reacts to.
 enum Event {
@@ -64,30 +92,111 @@ enum Event {
 /// Wall milliseconds from peers' records' creation to their merge here.
 #[derive(Debug, Default)]
 struct Latencies {
-    /// Every sample so far, unsorted.
-    ms: Vec<f64>,
+    /// The newest [`LATENCY_SAMPLES`] samples.
+    ms: VecDeque<f64>,
+    /// Samples taken in all (records new to the map that came from peers).
+    count: u64,
 }
 
 impl Latencies {
-    /// The `q` quantile, if any sample was taken.
+    fn push(&mut self, ms: f64) {
+        if self.ms.len() == LATENCY_SAMPLES {
+            self.ms.pop_front();
+        }
+        self.ms.push_back(ms);
+        self.count += 1;
+    }
+
+    /// The `q` quantile of the newest samples, if any was taken.
     fn quantile(&self, q: f64) -> Option<f64> {
-        let mut s = self.ms.clone();
+        let mut s: Vec<f64> = self.ms.iter().copied().collect();
         s.sort_by(f64::total_cmp);
         let i = ((s.len().checked_sub(1)?) as f64 * q).round() as usize;
         s.get(i).copied()
     }
 
     /// The daemon's telemetry message.
-    fn stats(&self, brain: &Robot) -> DaemonStats {
+    fn stats(&self, brain: &Robot, dropped: u64) -> DaemonStats {
+        let mut refusals: Vec<(String, u64)> = brain
+            .refusals()
+            .into_iter()
+            .map(|(k, n)| (k.to_string(), n))
+            .collect();
+        if dropped > 0 {
+            refusals.push(("inbox_full".into(), dropped));
+        }
         DaemonStats {
             id: brain.id(),
             records: brain.map().len() as u64,
             refused: brain.refused(),
-            peer_records: self.ms.len() as u64,
+            peer_records: self.count,
             latency_p50_ms: self.quantile(0.5),
             latency_p99_ms: self.quantile(0.99),
+            refusals,
         }
     }
+}
+
+/// Refusals logged at most [`LOG_BURST`] per kind per [`LOG_PERIOD`].
+#[derive(Debug)]
+struct RefusalLog {
+    /// Start of the current period.
+    since: Instant,
+    /// Per kind: lines logged and refusals not logged in this period.
+    counts: BTreeMap<&'static str, (u64, u64)>,
+}
+
+impl RefusalLog {
+    fn new() -> Self {
+        Self {
+            since: Instant::now(),
+            counts: BTreeMap::new(),
+        }
+    }
+
+    /// Logs what the brain refused since the last call (and how many it only counted).
+    fn log(&mut self, brain: &mut Robot) {
+        let (refusals, unkept) = brain.take_refusals();
+        if self.since.elapsed() >= LOG_PERIOD {
+            for (kind, (_, quiet)) in &self.counts {
+                if *quiet > 0 {
+                    tracing::warn!(
+                        kind,
+                        refused = quiet,
+                        period_s = LOG_PERIOD.as_secs(),
+                        "more refusals of this kind were not logged"
+                    );
+                }
+            }
+            self.counts.clear();
+            self.since = Instant::now();
+        }
+        for r in refusals {
+            let c = self.counts.entry(r.kind()).or_default();
+            if c.0 < LOG_BURST {
+                c.0 += 1;
+                tracing::warn!(kind = r.kind(), "refused: {r}");
+            } else {
+                c.1 += 1;
+            }
+        }
+        if unkept > 0 {
+            self.counts.entry("unlogged").or_default().1 += unkept;
+        }
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename (never half a file).
+fn write_atomic(path: &Path, bytes: &[u8], sync: bool) -> std::io::Result<()> {
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        std::io::Write::write_all(&mut f, bytes)?;
+        if sync {
+            f.sync_data()?;
+        }
+    }
+    std::fs::rename(&tmp, path)
 }
 
 fn zenoh_config(c: &Config) -> Result<zenoh::Config> {
@@ -108,24 +217,68 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
         .find(|r| r.id == c.robot)
         .ok_or_else(|| anyhow!("robot {} is not in the scenario", c.robot))?;
     let keys = Keys::new(&c.swarm)?;
-    let mut brain =
-        Robot::new(robot_config(s, c.robot)?, start.start).map_err(|e| anyhow!("{e}"))?;
-    let (mut journal, saved, dropped) =
-        Journal::open(&c.data_dir.join(format!("robot-{}", c.robot)))?;
+    if c.roster.roster.swarm != c.swarm {
+        anyhow::bail!(
+            "the roster is for swarm `{}`, not `{}`",
+            c.roster.roster.swarm,
+            c.swarm
+        );
+    }
+    for (name, v) in [
+        ("max age", c.max_age_wall_s),
+        ("max skew", c.max_skew_wall_s),
+    ] {
+        anyhow::ensure!(
+            v.is_finite() && v > 0.0,
+            "{name} must be > 0 wall seconds, got {v}"
+        );
+    }
+    // The brain's clock is simulated time: the wall windows scaled.
+    let credentials = Credentials {
+        identity: c.identity.clone(),
+        roster: c.roster.clone(),
+        windows: Windows {
+            max_age_s: c.max_age_wall_s * f.time_scale,
+            max_skew_s: c.max_skew_wall_s * f.time_scale,
+        },
+    };
+    let mut brain = Robot::new(robot_config(s, c.robot, credentials)?, start.start)
+        .map_err(|e| anyhow!("{e}"))?;
+    let dir = c.data_dir.join(format!("robot-{}", c.robot));
+    let (mut journal, saved, dropped) = Journal::open(&dir)?;
     if dropped > 0 {
         tracing::warn!(bytes = dropped, "cut a torn journal tail");
+    }
+    let plan_file = dir.join("plan.bin");
+    let replay_file = dir.join("replay.bin");
+    if let Ok(bytes) = std::fs::read(&replay_file) {
+        match decode(&bytes) {
+            Ok(state) => brain.restore_replay(state),
+            Err(e) => tracing::warn!(%e, "ignored an unreadable replay window file"),
+        }
+    }
+    if let Ok(bytes) = std::fs::read(&plan_file) {
+        match decode::<SignedPlan>(&bytes) {
+            Ok(p) => match brain.on_plan(crate::clock::sim_now(c.epoch, f.time_scale), &p, false) {
+                Ok(_) => tracing::info!(version = p.plan.version, "restored the plan in force"),
+                Err(e) => tracing::warn!(%e, "ignored the saved plan"),
+            },
+            Err(e) => tracing::warn!(%e, "ignored an unreadable plan file"),
+        }
     }
     let restored = brain.restore(&saved);
     let position = brain.last_position().unwrap_or(start.start);
     tracing::info!(robot = c.robot, restored, journal = %journal.path().display(), "starting");
     // A restarted robot draws fresh noise: its old streams would repeat the counts it made.
     let mut hw = SimHardware::new(s, c.robot, position, f.seed ^ restored as u64);
-    let mut verifier = c.key.clone().map(|k| Verifier::new(k, 300.0, 30.0));
-
     let session = zenoh::open(zenoh_config(&c)?)
         .await
         .map_err(|e| anyhow!("zenoh open: {e}"))?;
-    let (bus, mut rx) = crate::subscribe_all(&session, &keys).await?;
+    let inbox_dropped = Arc::new(AtomicU64::new(0));
+    let (bus, mut rx) = crate::subscribe_all(&session, &keys, INBOX, inbox_dropped.clone()).await?;
+    let mut refusal_log = RefusalLog::new();
+    let mut saved_plan = brain.signed_plan().map(|p| p.plan.version);
+    let mut saved_replay = encode(brain.gate().replay_state());
     let snapshots = session
         .declare_queryable(keys.snapshot_query(c.robot))
         .await
@@ -193,6 +346,13 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                 if let Err(e) = journal.flush() {
                     tracing::error!(%e, "journal flush failed");
                 }
+                let replay = encode(brain.gate().replay_state());
+                if replay != saved_replay {
+                    match write_atomic(&replay_file, &replay, false) {
+                        Ok(()) => saved_replay = replay,
+                        Err(e) => tracing::error!(%e, "cannot save the replay windows"),
+                    }
+                }
             }
             Event::Tick => {
                 if brain.resuming() && std::time::Instant::now() > resume_deadline {
@@ -213,67 +373,116 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                     velocity: actions.velocity,
                 };
                 for out in &actions.messages {
-                    if let Message::Records(rs) = &out.message {
+                    if let Message::Records(rs) = out.message() {
                         journal.append(rs)?;
                     }
                 }
                 publish(&session, &keys, c.robot, actions.messages).await;
             }
-            Event::Bus(Key::Command, bytes) => {
-                handle_command(&mut brain, verifier.as_mut(), &bytes, sim_now(c.epoch));
-            }
+            Event::Bus(Key::Command, bytes) => match decode::<SignedPlan>(&bytes) {
+                Ok(p) => match brain.on_plan(sim_now(c.epoch), &p, true) {
+                    Ok(true) => {
+                        tracing::info!(version = p.plan.version, command = ?p.command, "adopted the operator's plan")
+                    }
+                    Ok(false) => tracing::info!(
+                        version = p.plan.version,
+                        in_force = brain.plan().version,
+                        "ignored an operator plan not newer than the plan in force"
+                    ),
+                    Err(radsurf_robot::RobotError::Refused(_)) => {}
+                    Err(e) => {
+                        tracing::warn!(version = p.plan.version, %e, "refused an invalid operator plan")
+                    }
+                },
+                Err(e) => brain.note_refusal(Refused::Undecodable(format!("command: {e}"))),
+            },
             Event::Bus(Key::Alive(_) | Key::SnapshotQuery(_) | Key::StatsQuery(_), _) => {}
-            Event::Bus(key, _) if key.robot() == Some(c.robot) => {}
             Event::Bus(key, bytes) => {
-                let msg = match decode::<Message>(&bytes) {
+                let sealed = match decode::<Sealed>(&bytes) {
                     Ok(m) => m,
                     Err(e) => {
-                        tracing::warn!(?key, %e, "dropped an undecodable message");
+                        brain.note_refusal(Refused::Undecodable(format!("{key:?}: {e}")));
+                        refusal_log.log(&mut brain);
                         continue;
                     }
                 };
-                let before = brain.map().len();
-                // Records new to this map: how long after their creation they arrived.
-                let fresh: Vec<f64> = match &msg {
+                let on_key = key.robot().unwrap_or(0);
+                if sealed.sender == c.robot && on_key == c.robot {
+                    // Our own publication, heard back.
+                    continue;
+                }
+                if on_key != sealed.sender {
+                    brain.note_refusal(Refused::WrongKey {
+                        key: on_key,
+                        sender: sealed.sender,
+                    });
+                    refusal_log.log(&mut brain);
+                    continue;
+                }
+                // Records not yet held: those the brain then holds are journalled, with how
+                // long after their creation they arrived.
+                let unheld: Vec<SignedRecord> = match &sealed.message {
                     Message::Records(rs) => rs
                         .iter()
-                        .filter(|r| !brain.map().contains((r.origin, r.seq)))
-                        .map(|r| r.t1)
+                        .filter(|r| !brain.map().contains((r.record.origin, r.record.seq)))
+                        .copied()
                         .collect(),
                     _ => Vec::new(),
                 };
-                let replies = brain.on_message(sim_now(c.epoch), &msg);
-                if let Message::Records(rs) = &msg {
-                    if brain.map().len() > before {
-                        journal.append(rs)?;
-                        let now = unix_now();
-                        latencies.ms.extend(
-                            fresh
-                                .iter()
-                                .map(|t1| (now - (c.epoch + t1 / f.time_scale)) * 1000.0),
-                        );
+                let now = sim_now(c.epoch);
+                let replies = brain.on_message(now, &sealed);
+                if !unheld.is_empty() {
+                    let new: Vec<SignedRecord> = unheld
+                        .into_iter()
+                        .filter(|r| brain.map().contains((r.record.origin, r.record.seq)))
+                        .collect();
+                    if !new.is_empty() {
+                        journal.append(&new)?;
+                        let wall = unix_now();
+                        for r in &new {
+                            latencies
+                                .push((wall - (c.epoch + r.record.t1 / f.time_scale)) * 1000.0);
+                        }
                     }
                 }
                 publish(&session, &keys, c.robot, replies).await;
             }
             Event::Snapshot(q) => {
-                let records: Vec<WireRecord> =
-                    brain.map().records().map(radsurf_robot::to_wire).collect();
+                let records: Vec<SignedRecord> = brain.signed_records().collect();
                 let key = keys.snapshot_query(c.robot);
-                for chunk in records.chunks(MAX_BATCH) {
-                    if let Err(e) = q
-                        .reply(key.clone(), encode(&Message::Records(chunk.to_vec())))
-                        .await
-                    {
+                let now = sim_now(c.epoch);
+                let mut replies = Vec::new();
+                if let Some(p) = brain.signed_plan().cloned() {
+                    replies.push(Message::Plan(p));
+                }
+                replies.extend(
+                    records
+                        .chunks(MAX_BATCH)
+                        .map(|ch| Message::Records(ch.to_vec())),
+                );
+                for m in replies {
+                    let sealed = brain.seal_reply(now, m);
+                    if let Err(e) = q.reply(key.clone(), encode(&sealed)).await {
                         tracing::warn!(%e, "snapshot reply failed");
                         break;
                     }
                 }
             }
             Event::Stats(q) => {
-                let reply = encode(&latencies.stats(&brain));
-                if let Err(e) = q.reply(keys.stats_query(c.robot), reply).await {
+                let stats = latencies.stats(&brain, inbox_dropped.load(Ordering::Relaxed));
+                let sealed = brain.seal_reply(sim_now(c.epoch), Message::Stats(stats));
+                if let Err(e) = q.reply(keys.stats_query(c.robot), encode(&sealed)).await {
                     tracing::warn!(%e, "stats reply failed");
+                }
+            }
+        }
+        refusal_log.log(&mut brain);
+        let version = brain.signed_plan().map(|p| p.plan.version);
+        if version != saved_plan {
+            if let Some(p) = brain.signed_plan() {
+                match write_atomic(&plan_file, &encode(p), true) {
+                    Ok(()) => saved_plan = version,
+                    Err(e) => tracing::error!(%e, "cannot save the plan in force"),
                 }
             }
         }
@@ -287,7 +496,7 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     {
         tracing::warn!("session close timed out");
     }
-    let st = latencies.stats(&brain);
+    let st = latencies.stats(&brain, inbox_dropped.load(Ordering::Relaxed));
     tracing::info!(
         robot = c.robot,
         records = st.records,
@@ -299,43 +508,17 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     Ok(())
 }
 
-fn handle_command(brain: &mut Robot, verifier: Option<&mut Verifier>, bytes: &[u8], now: f64) {
-    let Some(v) = verifier else {
-        tracing::warn!("refused a command: this robot has no swarm key");
-        return;
-    };
-    let cmd = match decode::<SignedCommand>(bytes) {
-        Ok(c) => c,
-        Err(e) => {
-            tracing::warn!(%e, "refused an undecodable command");
-            return;
-        }
-    };
-    if let Err(e) = v.verify(&cmd, now) {
-        tracing::warn!(%e, "refused a command");
-        return;
-    }
-    match brain.on_command(cmd.plan_version, &cmd.command) {
-        Ok(true) => {
-            tracing::info!(version = cmd.plan_version, command = ?cmd.command, "adopted a new plan")
-        }
-        Ok(false) => tracing::info!(
-            version = cmd.plan_version,
-            "ignored a command older than the plan in force"
-        ),
-        Err(e) => tracing::warn!(%e, "refused an invalid command"),
-    }
-}
-
 async fn publish(session: &zenoh::Session, keys: &Keys, id: u32, messages: Vec<Outgoing>) {
     for out in messages {
-        let (key, block) = match (&out.message, out.to) {
+        let (key, block) = match (out.message(), out.to) {
             (Message::State(_), _) => (keys.state(id), false),
             (Message::Records(_), _) => (keys.records(id), true),
             (Message::Request { .. }, _) => (keys.requests(id), true),
             (Message::Plan(_), Destination::Broadcast | Destination::Peer(_)) => {
                 (keys.plan(id), true)
             }
+            // Stats go out only as query replies.
+            (Message::Stats(_), _) => continue,
         };
         let cc = if block {
             CongestionControl::Block
@@ -343,7 +526,7 @@ async fn publish(session: &zenoh::Session, keys: &Keys, id: u32, messages: Vec<O
             CongestionControl::Drop
         };
         if let Err(e) = session
-            .put(key, encode(&out.message))
+            .put(key, encode(&out.sealed))
             .congestion_control(cc)
             .await
         {

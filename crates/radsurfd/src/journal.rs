@@ -2,10 +2,13 @@
 //! checksummed log in its data directory and replayed on restart.
 //!
 //! Each entry is `len: u32 LE`, `check: [u8; 4]` (the first bytes of the SHA-256 of the
-//! payload), then `payload` (a `radsurf-proto` encoded `WireRecord`). Replay stops at the
+//! payload), then `payload` (a `radsurf-proto` encoded `SignedRecord`: the record with its
+//! origin's signature, so that it can be passed on verifiable after a restart). Replay stops at the
 //! first entry that is torn or fails its check and cuts the file there.
 
-use radsurf_proto::{decode, encode, WireRecord};
+#[cfg(test)]
+use radsurf_proto::WireRecord;
+use radsurf_proto::{decode, encode, SignedRecord};
 use sha2::{Digest, Sha256};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
@@ -28,7 +31,7 @@ fn check(payload: &[u8]) -> [u8; 4] {
 impl Journal {
     /// Opens (creating) the journal in `dir` and returns it with the records it holds. A torn
     /// or corrupt tail is cut off and reported as the number of bytes dropped.
-    pub fn open(dir: &Path) -> anyhow::Result<(Self, Vec<WireRecord>, u64)> {
+    pub fn open(dir: &Path) -> anyhow::Result<(Self, Vec<SignedRecord>, u64)> {
         std::fs::create_dir_all(dir)?;
         let path = dir.join("records.journal");
         let mut file = OpenOptions::new()
@@ -51,7 +54,7 @@ impl Journal {
             if check(payload) != bytes[at + 4..at + 8] {
                 break;
             }
-            match decode::<WireRecord>(payload) {
+            match decode::<SignedRecord>(payload) {
                 Ok(r) => records.push(r),
                 Err(_) => break,
             }
@@ -73,7 +76,7 @@ impl Journal {
     }
 
     /// Appends records (buffered).
-    pub fn append(&mut self, records: &[WireRecord]) -> std::io::Result<()> {
+    pub fn append(&mut self, records: &[SignedRecord]) -> std::io::Result<()> {
         for r in records {
             let payload = encode(r);
             self.out.write_all(&(payload.len() as u32).to_le_bytes())?;
@@ -99,7 +102,14 @@ impl Journal {
 mod tests {
     use super::*;
 
-    fn rec(seq: u64) -> WireRecord {
+    fn rec(seq: u64) -> SignedRecord {
+        SignedRecord {
+            sig: radsurf_proto::trust::Sig([seq as u8; 64]),
+            record: rec_plain(seq),
+        }
+    }
+
+    fn rec_plain(seq: u64) -> WireRecord {
         WireRecord {
             origin: 1,
             seq,

@@ -8,22 +8,31 @@ pub mod daemon;
 pub mod journal;
 
 /// Subscribes to everything of the swarm; samples arrive on the channel as (key, payload).
-/// The callback only enqueues, so a slow consumer never blocks Zenoh's receive path.
+/// The callback only enqueues, so a slow consumer never blocks Zenoh's receive path; with
+/// `capacity` samples waiting, new ones are dropped and counted in `dropped` (a flood costs
+/// bounded memory; anti-entropy recovers lost records).
 pub async fn subscribe_all(
     session: &zenoh::Session,
     keys: &radsurf_proto::keys::Keys,
+    capacity: usize,
+    dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
 ) -> anyhow::Result<(
     zenoh::pubsub::Subscriber<()>,
-    tokio::sync::mpsc::UnboundedReceiver<(String, Vec<u8>)>,
+    tokio::sync::mpsc::Receiver<(String, Vec<u8>)>,
 )> {
-    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    let (tx, rx) = tokio::sync::mpsc::channel(capacity.max(1));
     let sub = session
         .declare_subscriber(keys.everything())
         .callback(move |sample| {
-            let _ = tx.send((
-                sample.key_expr().as_str().to_string(),
-                sample.payload().to_bytes().into_owned(),
-            ));
+            if tx
+                .try_send((
+                    sample.key_expr().as_str().to_string(),
+                    sample.payload().to_bytes().into_owned(),
+                ))
+                .is_err()
+            {
+                dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
         })
         .await
         .map_err(|e| anyhow::anyhow!("subscriber: {e}"))?;

@@ -1,6 +1,7 @@
 //! `radsurfd`: one robot's daemon. A tokio + zenoh shell around the sans-IO brain of
 //! `radsurf-robot`, with the robot's simulated hardware from the scenario, a record journal
-//! on disk, signed operator commands, and graceful shutdown on SIGINT or SIGTERM.
+//! on disk, its own key pair and the operator's roster (everything it sends is signed, and
+//! only what roster members signed changes it), and graceful shutdown on SIGINT or SIGTERM.
 
 use radsurfd::daemon;
 
@@ -37,9 +38,18 @@ struct Args {
     /// Where the record journal lives.
     #[arg(long, default_value = "radsurfd-data")]
     data_dir: PathBuf,
-    /// The swarm key file (64 hex digits); commands are refused without one.
+    /// This robot's secret key file (64 hex digits; `radsurf keys new` makes one).
     #[arg(long)]
-    key: Option<PathBuf>,
+    identity: PathBuf,
+    /// The swarm's roster, signed by the operator (`radsurf keys roster` makes one).
+    #[arg(long)]
+    roster: PathBuf,
+    /// Messages and operator commands older than this are refused as stale, wall seconds.
+    #[arg(long, default_value_t = 300.0)]
+    max_age_s: f64,
+    /// Messages and plans from further in the future than this are refused, wall seconds.
+    #[arg(long, default_value_t = 30.0)]
+    max_skew_s: f64,
     /// Shared epoch of simulated time, Unix seconds (default: now).
     #[arg(long)]
     epoch: Option<f64>,
@@ -67,13 +77,16 @@ fn main() -> Result<()> {
     if let Some(n) = args.robots {
         scenario = scenario.with_robot_count(n)?;
     }
-    let key = match &args.key {
-        Some(p) => Some(radsurf_proto::signing::SwarmKey::from_hex(
-            &std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read key {}", p.display()))?,
-        )?),
-        None => None,
-    };
+    let identity = radsurf_proto::trust::Identity::from_hex(
+        &std::fs::read_to_string(&args.identity)
+            .with_context(|| format!("cannot read identity {}", args.identity.display()))?,
+    )
+    .with_context(|| format!("identity {}", args.identity.display()))?;
+    let roster = radsurf_proto::trust::SignedRoster::from_toml(
+        &std::fs::read_to_string(&args.roster)
+            .with_context(|| format!("cannot read roster {}", args.roster.display()))?,
+    )
+    .with_context(|| format!("roster {}", args.roster.display()))?;
     let epoch = args.epoch.unwrap_or_else(radsurfd::clock::unix_now);
     let config = daemon::Config {
         robot: args.robot,
@@ -83,7 +96,10 @@ fn main() -> Result<()> {
         listen: args.listen,
         connect: args.connect,
         data_dir: args.data_dir,
-        key,
+        identity,
+        roster,
+        max_age_wall_s: args.max_age_s,
+        max_skew_wall_s: args.max_skew_s,
         epoch,
     };
     // Zenoh needs the multi-thread runtime; two workers are plenty for one robot.

@@ -1,0 +1,338 @@
+//! A local swarm of real `radsurfd` processes for the system tests, enrolled with the test's
+//! own keys, and an observer session of the test's own that holds no key.
+
+use crate::{bin, free_port, scenario, unix_now};
+use radsurf_proto::keys::{Key, Keys};
+use radsurf_proto::trust::{plan_version, Identity, Roster};
+use radsurf_proto::{
+    decode, Command, Message, Mode, Plan, Sealed, SignedPlan, SignedRecord, State,
+};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::PathBuf;
+use std::process::{Child, Command as Proc, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The quick scenario's time scale: simulated seconds per wall second.
+pub const TIME_SCALE: f64 = 100.0;
+
+/// Robot `id`'s key pair in the system tests (the operator is id 0).
+pub fn identity(id: u32) -> Identity {
+    let mut seed = [0x5a; 32];
+    seed[..4].copy_from_slice(&id.to_le_bytes());
+    Identity::from_seed(seed)
+}
+
+/// The operator's key pair in the system tests.
+pub fn operator() -> Identity {
+    identity(0)
+}
+
+/// Daemons of the quick scenario on loopback, enrolled with the test's keys, in a scratch
+/// directory; stopped (SIGTERM, then SIGKILL) and removed when dropped.
+#[derive(Debug)]
+pub struct Swarm {
+    /// The data directory (keys, roster, journals, logs).
+    pub dir: PathBuf,
+    /// The swarm's name.
+    pub swarm: String,
+    /// How many robots.
+    pub robots: usize,
+    /// Each robot's listening port (robot `i` on `ports[i - 1]`).
+    pub ports: Vec<u16>,
+    /// The shared epoch of simulated time.
+    pub epoch: f64,
+    /// The running daemons.
+    pub children: BTreeMap<u32, Child>,
+    /// Extra arguments of every daemon.
+    pub extra: Vec<String>,
+}
+
+impl Swarm {
+    /// Starts `robots` daemons of swarm `e2e<name><pid>`.
+    pub fn new(name: &str, robots: usize) -> Self {
+        Self::with_args(name, robots, &[])
+    }
+
+    /// As [`Swarm::new`], with extra arguments for every daemon.
+    pub fn with_args(name: &str, robots: usize, extra: &[&str]) -> Self {
+        let dir = std::env::temp_dir().join(format!("radsurfd-e2e-{name}-{}", std::process::id()));
+        std::fs::remove_dir_all(&dir).ok();
+        std::fs::create_dir_all(&dir).unwrap();
+        let swarm = format!("e2e{name}{}", std::process::id());
+        let roster = Roster {
+            swarm: swarm.clone(),
+            operator: operator().public(),
+            robots: (1..=robots as u32)
+                .map(|i| (i, identity(i).public()))
+                .collect(),
+        }
+        .sign(&operator())
+        .unwrap();
+        std::fs::write(dir.join("roster.toml"), roster.to_toml()).unwrap();
+        for i in 1..=robots as u32 {
+            std::fs::write(dir.join(format!("robot-{i}.key")), identity(i).to_hex()).unwrap();
+        }
+        let ports = (0..robots).map(|_| free_port()).collect();
+        let mut s = Self {
+            dir,
+            swarm,
+            robots,
+            ports,
+            epoch: unix_now() + 1.0,
+            children: BTreeMap::new(),
+            extra: extra.iter().map(|x| x.to_string()).collect(),
+        };
+        for id in 1..=robots as u32 {
+            s.start(id);
+        }
+        s
+    }
+
+    /// Simulated seconds now.
+    pub fn now(&self) -> f64 {
+        (unix_now() - self.epoch) * TIME_SCALE
+    }
+
+    /// The operator's plan made of `base` by `command`, issued now.
+    pub fn plan(&self, base: &Plan, command: Command) -> SignedPlan {
+        let mut p = base.apply(&command);
+        p.version = plan_version(self.now(), base.version);
+        SignedPlan::sign(p, command, &self.swarm, &operator())
+    }
+
+    /// The scenario's initial plan (version 0).
+    pub fn initial_plan(&self) -> Plan {
+        Plan {
+            version: 0,
+            region: vec![[0.0, 0.0], [40.0, 0.0], [40.0, 40.0], [0.0, 40.0]],
+            focus: None,
+            target_bits: 3.0,
+            paused: false,
+            recalled: false,
+        }
+    }
+
+    /// Robot `id`'s log file.
+    pub fn log(&self, id: u32) -> PathBuf {
+        self.dir.join(format!("robot-{id}.log"))
+    }
+
+    /// Starts (or restarts) robot `id`.
+    pub fn start(&mut self, id: u32) {
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(self.log(id))
+            .unwrap();
+        let k = (id - 1) as usize;
+        let mut cmd = Proc::new(bin("radsurfd"));
+        cmd.args([
+            "--robot",
+            &id.to_string(),
+            "--robots",
+            &self.robots.to_string(),
+        ]);
+        cmd.args(["--scenario", &scenario("quick"), "--swarm", &self.swarm]);
+        cmd.args(["--listen", &format!("tcp/127.0.0.1:{}", self.ports[k])]);
+        for (j, p) in self.ports.iter().enumerate() {
+            if j != k {
+                cmd.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+            }
+        }
+        cmd.arg("--data-dir")
+            .arg(&self.dir)
+            .arg("--identity")
+            .arg(self.dir.join(format!("robot-{id}.key")))
+            .arg("--roster")
+            .arg(self.dir.join("roster.toml"));
+        cmd.args(&self.extra);
+        cmd.args(["--epoch", &format!("{:.6}", self.epoch)]);
+        let child = cmd
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap();
+        self.children.insert(id, child);
+    }
+
+    /// Kills robot `id` with SIGKILL.
+    pub fn kill9(&mut self, id: u32) {
+        let mut c = self.children.remove(&id).unwrap();
+        c.kill().unwrap();
+        c.wait().unwrap();
+    }
+
+    /// Whether robot `id`'s process runs.
+    pub fn alive(&mut self, id: u32) -> bool {
+        self.children
+            .get_mut(&id)
+            .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+    }
+
+    /// Every robot's log, concatenated.
+    pub fn logs(&self) -> String {
+        (1..=self.robots as u32)
+            .map(|i| std::fs::read_to_string(self.log(i)).unwrap_or_default())
+            .collect()
+    }
+}
+
+impl Drop for Swarm {
+    fn drop(&mut self) {
+        for c in self.children.values() {
+            let _ = Proc::new("kill")
+                .arg("-TERM")
+                .arg(c.id().to_string())
+                .status();
+        }
+        let deadline = Instant::now() + Duration::from_secs(10);
+        for c in self.children.values_mut() {
+            while Instant::now() < deadline && matches!(c.try_wait(), Ok(None)) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        std::fs::remove_dir_all(&self.dir).ok();
+    }
+}
+
+/// What the observer saw.
+#[derive(Debug, Default)]
+pub struct Seen {
+    /// Each robot's last state.
+    pub states: BTreeMap<u32, State>,
+    /// Sequence numbers each robot published of its own records.
+    pub published: BTreeMap<u32, BTreeSet<u64>>,
+    /// Every sealed message heard, as published (for replays), most recent last, at most
+    /// 2000.
+    pub heard: Vec<(String, Vec<u8>)>,
+    /// Records heard (origin, seq) -> the signed record, for forging modified copies.
+    pub records: BTreeMap<(u32, u64), SignedRecord>,
+}
+
+/// A Zenoh session of the test's own, connected to every daemon, holding no key: it reads
+/// what the robots publish (decoded from the published types) and can publish anything.
+#[derive(Debug)]
+pub struct Observer {
+    /// Its session.
+    pub session: zenoh::Session,
+    /// The swarm's keys.
+    pub keys: Keys,
+    /// What it saw.
+    pub seen: Arc<Mutex<Seen>>,
+    _sub: zenoh::pubsub::Subscriber<()>,
+}
+
+impl Observer {
+    /// Connects to every daemon of `s` and subscribes to everything of the swarm.
+    pub async fn new(s: &Swarm) -> Self {
+        let mut z = zenoh::Config::default();
+        z.insert_json5("mode", "\"peer\"").unwrap();
+        z.insert_json5(
+            "listen/endpoints",
+            &format!("[\"tcp/127.0.0.1:{}\"]", free_port()),
+        )
+        .unwrap();
+        let eps: Vec<String> = s
+            .ports
+            .iter()
+            .map(|p| format!("tcp/127.0.0.1:{p}"))
+            .collect();
+        z.insert_json5("connect/endpoints", &serde_json::to_string(&eps).unwrap())
+            .unwrap();
+        z.insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        let session = zenoh::open(z).await.unwrap();
+        let keys = Keys::new(&s.swarm).unwrap();
+        let seen = Arc::new(Mutex::new(Seen::default()));
+        let sink = seen.clone();
+        let k2 = keys.clone();
+        let sub = session
+            .declare_subscriber(keys.everything())
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str().to_string();
+                let bytes = sample.payload().to_bytes().into_owned();
+                let Ok(sealed) = decode::<Sealed>(&bytes) else {
+                    return;
+                };
+                let mut g = sink.lock().unwrap();
+                if g.heard.len() >= 2000 {
+                    g.heard.remove(0);
+                }
+                g.heard.push((key.clone(), bytes));
+                match sealed.message {
+                    Message::State(st) => {
+                        g.states.insert(st.id, st);
+                    }
+                    Message::Records(rs) => {
+                        for r in &rs {
+                            g.records.insert((r.record.origin, r.record.seq), *r);
+                        }
+                        if let Some(Key::Records(id)) = k2.parse(&key) {
+                            for r in rs.iter().filter(|r| r.record.origin == id) {
+                                g.published.entry(id).or_default().insert(r.record.seq);
+                            }
+                        }
+                    }
+                    _ => {}
+                }
+            })
+            .await
+            .unwrap();
+        Self {
+            session,
+            keys,
+            seen,
+            _sub: sub,
+        }
+    }
+
+    /// Waits until `pred` holds of what was seen, or fails after `bound`.
+    pub async fn wait_for(&self, what: &str, bound: Duration, pred: impl Fn(&Seen) -> bool) {
+        let start = Instant::now();
+        loop {
+            if pred(&self.seen.lock().unwrap()) {
+                return;
+            }
+            if start.elapsed() >= bound {
+                let g = self.seen.lock().unwrap();
+                let summary: Vec<String> = g
+                    .states
+                    .values()
+                    .map(|s| {
+                        format!(
+                            "robot {} {:?} records {} digest {:02x}{:02x} plan {} at {:?}",
+                            s.id,
+                            s.mode,
+                            s.records,
+                            s.digest[0],
+                            s.digest[1],
+                            s.plan_version,
+                            s.position
+                        )
+                    })
+                    .collect();
+                panic!("timed out after {bound:?} waiting for {what}; last states: {summary:?}");
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+
+    /// Publishes `bytes` on `key`.
+    pub async fn put(&self, key: String, bytes: Vec<u8>) {
+        self.session.put(key, bytes).await.unwrap();
+    }
+}
+
+/// Whether robots `ids` are all complete with equal digests.
+pub fn all_complete_and_agree(ids: &[u32]) -> impl Fn(&Seen) -> bool + '_ {
+    move |g: &Seen| {
+        let sts: Vec<&State> = ids.iter().filter_map(|i| g.states.get(i)).collect();
+        sts.len() == ids.len()
+            && sts.iter().all(|s| s.mode == Mode::Complete)
+            && sts.windows(2).all(|w| w[0].digest == w[1].digest)
+    }
+}
