@@ -3,7 +3,7 @@
 
 use crate::{bin, free_port, scenario, unix_now};
 use radsurf_proto::keys::{Key, Keys};
-use radsurf_proto::trust::{plan_version, Identity, Roster};
+use radsurf_proto::trust::{plan_version, Gate, Identity, Roster, SignedRoster, Windows};
 use radsurf_proto::{
     decode, Command, Message, Mode, Plan, Sealed, SignedPlan, SignedRecord, State,
 };
@@ -46,6 +46,8 @@ pub struct Swarm {
     pub children: BTreeMap<u32, Child>,
     /// Extra arguments of every daemon.
     pub extra: Vec<String>,
+    /// Simulated seconds per wall second.
+    pub time_scale: f64,
 }
 
 impl Swarm {
@@ -56,6 +58,21 @@ impl Swarm {
 
     /// As [`Swarm::new`], with extra arguments for every daemon.
     pub fn with_args(name: &str, robots: usize, extra: &[&str]) -> Self {
+        Self::build(name, robots, &[], extra, TIME_SCALE)
+    }
+
+    /// As [`Swarm::with_args`], with roster members `rogues` beyond the robots that run no
+    /// daemon: their keys are the test's (a compromised robot). The directory also holds
+    /// what the operator's tools read (`name`, `endpoints`, `epoch`, `scenario.toml`), so
+    /// that `radsurf status --swarm-dir <dir>` works against it.
+    /// The quick scenario runs at `time_scale`.
+    pub fn build(
+        name: &str,
+        robots: usize,
+        rogues: &[u32],
+        extra: &[&str],
+        time_scale: f64,
+    ) -> Self {
         let dir = std::env::temp_dir().join(format!("radsurfd-e2e-{name}-{}", std::process::id()));
         std::fs::remove_dir_all(&dir).ok();
         std::fs::create_dir_all(&dir).unwrap();
@@ -64,6 +81,7 @@ impl Swarm {
             swarm: swarm.clone(),
             operator: operator().public(),
             robots: (1..=robots as u32)
+                .chain(rogues.iter().copied())
                 .map(|i| (i, identity(i).public()))
                 .collect(),
         }
@@ -82,16 +100,46 @@ impl Swarm {
             epoch: unix_now() + 1.0,
             children: BTreeMap::new(),
             extra: extra.iter().map(|x| x.to_string()).collect(),
+            time_scale,
         };
+        let eps: Vec<String> = s
+            .ports
+            .iter()
+            .map(|p| format!("tcp/127.0.0.1:{p}"))
+            .collect();
+        std::fs::write(s.dir.join("name"), &s.swarm).unwrap();
+        std::fs::write(s.dir.join("endpoints"), eps.join("\n")).unwrap();
+        std::fs::write(s.dir.join("epoch"), format!("{:.6}", s.epoch)).unwrap();
+        let quick = std::fs::read_to_string(scenario("quick")).unwrap();
+        let line = quick
+            .lines()
+            .find(|l| l.starts_with("time_scale"))
+            .expect("quick.toml sets time_scale");
+        let text = quick.replacen(line, &format!("time_scale = {time_scale:?}"), 1);
+        std::fs::write(s.dir.join("scenario.toml"), text).unwrap();
         for id in 1..=robots as u32 {
             s.start(id);
         }
         s
     }
 
+    /// Resident memory of robot `id`'s process, MB (0 when unknown).
+    pub fn rss_mb(&self, id: u32) -> f64 {
+        let Some(c) = self.children.get(&id) else {
+            return 0.0;
+        };
+        std::fs::read_to_string(format!("/proc/{}/status", c.id()))
+            .unwrap_or_default()
+            .lines()
+            .find(|l| l.starts_with("VmRSS:"))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|x| x.parse::<f64>().ok())
+            .map_or(0.0, |kb| kb / 1024.0)
+    }
+
     /// Simulated seconds now.
     pub fn now(&self) -> f64 {
-        (unix_now() - self.epoch) * TIME_SCALE
+        (unix_now() - self.epoch) * self.time_scale
     }
 
     /// The operator's plan made of `base` by `command`, issued now.
@@ -133,7 +181,8 @@ impl Swarm {
             "--robots",
             &self.robots.to_string(),
         ]);
-        cmd.args(["--scenario", &scenario("quick"), "--swarm", &self.swarm]);
+        let sc = self.dir.join("scenario.toml").display().to_string();
+        cmd.args(["--scenario", &sc, "--swarm", &self.swarm]);
         cmd.args(["--listen", &format!("tcp/127.0.0.1:{}", self.ports[k])]);
         for (j, p) in self.ports.iter().enumerate() {
             if j != k {
@@ -250,6 +299,21 @@ impl Observer {
         let seen = Arc::new(Mutex::new(Seen::default()));
         let sink = seen.clone();
         let k2 = keys.clone();
+        // The observer believes only what verifies, as the robots do (so that the test's own
+        // forgeries, which it hears too, do not count as what the robots said).
+        let roster =
+            SignedRoster::from_toml(&std::fs::read_to_string(s.dir.join("roster.toml")).unwrap())
+                .unwrap();
+        let gate = Mutex::new(
+            Gate::new(
+                roster,
+                Windows {
+                    max_age_s: 1e9,
+                    max_skew_s: 1e9,
+                },
+            )
+            .unwrap(),
+        );
         let sub = session
             .declare_subscriber(keys.everything())
             .callback(move |sample| {
@@ -258,16 +322,27 @@ impl Observer {
                 let Ok(sealed) = decode::<Sealed>(&bytes) else {
                     return;
                 };
+                let Some(on) = k2.parse(&key).and_then(Key::robot) else {
+                    return;
+                };
+                let mut gate = gate.lock().unwrap();
+                if on != sealed.sender || gate.open(&sealed, 0.0).is_err() {
+                    return;
+                }
                 let mut g = sink.lock().unwrap();
                 if g.heard.len() >= 2000 {
                     g.heard.remove(0);
                 }
                 g.heard.push((key.clone(), bytes));
                 match sealed.message {
-                    Message::State(st) => {
+                    Message::State(st) if st.id == sealed.sender => {
                         g.states.insert(st.id, st);
                     }
                     Message::Records(rs) => {
+                        let rs: Vec<SignedRecord> = rs
+                            .into_iter()
+                            .filter(|r| gate.check_record(r).is_ok())
+                            .collect();
                         for r in &rs {
                             g.records.insert((r.record.origin, r.record.seq), *r);
                         }

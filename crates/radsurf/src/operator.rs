@@ -268,6 +268,11 @@ fn table(sts: &BTreeMap<u32, (State, Instant)>) -> String {
             alerts.join("; ")
         ));
     }
+    for (id, by) in flags.iter().filter(|(id, _)| !sts.contains_key(id)) {
+        out.push_str(&format!(
+            "ALERT: robot {id} (not heard) EQUIVOCATES: two different records under one number, seen by {by:?}\n"
+        ));
+    }
     out
 }
 

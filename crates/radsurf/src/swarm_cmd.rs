@@ -648,13 +648,16 @@ async fn observe(
         .await
         .map_err(|e| anyhow!("zenoh open: {e}"))?;
     let keys = listener.keys().clone();
-    let dropped = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let (_sub, mut rx) = radsurfd::subscribe_all(&session, &keys, 4096, dropped).await?;
+    let inbox = radsurfd::InboxCounters::default();
+    let (_sub, mut rx) = radsurfd::subscribe_all(&session, &keys, 4096, inbox.clone()).await?;
     let mut obs = Observer::new(s, listener, epoch)?;
     let mut tick = tokio::time::interval(Duration::from_millis(250));
     loop {
         tokio::select! {
-            Some((key, payload)) = rx.recv() => obs.on_sample(&key, &payload),
+            Some((key, payload)) = rx.recv() => {
+                inbox.queued_bytes.fetch_sub(payload.len(), std::sync::atomic::Ordering::Relaxed);
+                obs.on_sample(&key, &payload);
+            }
             _ = tick.tick() => {
                 for (id, c) in &mut daemons.children {
                     if let Ok(Some(status)) = c.try_wait() {

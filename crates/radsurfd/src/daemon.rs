@@ -22,8 +22,7 @@ use radsurf_robot::{Destination, Outgoing, Robot};
 use radsurf_sim::{DriveBase, DriveCommand, Scenario};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 use tokio_util::sync::CancellationToken;
 use zenoh::qos::CongestionControl;
@@ -116,14 +115,19 @@ impl Latencies {
     }
 
     /// The daemon's telemetry message.
-    fn stats(&self, brain: &Robot, dropped: u64) -> DaemonStats {
+    fn stats(&self, brain: &Robot, inbox: &crate::InboxCounters) -> DaemonStats {
         let mut refusals: Vec<(String, u64)> = brain
             .refusals()
             .into_iter()
             .map(|(k, n)| (k.to_string(), n))
             .collect();
-        if dropped > 0 {
-            refusals.push(("inbox_full".into(), dropped));
+        for (kind, n) in [
+            ("inbox_full", inbox.dropped.load(Ordering::Relaxed)),
+            ("too_large", inbox.too_large.load(Ordering::Relaxed)),
+        ] {
+            if n > 0 {
+                refusals.push((kind.into(), n));
+            }
         }
         DaemonStats {
             id: brain.id(),
@@ -274,8 +278,8 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     let session = zenoh::open(zenoh_config(&c)?)
         .await
         .map_err(|e| anyhow!("zenoh open: {e}"))?;
-    let inbox_dropped = Arc::new(AtomicU64::new(0));
-    let (bus, mut rx) = crate::subscribe_all(&session, &keys, INBOX, inbox_dropped.clone()).await?;
+    let inbox = crate::InboxCounters::default();
+    let (bus, mut rx) = crate::subscribe_all(&session, &keys, INBOX, inbox.clone()).await?;
     let mut refusal_log = RefusalLog::new();
     let mut saved_plan = brain.signed_plan().map(|p| p.plan.version);
     let mut saved_replay = encode(brain.gate().replay_state());
@@ -313,10 +317,13 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
             _ = shutdown.cancelled() => Event::Shutdown,
             _ = tick.tick() => Event::Tick,
             _ = flush.tick() => Event::Flush,
-            Some((k, b)) = rx.recv() => match keys.parse(&k) {
-                Some(key) => Event::Bus(key, b),
-                None => Event::Stranger(k),
-            },
+            Some((k, b)) = rx.recv() => {
+                inbox.queued_bytes.fetch_sub(b.len(), Ordering::Relaxed);
+                match keys.parse(&k) {
+                    Some(key) => Event::Bus(key, b),
+                    None => Event::Stranger(k),
+                }
+            }
             Ok(q) = snapshots.recv_async() => Event::Snapshot(q),
             Ok(q) = stats_queries.recv_async() => Event::Stats(q),
             Ok(sample) = alive.recv_async() => {
@@ -469,7 +476,7 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                 }
             }
             Event::Stats(q) => {
-                let stats = latencies.stats(&brain, inbox_dropped.load(Ordering::Relaxed));
+                let stats = latencies.stats(&brain, &inbox);
                 let sealed = brain.seal_reply(sim_now(c.epoch), Message::Stats(stats));
                 if let Err(e) = q.reply(keys.stats_query(c.robot), encode(&sealed)).await {
                     tracing::warn!(%e, "stats reply failed");
@@ -496,7 +503,7 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
     {
         tracing::warn!("session close timed out");
     }
-    let st = latencies.stats(&brain, inbox_dropped.load(Ordering::Relaxed));
+    let st = latencies.stats(&brain, &inbox);
     tracing::info!(
         robot = c.robot,
         records = st.records,

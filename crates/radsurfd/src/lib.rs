@@ -7,31 +7,58 @@ pub mod clock;
 pub mod daemon;
 pub mod journal;
 
+/// What waits between Zenoh's receive path and the daemon's loop: bounded in samples and in
+/// bytes; beyond either bound, and for payloads over the protocol's size limit, new samples
+/// are dropped and counted (a flood costs bounded memory; anti-entropy recovers records).
+#[derive(Debug, Clone, Default)]
+pub struct InboxCounters {
+    /// Bytes of payload waiting.
+    pub queued_bytes: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    /// Samples dropped because the inbox was full.
+    pub dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    /// Samples dropped for exceeding `radsurf_proto::MAX_PAYLOAD`.
+    pub too_large: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+/// Bytes of payload the inbox holds at most.
+pub const INBOX_BYTES: usize = 2 * 1024 * 1024;
+
 /// Subscribes to everything of the swarm; samples arrive on the channel as (key, payload).
-/// The callback only enqueues, so a slow consumer never blocks Zenoh's receive path; with
-/// `capacity` samples waiting, new ones are dropped and counted in `dropped` (a flood costs
-/// bounded memory; anti-entropy recovers lost records).
+/// The callback only enqueues, so a slow consumer never blocks Zenoh's receive path; the
+/// queue holds at most `capacity` samples and [`INBOX_BYTES`] bytes (see [`InboxCounters`]).
+/// The consumer subtracts each payload's length from `counters.queued_bytes` when it takes
+/// it.
 pub async fn subscribe_all(
     session: &zenoh::Session,
     keys: &radsurf_proto::keys::Keys,
     capacity: usize,
-    dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    counters: InboxCounters,
 ) -> anyhow::Result<(
     zenoh::pubsub::Subscriber<()>,
     tokio::sync::mpsc::Receiver<(String, Vec<u8>)>,
 )> {
+    use std::sync::atomic::Ordering::Relaxed;
     let (tx, rx) = tokio::sync::mpsc::channel(capacity.max(1));
     let sub = session
         .declare_subscriber(keys.everything())
         .callback(move |sample| {
-            if tx
-                .try_send((
-                    sample.key_expr().as_str().to_string(),
-                    sample.payload().to_bytes().into_owned(),
-                ))
-                .is_err()
-            {
-                dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let len = sample.payload().len();
+            if len > radsurf_proto::MAX_PAYLOAD {
+                counters.too_large.fetch_add(1, Relaxed);
+                return;
+            }
+            if counters.queued_bytes.fetch_add(len, Relaxed) + len > INBOX_BYTES {
+                counters.queued_bytes.fetch_sub(len, Relaxed);
+                counters.dropped.fetch_add(1, Relaxed);
+                return;
+            }
+            let item = (
+                sample.key_expr().as_str().to_string(),
+                sample.payload().to_bytes().into_owned(),
+            );
+            if tx.try_send(item).is_err() {
+                counters.queued_bytes.fetch_sub(len, Relaxed);
+                counters.dropped.fetch_add(1, Relaxed);
             }
         })
         .await
