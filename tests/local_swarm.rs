@@ -61,12 +61,25 @@ impl Swarm {
         Self::build(name, robots, &[], extra, TIME_SCALE)
     }
 
+    /// As [`Swarm::create`], then every daemon started.
+    pub fn build(
+        name: &str,
+        robots: usize,
+        rogues: &[u32],
+        extra: &[&str],
+        time_scale: f64,
+    ) -> Self {
+        Self::create(name, robots, rogues, extra, time_scale).start_all()
+    }
+
     /// As [`Swarm::with_args`], with roster members `rogues` beyond the robots that run no
     /// daemon: their keys are the test's (a compromised robot). The directory also holds
     /// what the operator's tools read (`name`, `endpoints`, `epoch`, `scenario.toml`), so
     /// that `radsurf status --swarm-dir <dir>` works against it.
-    /// The quick scenario runs at `time_scale`.
-    pub fn build(
+    /// The quick scenario runs at `time_scale`. Nothing is started yet (see
+    /// [`Swarm::start_all`]); a robot whose `zenoh-<id>.json5` is in the directory when it
+    /// starts is given it as its Zenoh configuration.
+    pub fn create(
         name: &str,
         robots: usize,
         rogues: &[u32],
@@ -92,7 +105,7 @@ impl Swarm {
             std::fs::write(dir.join(format!("robot-{i}.key")), identity(i).to_hex()).unwrap();
         }
         let ports = (0..robots).map(|_| free_port()).collect();
-        let mut s = Self {
+        let s = Self {
             dir,
             swarm,
             robots,
@@ -117,10 +130,15 @@ impl Swarm {
             .expect("quick.toml sets time_scale");
         let text = quick.replacen(line, &format!("time_scale = {time_scale:?}"), 1);
         std::fs::write(s.dir.join("scenario.toml"), text).unwrap();
-        for id in 1..=robots as u32 {
-            s.start(id);
-        }
         s
+    }
+
+    /// Starts every robot's daemon.
+    pub fn start_all(mut self) -> Self {
+        for id in 1..=self.robots as u32 {
+            self.start(id);
+        }
+        self
     }
 
     /// Resident memory of robot `id`'s process, MB (0 when unknown).
@@ -196,6 +214,10 @@ impl Swarm {
             .arg("--roster")
             .arg(self.dir.join("roster.toml"));
         cmd.args(&self.extra);
+        let z = self.dir.join(format!("zenoh-{id}.json5"));
+        if z.exists() {
+            cmd.arg("--zenoh-config").arg(z);
+        }
         cmd.args(["--epoch", &format!("{:.6}", self.epoch)]);
         let child = cmd
             .stdin(Stdio::null())
@@ -278,6 +300,11 @@ pub struct Observer {
 impl Observer {
     /// Connects to every daemon of `s` and subscribes to everything of the swarm.
     pub async fn new(s: &Swarm) -> Self {
+        Self::with_config(s, Self::loopback(s)).await
+    }
+
+    /// The observer's plain loopback configuration.
+    fn loopback(s: &Swarm) -> zenoh::Config {
         let mut z = zenoh::Config::default();
         z.insert_json5("mode", "\"peer\"").unwrap();
         z.insert_json5(
@@ -294,6 +321,11 @@ impl Observer {
             .unwrap();
         z.insert_json5("scouting/multicast/enabled", "false")
             .unwrap();
+        z
+    }
+
+    /// Connects with Zenoh configuration `z` and subscribes to everything of the swarm.
+    pub async fn with_config(s: &Swarm, z: zenoh::Config) -> Self {
         let session = zenoh::open(z).await.unwrap();
         let keys = Keys::new(&s.swarm).unwrap();
         let seen = Arc::new(Mutex::new(Seen::default()));
