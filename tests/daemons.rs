@@ -96,6 +96,17 @@ async fn a_killed_robot_loses_nothing_and_catches_up_after_restart() {
         |g| g.published.get(&2).is_some_and(|s| s.len() >= 40),
     )
     .await;
+    // A message robot 1 sent early, which robot 2 accepted then: after robot 2's restart, a
+    // replay of it must still be refused (the replay window survives the restart).
+    let early = obs
+        .seen
+        .lock()
+        .unwrap()
+        .heard
+        .iter()
+        .find(|(k, _)| k == &obs.keys.state(1))
+        .cloned()
+        .expect("a state of robot 1 heard");
     swarm.kill9(2);
     // Its neighbours notice through liveliness (the token vanishes with the process).
     let start = Instant::now();
@@ -173,6 +184,19 @@ async fn a_killed_robot_loses_nothing_and_catches_up_after_restart() {
             .contains("restored"),
         "restart not logged"
     );
+    let before = replayed(&obs, 2).await;
+    obs.put(early.0.clone(), early.1.clone()).await;
+    let start = Instant::now();
+    loop {
+        if replayed(&obs, 2).await > before {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "robot 2 did not refuse a replay of a message it had accepted before its restart"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -221,4 +245,31 @@ async fn a_region_retask_reaches_every_robot_even_one_that_was_down() {
             s.position
         );
     }
+}
+
+/// Replays robot `id` has refused so far, from its stats queryable (0 if it does not answer).
+async fn replayed(obs: &Observer, id: u32) -> u64 {
+    let replies = obs
+        .session
+        .get(obs.keys.stats_query(id))
+        .timeout(Duration::from_secs(5))
+        .await
+        .unwrap();
+    let mut n = 0;
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            if let Ok(Sealed {
+                message: Message::Stats(st),
+                ..
+            }) = decode::<Sealed>(&sample.payload().to_bytes())
+            {
+                n = st
+                    .refusals
+                    .iter()
+                    .find(|(k, _)| k == "replayed")
+                    .map_or(0, |x| x.1);
+            }
+        }
+    }
+    n
 }

@@ -285,6 +285,28 @@ fn operator_commands_against_a_running_swarm() {
         map["nx"]
     );
 
+    // One robot restarted: it comes back on the plan in force, and `swarm down` knows it.
+    let o = radsurf(&["swarm", "restart", "--swarm-dir", &dir, "--robot", "2"]);
+    assert!(o.status.success(), "{}", show(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("robot 2 restarted"),
+        "{}",
+        show(&o)
+    );
+    wait_until(
+        "robot 2 back on the plan in force",
+        Duration::from_secs(60),
+        || {
+            let rs = status_of(&dir, 3);
+            rs.iter()
+                .all(|r| r["plan_version"] == v && r["heard_s_ago"].as_f64() < Some(2.0))
+                .then_some(())
+        },
+        || format!("{:?}", status_of(&dir, 3)),
+    );
+    let o = radsurf(&["swarm", "restart", "--swarm-dir", &dir, "--robot", "7"]);
+    assert!(!o.status.success(), "{}", show(&o));
+
     // swarm down stops them all; afterwards no robot answers.
     let o = radsurf(&["swarm", "down", "--swarm-dir", &dir]);
     assert!(o.status.success(), "{}", show(&o));

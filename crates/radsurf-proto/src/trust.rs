@@ -22,7 +22,8 @@
 use crate::{encode, Command, Message, Plan, WireRecord};
 use ed25519_dalek::{Signer, SigningKey, VerifyingKey};
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::sync::{Arc, Mutex};
 use thiserror::Error;
 
 /// An Ed25519 signature.
@@ -537,6 +538,32 @@ fn time_bits(t: f64) -> u64 {
     t.max(0.0).to_bits()
 }
 
+/// Signatures verified once in a process that holds many gates (the lockstep simulator's
+/// robots hear the same broadcasts): a signature's key and exact signed bytes, so that a hit
+/// is the very same verification, never a weaker one. At most [`VerifyMemo::CAPACITY`]
+/// entries (cleared when full). A daemon has one gate and no use for it.
+#[derive(Debug, Clone, Default)]
+pub struct VerifyMemo(Arc<Mutex<HashMap<[u8; 64], ([u8; 32], Vec<u8>)>>>);
+
+impl VerifyMemo {
+    /// Entries kept at most.
+    pub const CAPACITY: usize = 1 << 16;
+
+    fn hit(&self, key: &VerifyingKey, bytes: &[u8], sig: &Sig) -> bool {
+        let m = self.0.lock().expect("memo lock");
+        m.get(&sig.0)
+            .is_some_and(|(k, b)| k == key.as_bytes() && b.as_slice() == bytes)
+    }
+
+    fn insert(&self, key: &VerifyingKey, bytes: &[u8], sig: &Sig) {
+        let mut m = self.0.lock().expect("memo lock");
+        if m.len() >= Self::CAPACITY {
+            m.clear();
+        }
+        m.insert(sig.0, (key.to_bytes(), bytes.to_vec()));
+    }
+}
+
 /// The check every message passes before it changes anything (sans-IO).
 #[derive(Debug, Clone)]
 pub struct Gate {
@@ -553,6 +580,8 @@ pub struct Gate {
     replay: BTreeMap<u32, Replay>,
     /// Refusals so far by kind.
     refused: BTreeMap<&'static str, u64>,
+    /// Verifications shared with the other gates of this process, if any.
+    memo: Option<VerifyMemo>,
 }
 
 fn verifying(k: &PublicKey) -> Result<VerifyingKey, TrustError> {
@@ -586,7 +615,28 @@ impl Gate {
             windows,
             replay: BTreeMap::new(),
             refused: BTreeMap::new(),
+            memo: None,
         })
+    }
+
+    /// Shares verifications with the other gates of this process.
+    pub fn share_memo(&mut self, memo: VerifyMemo) {
+        self.memo = Some(memo);
+    }
+
+    /// Verifies `sig` over `bytes` under `key`, through the memo when there is one.
+    fn verified(&self, key: &VerifyingKey, bytes: &[u8], sig: &Sig) -> bool {
+        match &self.memo {
+            Some(m) if m.hit(key, bytes, sig) => true,
+            Some(m) => {
+                let ok = verify_with(key, bytes, sig);
+                if ok {
+                    m.insert(key, bytes, sig);
+                }
+                ok
+            }
+            None => verify_with(key, bytes, sig),
+        }
     }
 
     /// The roster it enforces.
@@ -635,7 +685,7 @@ impl Gate {
             &self.roster.roster.swarm,
             &(s.sender, s.sent_at.to_bits(), s.counter, &s.message),
         );
-        if !verify_with(key, &bytes, &s.sig) {
+        if !self.verified(key, &bytes, &s.sig) {
             return Err(Refused::BadSignature(s.sender));
         }
         self.fresh(s.sent_at, now)?;
@@ -669,7 +719,7 @@ impl Gate {
         let o = r.record.origin;
         let key = self.robots.get(&o).ok_or(Refused::UnknownOrigin(o))?;
         let bytes = signed_bytes(RECORD_DOMAIN, &self.roster.roster.swarm, &r.record);
-        if verify_with(key, &bytes, &r.sig) {
+        if self.verified(key, &bytes, &r.sig) {
             Ok(())
         } else {
             Err(Refused::BadRecord {
@@ -693,7 +743,7 @@ impl Gate {
             &self.roster.roster.swarm,
             &(&p.plan, &p.command),
         );
-        if !verify_with(&self.operator, &bytes, &p.sig) {
+        if !self.verified(&self.operator, &bytes, &p.sig) {
             return Err(Refused::BadPlan(p.plan.version));
         }
         let t = p.issued_at();

@@ -468,6 +468,12 @@ impl Robot {
         &self.gate
     }
 
+    /// Shares signature verifications with the other robots of this process (the lockstep
+    /// simulator: a broadcast is verified once, not once per receiver).
+    pub fn share_verify_memo(&mut self, memo: radsurf_proto::trust::VerifyMemo) {
+        self.gate.share_memo(memo);
+    }
+
     /// Restores persisted replay windows (a restart).
     pub fn restore_replay(&mut self, state: BTreeMap<u32, radsurf_proto::trust::Replay>) {
         self.gate.restore_replay(state);

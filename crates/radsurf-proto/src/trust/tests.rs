@@ -225,6 +225,31 @@ fn plans_are_the_operators_and_cannot_come_from_the_future() {
 }
 
 #[test]
+fn a_shared_memo_verifies_once_and_never_accepts_more() {
+    let memo = VerifyMemo::default();
+    let (mut a, mut b) = (gate(), gate());
+    a.share_memo(memo.clone());
+    b.share_memo(memo.clone());
+    let s = Sealed::seal(state(1), 1, 10.0, 0, "test", &id(1));
+    assert_eq!(a.open(&s, 10.0), Ok(()));
+    assert_eq!(memo.0.lock().unwrap().len(), 1);
+    assert_eq!(
+        b.open(&s, 10.0),
+        Ok(()),
+        "the other gate accepts it from the memo"
+    );
+    // The same signature on other content, or claimed by another sender, is no hit.
+    let mut other = s.clone();
+    other.counter = 1;
+    assert_eq!(b.open(&other, 10.0), Err(Refused::BadSignature(1)));
+    let mut moved = s.clone();
+    moved.sender = 2;
+    assert_eq!(b.open(&moved, 10.0), Err(Refused::BadSignature(2)));
+    // Each gate keeps its own replay window.
+    assert_eq!(b.open(&s, 10.0), Err(Refused::Replayed(1)));
+}
+
+#[test]
 fn signed_messages_have_fixed_sizes() {
     // A seal adds the sender, time, counter (varints; the time as 8 bytes) and 64 bytes.
     let m = Message::Request {
