@@ -543,7 +543,10 @@ fn time_bits(t: f64) -> u64 {
 /// is the very same verification, never a weaker one. At most [`VerifyMemo::CAPACITY`]
 /// entries (cleared when full). A daemon has one gate and no use for it.
 #[derive(Debug, Clone, Default)]
-pub struct VerifyMemo(Arc<Mutex<HashMap<[u8; 64], ([u8; 32], Vec<u8>)>>>);
+pub struct VerifyMemo(Arc<Mutex<Verified>>);
+
+/// Signature -> (public key, signed bytes) of each verification done.
+type Verified = HashMap<[u8; 64], ([u8; 32], Vec<u8>)>;
 
 impl VerifyMemo {
     /// Entries kept at most.
