@@ -1,6 +1,8 @@
 //! Every decoder of the wire: whatever the bytes, decoding returns a value or an error, never
-//! panics; a value decoded re-encodes to the same bytes (the encoding is canonical), and the
-//! trust check refuses it without panicking.
+//! panics; a value decoded re-encodes to bytes that decode to the same value (bincode's
+//! varints accept non-minimal forms, so the input's bytes need not come back: signatures are
+//! therefore always checked over the re-encoded value, never over the bytes received), and the
+//! trust check refuses a forged seal without panicking.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -12,7 +14,9 @@ where
     T: serde::Serialize + for<'de> serde::Deserialize<'de>,
 {
     let v: T = decode(data).ok()?;
-    assert_eq!(encode(&v), data, "decoding then encoding changed the bytes");
+    let canonical = encode(&v);
+    let again: T = decode(&canonical).expect("an encoding decodes");
+    assert_eq!(encode(&again), canonical, "a value did not survive its own encoding");
     Some(v)
 }
 
