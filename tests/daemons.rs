@@ -96,17 +96,50 @@ async fn a_killed_robot_loses_nothing_and_catches_up_after_restart() {
         |g| g.published.get(&2).is_some_and(|s| s.len() >= 40),
     )
     .await;
-    // A message robot 1 sent early, which robot 2 accepted then: after robot 2's restart, a
-    // replay of it must still be refused (the replay window survives the restart).
-    let early = obs
-        .seen
-        .lock()
-        .unwrap()
-        .heard
-        .iter()
-        .find(|(k, _)| k == &obs.keys.state(1))
-        .cloned()
-        .expect("a state of robot 1 heard");
+    // A state robot 1 sent, which robot 2 accepted and saved: after robot 2's restart, a
+    // replay of it must still be refused (the replay window survives the restart). Robot 2
+    // accepted it once its state shows a record robot 1 published after it; it saved it once
+    // its replay file was written after that.
+    let (early, after) = {
+        let g = obs.seen.lock().unwrap();
+        let early = g
+            .heard
+            .iter()
+            .rev()
+            .find(|(k, _)| k == &obs.keys.state(1))
+            .cloned()
+            .expect("a state of robot 1 heard");
+        let after = g
+            .published
+            .get(&1)
+            .and_then(|s| s.iter().max().copied())
+            .unwrap_or(0)
+            + 2;
+        (early, after)
+    };
+    obs.wait_for(
+        "robot 2 to hold robot 1's newer records",
+        Duration::from_secs(30),
+        |g| {
+            g.states
+                .get(&2)
+                .is_some_and(|s| s.versions.iter().any(|&(o, n)| o == 1 && n >= after))
+        },
+    )
+    .await;
+    let seen_at = std::time::SystemTime::now();
+    let replay_file = swarm.dir.join("robot-2").join("replay.bin");
+    let start = Instant::now();
+    while !std::fs::metadata(&replay_file)
+        .and_then(|m| m.modified())
+        .is_ok_and(|t| t > seen_at)
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "robot 2 never saved its replay windows"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
     swarm.kill9(2);
     // Its neighbours notice through liveliness (the token vanishes with the process).
     let start = Instant::now();
