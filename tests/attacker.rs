@@ -316,8 +316,14 @@ async fn forged_replayed_and_flooded_messages_change_nothing() {
         .map(BTreeSet::len)
         .sum();
     eprintln!("{n} forged and {n} garbage messages in 60 s over 5 keys; resident MB at work {rest:?}, after the flood {flooded:?}; records published before {mapped_before}, after {mapped_after}");
+    // They kept mapping: 100 more records, or the mission ended (complete robots rest at the
+    // rally point and measure no more; at 20x it can end within the minute).
+    let ended = {
+        let g = obs.seen.lock().unwrap();
+        (1..=3).all(|i| g.states.get(&i).is_some_and(|s| s.mode == Mode::Complete))
+    };
     assert!(
-        mapped_after > mapped_before + 100,
+        mapped_after > mapped_before + 100 || (ended && mapped_after > mapped_before),
         "the robots stopped mapping under the flood: {mapped_before} -> {mapped_after} records"
     );
 
