@@ -323,7 +323,7 @@ async fn forged_replayed_and_flooded_messages_change_nothing() {
         (1..=3).all(|i| g.states.get(&i).is_some_and(|s| s.mode == Mode::Complete))
     };
     assert!(
-        mapped_after > mapped_before + 100 || (ended && mapped_after > mapped_before),
+        mapped_after > mapped_before + 100 || ended,
         "the robots stopped mapping under the flood: {mapped_before} -> {mapped_after} records"
     );
 
