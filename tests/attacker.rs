@@ -63,22 +63,8 @@ fn record(origin: u32, seq: u64, counts: u64) -> WireRecord {
 async fn stats(obs: &Observer, ids: &[u32]) -> BTreeMap<u32, DaemonStats> {
     let mut out = BTreeMap::new();
     for &id in ids {
-        let replies = obs
-            .session
-            .get(obs.keys.stats_query(id))
-            .timeout(Duration::from_secs(5))
-            .await
-            .unwrap();
-        while let Ok(reply) = replies.recv_async().await {
-            if let Ok(sample) = reply.result() {
-                if let Ok(Sealed {
-                    message: Message::Stats(st),
-                    ..
-                }) = decode::<Sealed>(&sample.payload().to_bytes())
-                {
-                    out.insert(id, st);
-                }
-            }
+        if let Some(st) = obs.stats(id).await {
+            out.insert(id, st);
         }
     }
     out

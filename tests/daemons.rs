@@ -282,27 +282,5 @@ async fn a_region_retask_reaches_every_robot_even_one_that_was_down() {
 
 /// Replays robot `id` has refused so far, from its stats queryable (0 if it does not answer).
 async fn replayed(obs: &Observer, id: u32) -> u64 {
-    let replies = obs
-        .session
-        .get(obs.keys.stats_query(id))
-        .timeout(Duration::from_secs(5))
-        .await
-        .unwrap();
-    let mut n = 0;
-    while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            if let Ok(Sealed {
-                message: Message::Stats(st),
-                ..
-            }) = decode::<Sealed>(&sample.payload().to_bytes())
-            {
-                n = st
-                    .refusals
-                    .iter()
-                    .find(|(k, _)| k == "replayed")
-                    .map_or(0, |x| x.1);
-            }
-        }
-    }
-    n
+    obs.refusals(id).await.get("replayed").copied().unwrap_or(0)
 }

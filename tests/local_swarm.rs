@@ -428,6 +428,38 @@ impl Observer {
         }
     }
 
+    /// Robot `id`'s telemetry from its stats queryable, as the robot sealed it (`None` when
+    /// it does not answer within 5 s).
+    pub async fn stats(&self, id: u32) -> Option<radsurf_proto::DaemonStats> {
+        let replies = self
+            .session
+            .get(self.keys.stats_query(id))
+            .timeout(Duration::from_secs(5))
+            .await
+            .ok()?;
+        let mut out = None;
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                if let Ok(Sealed {
+                    message: Message::Stats(st),
+                    ..
+                }) = decode::<Sealed>(&sample.payload().to_bytes())
+                {
+                    out = Some(st);
+                }
+            }
+        }
+        out
+    }
+
+    /// Robot `id`'s refusals by kind (empty when it does not answer).
+    pub async fn refusals(&self, id: u32) -> BTreeMap<String, u64> {
+        self.stats(id)
+            .await
+            .map(|st| st.refusals.into_iter().collect())
+            .unwrap_or_default()
+    }
+
     /// Publishes `bytes` on `key`.
     pub async fn put(&self, key: String, bytes: Vec<u8>) {
         self.session.put(key, bytes).await.unwrap();

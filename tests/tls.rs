@@ -6,7 +6,6 @@
 //! outside the policy, reach no robot; the operator's session does (the control that shows
 //! the test can fail).
 
-use radsurf_proto::{decode, DaemonStats, Message, Sealed};
 use radsurf_system_tests::free_port;
 use radsurf_system_tests::local_swarm::{all_complete_and_agree, Observer, Swarm};
 use rcgen::{BasicConstraints, Certificate, CertificateParams, DnType, IsCa, KeyPair, SanType};
@@ -111,24 +110,9 @@ fn tls_config(
 }
 
 async fn refusals(obs: &Observer, id: u32) -> Option<BTreeMap<String, u64>> {
-    let replies = obs
-        .session
-        .get(obs.keys.stats_query(id))
-        .timeout(Duration::from_secs(5))
+    obs.stats(id)
         .await
-        .ok()?;
-    while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            if let Ok(Sealed {
-                message: Message::Stats(DaemonStats { refusals, .. }),
-                ..
-            }) = decode::<Sealed>(&sample.payload().to_bytes())
-            {
-                return Some(refusals.into_iter().collect());
-            }
-        }
-    }
-    None
+        .map(|st| st.refusals.into_iter().collect())
 }
 
 async fn open(dir: &Path, name: &str) -> zenoh::Session {
