@@ -100,18 +100,18 @@ async fn snapshot(obs: &Observer, id: u32) -> Vec<SignedRecord> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn forged_replayed_and_flooded_messages_change_nothing() {
-    // At 20x the mission lasts about a minute of wall time: the attack and the flood hit
-    // robots at work.
-    let mut swarm = Swarm::build("attack", 3, &[ROGUE], &[], 20.0);
+    // At 10x the mission lasts about a minute of wall time (about 140 records per robot): the
+    // attack starts once each robot has published 40, and it and the flood hit robots at work.
+    let mut swarm = Swarm::build("attack", 3, &[ROGUE], &[], 10.0);
     let obs = Observer::new(&swarm).await;
     let k = obs.keys.clone();
     let name = swarm.swarm.clone();
     obs.wait_for(
-        "every robot's state and 150 records of each",
+        "every robot's state and 40 records of each",
         Duration::from_secs(90),
         |g| {
             g.states.len() == 3
-                && (1..=3).all(|i| g.published.get(&i).is_some_and(|s| s.len() >= 150))
+                && (1..=3).all(|i| g.published.get(&i).is_some_and(|s| s.len() >= 40))
         },
     )
     .await;
@@ -303,7 +303,7 @@ async fn forged_replayed_and_flooded_messages_change_nothing() {
         .sum();
     eprintln!("{n} forged and {n} garbage messages in 60 s over 5 keys; resident MB at work {rest:?}, after the flood {flooded:?}; records published before {mapped_before}, after {mapped_after}");
     // They kept mapping: 100 more records, or the mission ended (complete robots rest at the
-    // rally point and measure no more; at 20x it can end within the minute).
+    // rally point and measure no more; at 10x it can end within the minute).
     let ended = {
         let g = obs.seen.lock().unwrap();
         (1..=3).all(|i| g.states.get(&i).is_some_and(|s| s.mode == Mode::Complete))

@@ -422,6 +422,9 @@ impl Observer {
                         )
                     })
                     .collect();
+                // Released before the panic, so the subscriber's callback does not find the
+                // lock poisoned and panic too.
+                drop(g);
                 panic!("timed out after {bound:?} waiting for {what}; last states: {summary:?}");
             }
             tokio::time::sleep(Duration::from_millis(100)).await;

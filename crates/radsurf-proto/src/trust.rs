@@ -95,6 +95,9 @@ impl PublicKey {
 pub struct Identity {
     /// The secret key.
     key: SigningKey,
+    /// Where this process's other gates learn that a signature made here is good (see
+    /// [`Identity::vouch_into`]); `None` in a daemon, which is the only gate of its process.
+    vouch: Option<VerifyMemo>,
 }
 
 impl std::fmt::Debug for Identity {
@@ -109,7 +112,14 @@ impl Identity {
     pub fn from_seed(seed: [u8; 32]) -> Self {
         Self {
             key: SigningKey::from_bytes(&seed),
+            vouch: None,
         }
+    }
+    /// Records every signature made from now on in `memo` as verified: a signature this
+    /// process made with this key over these exact bytes is good, so the gates sharing the
+    /// memo (the lockstep simulator's robots) need not verify it again.
+    pub fn vouch_into(&mut self, memo: VerifyMemo) {
+        self.vouch = Some(memo);
     }
     /// The public half.
     pub fn public(&self) -> PublicKey {
@@ -124,7 +134,11 @@ impl Identity {
         Ok(Self::from_seed(unhex32(text)?))
     }
     fn sign(&self, bytes: &[u8]) -> Sig {
-        Sig(self.key.sign(bytes).to_bytes())
+        let sig = Sig(self.key.sign(bytes).to_bytes());
+        if let Some(m) = &self.vouch {
+            m.insert(&self.key.verifying_key(), bytes, &sig);
+        }
+        sig
     }
 }
 

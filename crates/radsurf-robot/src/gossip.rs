@@ -101,6 +101,9 @@ impl Robot {
             }
             Message::Records(rs) => {
                 for r in rs {
+                    if self.holds(r) {
+                        continue;
+                    }
                     if let Err(e) = self.gate.check_record(r) {
                         self.note(e);
                         continue;
@@ -310,5 +313,26 @@ mod tests {
         );
         c.on_message(4.0, &c_first);
         assert_eq!(c.map().digest(), b.map().digest());
+        // Robot 1 sends the record c holds again: nothing changes, nothing is refused;
+        // a copy with its start moved under the held signature is a bad record.
+        let held = c.signed_records().next().unwrap();
+        let mut moved = held;
+        moved.record.t0 -= 0.5;
+        let relay = Sealed::seal(
+            Message::Records(vec![held, moved]),
+            1,
+            5.0,
+            3,
+            "test",
+            &identity(1),
+        );
+        let before = c.map().digest();
+        c.take_refusals();
+        c.on_message(5.0, &relay);
+        assert_eq!(c.map().digest(), before);
+        assert_eq!(
+            c.take_refusals().0,
+            vec![Refused::BadRecord { origin: 1, seq: 0 }]
+        );
     }
 }

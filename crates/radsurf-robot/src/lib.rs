@@ -469,9 +469,22 @@ impl Robot {
     }
 
     /// Shares signature verifications with the other robots of this process (the lockstep
-    /// simulator: a broadcast is verified once, not once per receiver).
+    /// simulator): a signature this robot makes is known good to them, and one verified by
+    /// any of them is not verified again.
     pub fn share_verify_memo(&mut self, memo: radsurf_proto::trust::VerifyMemo) {
+        self.cfg.identity.vouch_into(memo.clone());
         self.gate.share_memo(memo);
+    }
+
+    /// Whether exactly this signed record is already held (a replay or a relay of what we
+    /// have): nothing to verify and nothing to change.
+    fn holds(&self, r: &radsurf_proto::SignedRecord) -> bool {
+        let key = (r.record.origin, r.record.seq);
+        self.sigs.get(&key) == Some(&r.sig)
+            && self
+                .map
+                .get(key)
+                .is_some_and(|held| *held == crate::wire::from_wire(&r.record))
     }
 
     /// Restores persisted replay windows (a restart).

@@ -250,6 +250,34 @@ fn a_shared_memo_verifies_once_and_never_accepts_more() {
 }
 
 #[test]
+fn a_vouching_identity_fills_the_memo_with_exactly_what_it_signed() {
+    let memo = VerifyMemo::default();
+    let mut me = id(1);
+    me.vouch_into(memo.clone());
+    let r = SignedRecord::sign(record(1, 0), "test", &me);
+    assert_eq!(
+        r,
+        SignedRecord::sign(record(1, 0), "test", &id(1)),
+        "same signature"
+    );
+    assert_eq!(memo.0.lock().unwrap().len(), 1);
+    let mut g = gate();
+    g.share_memo(memo.clone());
+    assert_eq!(g.check_record(&r), Ok(()));
+    // Other bytes under a signature it made are verified (and refused), not taken from the
+    // memo.
+    let mut other = r;
+    other.record.counts += 1;
+    assert!(g.check_record(&other).is_err());
+    let s = Sealed::seal(state(1), 1, 10.0, 0, "test", &me);
+    assert_eq!(g.open(&s, 10.0), Ok(()));
+    let mut moved = s.clone();
+    moved.sent_at = 11.0;
+    assert_eq!(g.open(&moved, 11.0), Err(Refused::BadSignature(1)));
+    assert_eq!(memo.0.lock().unwrap().len(), 2);
+}
+
+#[test]
 fn signed_messages_have_fixed_sizes() {
     // A seal adds the sender, time, counter (varints; the time as 8 bytes) and 64 bytes.
     let m = Message::Request {
