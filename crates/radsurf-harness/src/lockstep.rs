@@ -216,7 +216,8 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     let footprints = FootprintCache::new(512 * units.len().max(1) + 1024);
     // Likewise the rows of the joint model (about 24 kB each on the default grid).
     let rows = RowCache::new(512 * units.len().max(1) + 1024);
-    // And a broadcast's signatures are verified once, not once per receiver.
+    // And a signature is verified once per process, not once per receiver: one a robot made
+    // is known good to the others without verifying it at all.
     let verified = radsurf_proto::trust::VerifyMemo::default();
     for u in units.iter_mut() {
         u.brain.share_verify_memo(verified.clone());

@@ -61,10 +61,12 @@ impl Robot {
                     self.seq = self.seq.max(p);
                 }
                 self.resuming = false;
-                let last_request = self
+                let (last_request, held_before) = self
                     .neighbours
                     .get(&s.id)
-                    .map_or(f64::NEG_INFINITY, |n| n.last_request);
+                    .map_or((f64::NEG_INFINITY, Vec::new()), |n| {
+                        (n.last_request, n.versions.clone())
+                    });
                 let n = Neighbour {
                     position,
                     heard: s.t.min(now),
@@ -78,7 +80,10 @@ impl Robot {
                 if s.digest != self.map.digest()
                     && now - last_request >= self.cfg.timings.request_period_s
                 {
-                    let ranges = self.missing_from(&s.versions);
+                    // Ask for what the peer held one state ago and we still lack: what it
+                    // made or heard just now is most likely on its way to us already, and
+                    // asking for it would double the traffic and its signatures.
+                    let ranges = self.missing_from(&held_before);
                     if !ranges.is_empty() {
                         if let Some(n) = self.neighbours.get_mut(&s.id) {
                             n.last_request = now;
@@ -215,15 +220,21 @@ mod tests {
         );
         let state = a.state(10.0);
         let state = a.seal(10.0, Destination::Broadcast, Message::State(state));
+        // What a peer holds as it speaks may still be on its way: b asks for it only when
+        // the next state says a still holds it.
         let replies = b.on_message(10.0, &state.sealed);
+        assert!(replies.is_empty(), "{replies:?}");
+        let state = a.state(11.0);
+        let state = a.seal(11.0, Destination::Broadcast, Message::State(state));
+        let replies = b.on_message(11.0, &state.sealed);
         let request = replies
             .iter()
             .find(|m| matches!(m.message(), Message::Request { .. }))
             .expect("b asks for what it lacks");
         assert_eq!(request.to, Destination::Peer(1));
-        let served = a.on_message(10.0, &request.sealed);
+        let served = a.on_message(11.0, &request.sealed);
         for m in &served {
-            b.on_message(10.0, &m.sealed);
+            b.on_message(11.0, &m.sealed);
         }
         assert_eq!(a.map().digest(), b.map().digest());
         assert_eq!(b.refused(), 0);
