@@ -366,25 +366,26 @@ impl Observer {
                     g.heard.remove(0);
                 }
                 g.heard.push((key.clone(), bytes));
-                match sealed.message {
-                    Message::State(st) if st.id == sealed.sender => {
-                        g.states.insert(st.id, st);
+                if let Some(st) = sealed.message.state() {
+                    if st.id == sealed.sender {
+                        g.states.insert(st.id, st.clone());
                     }
-                    Message::Records(rs) => {
-                        let rs: Vec<SignedRecord> = rs
-                            .into_iter()
-                            .filter(|r| gate.check_record(r).is_ok())
-                            .collect();
-                        for r in &rs {
-                            g.records.insert((r.record.origin, r.record.seq), *r);
-                        }
-                        if let Some(Key::Records(id)) = k2.parse(&key) {
-                            for r in rs.iter().filter(|r| r.record.origin == id) {
-                                g.published.entry(id).or_default().insert(r.record.seq);
-                            }
-                        }
+                }
+                // Records come in batches on the records key and with the state in updates.
+                let rs: Vec<SignedRecord> = sealed
+                    .message
+                    .records()
+                    .iter()
+                    .filter(|r| gate.check_record(r).is_ok())
+                    .copied()
+                    .collect();
+                for r in &rs {
+                    g.records.insert((r.record.origin, r.record.seq), *r);
+                }
+                if let Some(Key::Records(id) | Key::State(id)) = k2.parse(&key) {
+                    for r in rs.iter().filter(|r| r.record.origin == id) {
+                        g.published.entry(id).or_default().insert(r.record.seq);
                     }
-                    _ => {}
                 }
             })
             .await

@@ -216,6 +216,35 @@ pub enum Message {
     Plan(SignedPlan),
     /// A daemon's telemetry (the answer of its stats queryable).
     Stats(DaemonStats),
+    /// A robot's tick in one message: its state with the records it made since the last
+    /// (at most [`UPDATE_RECORDS`]), under one seal instead of two.
+    Update {
+        /// The state, as [`Message::State`].
+        state: State,
+        /// The sender's new records, each under its signature, as [`Message::Records`].
+        records: Vec<SignedRecord>,
+    },
+}
+
+/// Records an [`Message::Update`] carries at most (more go as [`Message::Records`]
+/// batches), so that an update with its state fits [`MAX_PAYLOAD`] as a batch does.
+pub const UPDATE_RECORDS: usize = MAX_BATCH / 2;
+
+impl Message {
+    /// The state it carries (a `State` or an `Update`).
+    pub fn state(&self) -> Option<&State> {
+        match self {
+            Message::State(s) | Message::Update { state: s, .. } => Some(s),
+            _ => None,
+        }
+    }
+    /// The records it carries (a `Records` batch or an `Update`; none otherwise).
+    pub fn records(&self) -> &[SignedRecord] {
+        match self {
+            Message::Records(rs) | Message::Update { records: rs, .. } => rs,
+            _ => &[],
+        }
+    }
 }
 
 /// Why a payload was refused.
@@ -374,6 +403,32 @@ mod tests {
             MAX_BATCH
         ]);
         assert!(encode(&batch).len() <= MAX_PAYLOAD);
+        // An update: a state naming 1000 origins, and its most records.
+        let state = State {
+            id: u32::MAX,
+            t: 1.0,
+            position: [1.0, 1.0],
+            mode: Mode::Surveying,
+            plan_version: u64::MAX,
+            digest: [0; 32],
+            versions: (0..1000).map(|o| (o, u64::MAX)).collect(),
+            records: u64::MAX,
+            fraction_at_target: 1.0,
+            escapes: u64::MAX,
+            refused: u64::MAX,
+            equivocators: (0..1000).collect(),
+            refused_plan: Some((u64::MAX, "x".repeat(200))),
+        };
+        let Message::Records(rs) = batch else {
+            unreachable!()
+        };
+        let update = Message::Update {
+            state,
+            records: rs[..UPDATE_RECORDS].to_vec(),
+        };
+        assert!(encode(&update).len() <= MAX_PAYLOAD);
+        assert_eq!(update.records().len(), UPDATE_RECORDS);
+        assert_eq!(update.state().map(|s| s.id), Some(u32::MAX));
     }
 
     proptest! {
@@ -384,7 +439,10 @@ mod tests {
             prop_assert_eq!(decode::<Message>(&encode(&m)).unwrap(), m);
             let mode = [Mode::Surveying, Mode::Complete, Mode::Paused, Mode::Recalled][mode as usize];
             let s = Message::State(State { id: origin, t: x, position: [x, x], mode, plan_version: v, digest: [7; 32], versions: vec![(origin, seq)], records: k, fraction_at_target: 0.5, escapes: v, refused: k, equivocators: vec![origin], refused_plan: Some((v, "stale".into())) });
-            prop_assert_eq!(decode::<Message>(&encode(&s)).unwrap(), s);
+            prop_assert_eq!(decode::<Message>(&encode(&s)).unwrap(), s.clone());
+            let Message::State(state) = s else { unreachable!() };
+            let u = Message::Update { state, records: vec![signed(r)] };
+            prop_assert_eq!(decode::<Message>(&encode(&u)).unwrap(), u);
         }
 
         #[test]

@@ -27,10 +27,12 @@ impl Robot {
         }
         let sender = sealed.sender;
         let drafts = match &sealed.message {
-            Message::State(s) if s.id != sender => Err(Refused::Impersonation {
-                sender,
-                claimed: s.id,
-            }),
+            Message::State(s) | Message::Update { state: s, .. } if s.id != sender => {
+                Err(Refused::Impersonation {
+                    sender,
+                    claimed: s.id,
+                })
+            }
             Message::Request { from, .. } if *from != sender => Err(Refused::Impersonation {
                 sender,
                 claimed: *from,
@@ -49,112 +51,133 @@ impl Robot {
 
     /// Handles a message that passed the trust check; returns the replies to seal.
     fn on_trusted(&mut self, now: f64, msg: &Message) -> Vec<(Destination, Message)> {
-        let mut out = Vec::new();
         match msg {
-            Message::State(s) => {
-                let position = Point::new(s.position[0], s.position[1]);
-                if !(position.x.is_finite() && position.y.is_finite()) {
-                    return out;
-                }
-                // A peer knows how far our own records went: never reuse those numbers.
-                if let Some(&(_, p)) = s.versions.iter().find(|(o, _)| *o == self.cfg.id) {
-                    self.seq = self.seq.max(p);
-                }
-                self.resuming = false;
-                let (last_request, held_before) = self
-                    .neighbours
-                    .get(&s.id)
-                    .map_or((f64::NEG_INFINITY, Vec::new()), |n| {
-                        (n.last_request, n.versions.clone())
-                    });
-                let n = Neighbour {
-                    position,
-                    heard: s.t.min(now),
-                    mode: s.mode,
-                    plan_version: s.plan_version,
-                    digest: s.digest,
-                    versions: s.versions.clone(),
-                    last_request,
-                };
-                self.neighbours.insert(s.id, n);
-                if s.digest != self.map.digest()
-                    && now - last_request >= self.cfg.timings.request_period_s
-                {
-                    // Ask for what the peer held one state ago and we still lack: what it
-                    // made or heard just now is most likely on its way to us already, and
-                    // asking for it would double the traffic and its signatures.
-                    let ranges = self.missing_from(&held_before);
-                    if !ranges.is_empty() {
-                        if let Some(n) = self.neighbours.get_mut(&s.id) {
-                            n.last_request = now;
-                        }
-                        out.push((
-                            Destination::Peer(s.id),
-                            Message::Request {
-                                from: self.cfg.id,
-                                to: s.id,
-                                ranges,
-                            },
-                        ));
-                    }
-                }
-                if s.plan_version < self.plan.version {
-                    if let Some(p) = self.signed_plan.clone() {
-                        out.push((Destination::Peer(s.id), Message::Plan(p)));
-                    }
-                }
+            Message::State(s) => self.on_state(now, s),
+            Message::Update { state, records } => {
+                // The records first: the state's digest and versions include them.
+                self.on_records(records);
+                self.on_state(now, state)
             }
             Message::Records(rs) => {
-                for r in rs {
-                    if self.holds(r) {
-                        continue;
-                    }
-                    if let Err(e) = self.gate.check_record(r) {
-                        self.note(e);
-                        continue;
-                    }
-                    if self.absorb(&from_wire(&r.record), r.sig).is_err() {
-                        self.refused += 1;
-                    }
-                }
+                self.on_records(rs);
+                Vec::new()
             }
-            Message::Request { from, to, ranges } => {
-                if *to != self.cfg.id {
-                    return out;
-                }
-                let mut batch = Vec::new();
-                let mut served = 0usize;
-                'ranges: for rg in ranges {
-                    for r in self.map.range(rg.origin, rg.from, rg.to) {
-                        let Some(sig) = self.sigs.get(&(r.origin, r.seq)) else {
-                            continue;
-                        };
-                        batch.push(radsurf_proto::SignedRecord {
-                            record: crate::to_wire(r),
-                            sig: *sig,
-                        });
-                        served += 1;
-                        if batch.len() == MAX_BATCH {
-                            out.push((
-                                Destination::Peer(*from),
-                                Message::Records(std::mem::take(&mut batch)),
-                            ));
-                        }
-                        if served >= 4 * MAX_BATCH {
-                            break 'ranges;
-                        }
-                    }
-                }
-                if !batch.is_empty() {
-                    out.push((Destination::Peer(*from), Message::Records(batch)));
-                }
-            }
+            Message::Request { from, to, ranges } => self.on_request(*from, *to, ranges),
             Message::Plan(p) => {
                 // A refused plan is counted and kept by `on_plan`; an invalid one (signed by
                 // the operator, but not a usable plan) changes nothing either.
                 let _ = self.on_plan(now, p, false);
+                Vec::new()
             }
-            Message::Stats(_) => {}
+            Message::Stats(_) => Vec::new(),
+        }
+    }
+
+    /// A peer's state: the neighbour table, anti-entropy, a newer plan pushed back.
+    fn on_state(&mut self, now: f64, s: &State) -> Vec<(Destination, Message)> {
+        let mut out = Vec::new();
+        let position = Point::new(s.position[0], s.position[1]);
+        if !(position.x.is_finite() && position.y.is_finite()) {
+            return out;
+        }
+        // A peer knows how far our own records went: never reuse those numbers.
+        if let Some(&(_, p)) = s.versions.iter().find(|(o, _)| *o == self.cfg.id) {
+            self.seq = self.seq.max(p);
+        }
+        self.resuming = false;
+        let (last_request, held_before) = self
+            .neighbours
+            .get(&s.id)
+            .map_or((f64::NEG_INFINITY, Vec::new()), |n| {
+                (n.last_request, n.versions.clone())
+            });
+        let n = Neighbour {
+            position,
+            heard: s.t.min(now),
+            mode: s.mode,
+            plan_version: s.plan_version,
+            digest: s.digest,
+            versions: s.versions.clone(),
+            last_request,
+        };
+        self.neighbours.insert(s.id, n);
+        if s.digest != self.map.digest() && now - last_request >= self.cfg.timings.request_period_s
+        {
+            // Ask for what the peer held one state ago and we still lack: what it
+            // made or heard just now is most likely on its way to us already, and
+            // asking for it would double the traffic and its signatures.
+            let ranges = self.missing_from(&held_before);
+            if !ranges.is_empty() {
+                if let Some(n) = self.neighbours.get_mut(&s.id) {
+                    n.last_request = now;
+                }
+                out.push((
+                    Destination::Peer(s.id),
+                    Message::Request {
+                        from: self.cfg.id,
+                        to: s.id,
+                        ranges,
+                    },
+                ));
+            }
+        }
+        if s.plan_version < self.plan.version {
+            if let Some(p) = self.signed_plan.clone() {
+                out.push((Destination::Peer(s.id), Message::Plan(p)));
+            }
+        }
+        out
+    }
+
+    /// Records heard: those not held exactly are checked against their origin's key, then
+    /// merged.
+    fn on_records(&mut self, rs: &[radsurf_proto::SignedRecord]) {
+        for r in rs {
+            if self.holds(r) {
+                continue;
+            }
+            if let Err(e) = self.gate.check_record(r) {
+                self.note(e);
+                continue;
+            }
+            if self.absorb(&from_wire(&r.record), r.sig).is_err() {
+                self.refused += 1;
+            }
+        }
+    }
+
+    /// A request addressed to us: any origin's records we hold in the ranges asked for,
+    /// with their signatures, in batches.
+    fn on_request(&mut self, from: u32, to: u32, ranges: &[Range]) -> Vec<(Destination, Message)> {
+        let mut out = Vec::new();
+        if to != self.cfg.id {
+            return out;
+        }
+        let mut batch = Vec::new();
+        let mut served = 0usize;
+        'ranges: for rg in ranges {
+            for r in self.map.range(rg.origin, rg.from, rg.to) {
+                let Some(sig) = self.sigs.get(&(r.origin, r.seq)) else {
+                    continue;
+                };
+                batch.push(radsurf_proto::SignedRecord {
+                    record: crate::to_wire(r),
+                    sig: *sig,
+                });
+                served += 1;
+                if batch.len() == MAX_BATCH {
+                    out.push((
+                        Destination::Peer(from),
+                        Message::Records(std::mem::take(&mut batch)),
+                    ));
+                }
+                if served >= 4 * MAX_BATCH {
+                    break 'ranges;
+                }
+            }
+        }
+        if !batch.is_empty() {
+            out.push((Destination::Peer(from), Message::Records(batch)));
         }
         out
     }
@@ -209,6 +232,48 @@ mod tests {
     use crate::Destination;
     use radsurf_math::Point;
     use radsurf_proto::Message;
+
+    #[test]
+    fn an_update_brings_a_peers_records_and_state_under_one_seal() {
+        use crate::test_support::identity;
+        use radsurf_proto::trust::Refused;
+        use radsurf_proto::Sealed;
+        let (mut a, mut b) = pair();
+        let out = a.on_tick(
+            10.0,
+            Point::new(10.0, 10.0),
+            &park(Point::new(10.0, 10.0), 10, 0.0),
+        );
+        assert_eq!(out.messages.len(), 1);
+        let replies = b.on_message(10.0, &out.messages[0].sealed);
+        assert!(replies.is_empty(), "{replies:?}");
+        assert_eq!(b.map().digest(), a.map().digest());
+        assert!(b.neighbours().contains_key(&1));
+        // An update whose state names another robot is refused whole.
+        let Message::Update { mut state, records } = out.messages[0].message().clone() else {
+            panic!("not an update")
+        };
+        state.id = 1;
+        let (_, mut c) = pair();
+        let posing = Sealed::seal(
+            Message::Update { state, records },
+            3,
+            10.0,
+            0,
+            "test",
+            &identity(3),
+        );
+        c.on_message(10.0, &posing);
+        assert!(c.map().is_empty());
+        assert!(c.neighbours().is_empty());
+        assert_eq!(
+            c.take_refusals().0,
+            vec![Refused::Impersonation {
+                sender: 3,
+                claimed: 1
+            }]
+        );
+    }
 
     #[test]
     fn anti_entropy_fills_the_gaps_of_a_peer() {

@@ -4,7 +4,7 @@
 use crate::{control, Actions, Destination, Robot};
 use radsurf_map::Record;
 use radsurf_math::{Point, Reading, Vector};
-use radsurf_proto::{Message, Mode, MAX_BATCH};
+use radsurf_proto::{Message, Mode, MAX_BATCH, UPDATE_RECORDS};
 
 impl Robot {
     /// One control step at time `now`, at `position`, with the readings since the last tick.
@@ -55,17 +55,32 @@ impl Robot {
         }
         let mut messages = Vec::new();
         let pending = std::mem::take(&mut self.pending);
-        for chunk in pending.chunks(MAX_BATCH) {
+        let state_due = now - self.last_state >= self.cfg.timings.state_period_s;
+        if state_due && pending.len() <= UPDATE_RECORDS {
+            // The usual tick: state and new records under one seal.
+            self.last_state = now;
+            let state = self.state(now);
             messages.push(self.seal(
                 now,
                 Destination::Broadcast,
-                Message::Records(chunk.to_vec()),
+                Message::Update {
+                    state,
+                    records: pending,
+                },
             ));
-        }
-        if now - self.last_state >= self.cfg.timings.state_period_s {
-            self.last_state = now;
-            let s = self.state(now);
-            messages.push(self.seal(now, Destination::Broadcast, Message::State(s)));
+        } else {
+            for chunk in pending.chunks(MAX_BATCH) {
+                messages.push(self.seal(
+                    now,
+                    Destination::Broadcast,
+                    Message::Records(chunk.to_vec()),
+                ));
+            }
+            if state_due {
+                self.last_state = now;
+                let s = self.state(now);
+                messages.push(self.seal(now, Destination::Broadcast, Message::State(s)));
+            }
         }
         if self.plan_dirty {
             self.plan_dirty = false;
@@ -122,15 +137,34 @@ mod tests {
             a.velocity
         );
         assert!(a.velocity.norm() <= 1.0 + 1e-12);
-        // It announced its records and its state.
-        assert!(a
+        // It announced its records and its state, under one seal.
+        assert_eq!(a.messages.len(), 1);
+        assert!(matches!(a.messages[0].message(), Message::Update { .. }));
+        assert_eq!(a.messages[0].message().records().len(), rs.len());
+        assert_eq!(a.messages[0].message().state().map(|s| s.id), Some(1));
+        // More records than an update holds go as batches, and the state alone.
+        let many: Vec<_> = (0..4)
+            .flat_map(|k| {
+                park(
+                    Point::new(60.0, 20.0 + k as f64),
+                    100,
+                    300.0 + 100.0 * k as f64,
+                )
+            })
+            .collect();
+        let b = r.on_tick(700.0, Point::new(30.0, 30.0), &many);
+        let kinds: Vec<&str> = b
             .messages
             .iter()
-            .any(|m| matches!(m.message(), Message::Records(_))));
-        assert!(a
-            .messages
-            .iter()
-            .any(|m| matches!(m.message(), Message::State(_))));
+            .map(|m| match m.message() {
+                Message::Records(_) => "records",
+                Message::State(_) => "state",
+                _ => "other",
+            })
+            .collect();
+        assert_eq!(kinds, ["records", "records", "state"]);
+        let sent: usize = b.messages.iter().map(|m| m.message().records().len()).sum();
+        assert_eq!(sent, many.len());
     }
 
     #[test]

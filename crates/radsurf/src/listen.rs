@@ -5,7 +5,7 @@
 
 use radsurf_proto::keys::{Key, Keys};
 use radsurf_proto::trust::{Gate, Refused, SignedRoster, Windows};
-use radsurf_proto::{decode, Message, Sealed};
+use radsurf_proto::{decode, Message, Sealed, SignedRecord};
 use std::collections::BTreeMap;
 
 /// A verifying listener.
@@ -35,6 +35,20 @@ impl Listener {
             gate,
             ignored: BTreeMap::new(),
         })
+    }
+
+    /// The records whose origin's signature holds (the others counted by kind).
+    fn verified(&mut self, rs: Vec<SignedRecord>) -> Vec<SignedRecord> {
+        let mut ok = Vec::with_capacity(rs.len());
+        for r in rs {
+            match self.gate.check_record(&r) {
+                Ok(()) => ok.push(r),
+                Err(e) => {
+                    *self.ignored.entry(e.kind()).or_default() += 1;
+                }
+            }
+        }
+        ok
     }
 
     fn ignore(&mut self, r: Refused) -> Option<(u32, Message)> {
@@ -69,22 +83,20 @@ impl Listener {
         }
         let sender = sealed.sender;
         match sealed.message {
-            Message::State(s) if s.id != sender => self.ignore(Refused::Impersonation {
-                sender,
-                claimed: s.id,
-            }),
-            Message::Records(rs) => {
-                let mut ok = Vec::with_capacity(rs.len());
-                for r in rs {
-                    match self.gate.check_record(&r) {
-                        Ok(()) => ok.push(r),
-                        Err(e) => {
-                            *self.ignored.entry(e.kind()).or_default() += 1;
-                        }
-                    }
-                }
-                Some((sender, Message::Records(ok)))
+            Message::State(s) | Message::Update { state: s, .. } if s.id != sender => {
+                self.ignore(Refused::Impersonation {
+                    sender,
+                    claimed: s.id,
+                })
             }
+            Message::Records(rs) => Some((sender, Message::Records(self.verified(rs)))),
+            Message::Update { state, records } => Some((
+                sender,
+                Message::Update {
+                    state,
+                    records: self.verified(records),
+                },
+            )),
             Message::Plan(p) => match self.gate.check_plan(&p, now, false) {
                 Ok(()) => Some((sender, Message::Plan(p))),
                 Err(e) => self.ignore(e),

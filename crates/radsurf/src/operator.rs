@@ -144,10 +144,10 @@ async fn states(
     let deadline = tokio::time::Instant::now() + wait;
     while let Ok(Ok(sample)) = tokio::time::timeout_at(deadline, sub.recv_async()).await {
         let key = sample.key_expr().as_str().to_string();
-        if let Some((_, Message::State(st))) =
-            listener.open(&key, &sample.payload().to_bytes(), sw.now())
-        {
-            out.insert(st.id, (st, Instant::now()));
+        if let Some((_, m)) = listener.open(&key, &sample.payload().to_bytes(), sw.now()) {
+            if let Some(st) = m.state() {
+                out.insert(st.id, (st.clone(), Instant::now()));
+            }
         }
     }
     Ok(out)

@@ -533,10 +533,20 @@ impl<'a> Observer<'a> {
             return;
         };
         *self.seen.bytes.entry(id).or_default() += payload.len() as u64;
-        match msg {
-            Message::State(st) => {
-                self.seen.states.insert(st.id, st);
+        if let Some(st) = msg.state() {
+            self.seen.states.insert(st.id, st.clone());
+        }
+        let now_wall = unix_now();
+        let scale = self.s.file.time_scale;
+        for r in msg.records().iter().map(|r| &r.record) {
+            if r.origin == id && self.seen.latencies_ms.len() < 100_000 {
+                self.seen
+                    .latencies_ms
+                    .push((now_wall - (self.epoch + r.t1 / scale)) * 1000.0);
             }
+            let _ = self.seen.union.merge(&from_wire(r));
+        }
+        match msg {
             Message::Plan(sp) if sp.plan.version > self.plan_version => {
                 let p = sp.plan;
                 // A retask: the map the observer shows follows the new region and target.
@@ -545,18 +555,6 @@ impl<'a> Observer<'a> {
                         self.seen.union = m;
                         self.plan_version = p.version;
                     }
-                }
-            }
-            Message::Records(rs) => {
-                let now = unix_now();
-                let scale = self.s.file.time_scale;
-                for r in rs.iter().map(|r| &r.record) {
-                    if r.origin == id && self.seen.latencies_ms.len() < 100_000 {
-                        self.seen
-                            .latencies_ms
-                            .push((now - (self.epoch + r.t1 / scale)) * 1000.0);
-                    }
-                    let _ = self.seen.union.merge(&from_wire(r));
                 }
             }
             _ => {}

@@ -380,7 +380,8 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                     velocity: actions.velocity,
                 };
                 for out in &actions.messages {
-                    if let Message::Records(rs) = out.message() {
+                    let rs = out.message().records();
+                    if !rs.is_empty() {
                         journal.append(rs)?;
                     }
                 }
@@ -428,14 +429,13 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
                 }
                 // Records not yet held: those the brain then holds are journalled, with how
                 // long after their creation they arrived.
-                let unheld: Vec<SignedRecord> = match &sealed.message {
-                    Message::Records(rs) => rs
-                        .iter()
-                        .filter(|r| !brain.map().contains((r.record.origin, r.record.seq)))
-                        .copied()
-                        .collect(),
-                    _ => Vec::new(),
-                };
+                let unheld: Vec<SignedRecord> = sealed
+                    .message
+                    .records()
+                    .iter()
+                    .filter(|r| !brain.map().contains((r.record.origin, r.record.seq)))
+                    .copied()
+                    .collect();
                 let now = sim_now(c.epoch);
                 let replies = brain.on_message(now, &sealed);
                 if !unheld.is_empty() {
@@ -519,6 +519,8 @@ async fn publish(session: &zenoh::Session, keys: &Keys, id: u32, messages: Vec<O
     for out in messages {
         let (key, block) = match (out.message(), out.to) {
             (Message::State(_), _) => (keys.state(id), false),
+            // It carries records: never dropped under congestion.
+            (Message::Update { .. }, _) => (keys.state(id), true),
             (Message::Records(_), _) => (keys.records(id), true),
             (Message::Request { .. }, _) => (keys.requests(id), true),
             (Message::Plan(_), Destination::Broadcast | Destination::Peer(_)) => {
