@@ -85,12 +85,10 @@ impl Robot {
             self.seq = self.seq.max(p);
         }
         self.resuming = false;
-        let (last_request, held_before) = self
+        let last_request = self
             .neighbours
             .get(&s.id)
-            .map_or((f64::NEG_INFINITY, Vec::new()), |n| {
-                (n.last_request, n.versions.clone())
-            });
+            .map_or(f64::NEG_INFINITY, |n| n.last_request);
         let n = Neighbour {
             position,
             heard: s.t.min(now),
@@ -103,10 +101,11 @@ impl Robot {
         self.neighbours.insert(s.id, n);
         if s.digest != self.map.digest() && now - last_request >= self.cfg.timings.request_period_s
         {
-            // Ask for what the peer held one state ago and we still lack: what it
-            // made or heard just now is most likely on its way to us already, and
-            // asking for it would double the traffic and its signatures.
-            let ranges = self.missing_from(&held_before);
+            // The peer's own records came with this state (an update), so what is missing
+            // is not on its way from it. (Asking only for what it held one state earlier
+            // saved requests but made the default 4-robot mission 18% longer: records
+            // reach robots out of each other's radio range by these requests.)
+            let ranges = self.missing_from(&s.versions);
             if !ranges.is_empty() {
                 if let Some(n) = self.neighbours.get_mut(&s.id) {
                     n.last_request = now;
@@ -285,12 +284,6 @@ mod tests {
         );
         let state = a.state(10.0);
         let state = a.seal(10.0, Destination::Broadcast, Message::State(state));
-        // What a peer holds as it speaks may still be on its way: b asks for it only when
-        // the next state says a still holds it.
-        let replies = b.on_message(10.0, &state.sealed);
-        assert!(replies.is_empty(), "{replies:?}");
-        let state = a.state(11.0);
-        let state = a.seal(11.0, Destination::Broadcast, Message::State(state));
         let replies = b.on_message(11.0, &state.sealed);
         let request = replies
             .iter()
