@@ -599,6 +599,9 @@ pub struct Gate {
     refused: BTreeMap<&'static str, u64>,
     /// Verifications shared with the other gates of this process, if any.
     memo: Option<VerifyMemo>,
+    /// Signatures checked by this gate (memo hits not counted): what trust costs, for the
+    /// daemon's telemetry.
+    checks: std::cell::Cell<u64>,
 }
 
 fn verifying(k: &PublicKey) -> Result<VerifyingKey, TrustError> {
@@ -633,6 +636,7 @@ impl Gate {
             replay: BTreeMap::new(),
             refused: BTreeMap::new(),
             memo: None,
+            checks: std::cell::Cell::new(0),
         })
     }
 
@@ -643,17 +647,26 @@ impl Gate {
 
     /// Verifies `sig` over `bytes` under `key`, through the memo when there is one.
     fn verified(&self, key: &VerifyingKey, bytes: &[u8], sig: &Sig) -> bool {
+        let check = || {
+            self.checks.set(self.checks.get() + 1);
+            verify_with(key, bytes, sig)
+        };
         match &self.memo {
             Some(m) if m.hit(key, bytes, sig) => true,
             Some(m) => {
-                let ok = verify_with(key, bytes, sig);
+                let ok = check();
                 if ok {
                     m.insert(key, bytes, sig);
                 }
                 ok
             }
-            None => verify_with(key, bytes, sig),
+            None => check(),
         }
+    }
+
+    /// Signatures this gate has checked (a memo's answers are not checks).
+    pub fn signature_checks(&self) -> u64 {
+        self.checks.get()
     }
 
     /// The roster it enforces.

@@ -193,7 +193,8 @@ pub struct Robot {
     seq: u64,
     /// Neighbours heard.
     neighbours: BTreeMap<u32, Neighbour>,
-    /// Own records not yet broadcast.
+    /// Own records not yet broadcast: they go with the next state (or as batches when
+    /// more than an update holds).
     pending: Vec<SignedRecord>,
     /// When state was last sent.
     last_state: f64,
@@ -214,6 +215,8 @@ pub struct Robot {
     sigs: BTreeMap<(u32, u64), Sig>,
     /// Counter of sealed messages (with the send time, what makes a copy a replay).
     counter: u64,
+    /// Signatures made (seals and own records), for the cost of trust in telemetry.
+    signatures: u64,
     /// The operator's signed plan in force (`None`: the scenario's initial plan).
     signed_plan: Option<SignedPlan>,
     /// Origins caught signing two different records under one sequence number.
@@ -285,6 +288,7 @@ impl Robot {
             gate,
             sigs: BTreeMap::new(),
             counter: 0,
+            signatures: 0,
             signed_plan: None,
             equivocators: BTreeSet::new(),
             refused_plan: None,
@@ -418,6 +422,11 @@ impl Robot {
     /// Records from peers refused as invalid, and messages refused by the trust check.
     pub fn refused(&self) -> u64 {
         self.refused + self.gate.refusals().values().sum::<u64>()
+    }
+
+    /// Signatures made and checked since start (what trust costs this robot).
+    pub fn signature_counts(&self) -> (u64, u64) {
+        (self.signatures, self.gate.signature_checks())
     }
 
     /// Refusals by kind (the trust check's; `invalid_record` for records that pass it and

@@ -54,21 +54,22 @@ impl Robot {
             self.heading = Some(velocity.y.atan2(velocity.x));
         }
         let mut messages = Vec::new();
-        let pending = std::mem::take(&mut self.pending);
         let state_due = now - self.last_state >= self.cfg.timings.state_period_s;
-        if state_due && pending.len() <= UPDATE_RECORDS {
-            // The usual tick: state and new records under one seal.
+        if state_due && self.pending.len() <= UPDATE_RECORDS {
+            // The usual announcement: state and the records made since the last one, under
+            // one seal. Records wait for it (at most a state period) rather than going out
+            // under seals of their own: each seal costs every peer a verification.
             self.last_state = now;
             let state = self.state(now);
+            let records = std::mem::take(&mut self.pending);
             messages.push(self.seal(
                 now,
                 Destination::Broadcast,
-                Message::Update {
-                    state,
-                    records: pending,
-                },
+                Message::Update { state, records },
             ));
-        } else {
+        } else if self.pending.len() > UPDATE_RECORDS {
+            // More than an update holds (a burst of readings): batches now, state when due.
+            let pending = std::mem::take(&mut self.pending);
             for chunk in pending.chunks(MAX_BATCH) {
                 messages.push(self.seal(
                     now,
@@ -142,6 +143,15 @@ mod tests {
         assert!(matches!(a.messages[0].message(), Message::Update { .. }));
         assert_eq!(a.messages[0].message().records().len(), rs.len());
         assert_eq!(a.messages[0].message().state().map(|s| s.id), Some(1));
+        // Between states, new records wait for the next one rather than take seals of
+        // their own.
+        let between = park(Point::new(31.0, 30.0), 2, 198.0);
+        let c = r.on_tick(200.5, Point::new(30.0, 30.0), &between);
+        assert!(c.messages.is_empty(), "sent {} messages", c.messages.len());
+        let d = r.on_tick(201.0, Point::new(30.0, 30.0), &[]);
+        assert_eq!(d.messages.len(), 1);
+        assert_eq!(d.messages[0].message().records().len(), between.len());
+        assert!(d.messages[0].message().state().is_some());
         // More records than an update holds go as batches, and the state alone.
         let many: Vec<_> = (0..4)
             .flat_map(|k| {

@@ -17,6 +17,7 @@ impl Robot {
             &self.cfg.identity,
         );
         self.counter += 1;
+        self.signatures += 1;
         Outgoing { to, sealed }
     }
 
@@ -26,7 +27,8 @@ impl Robot {
     }
 
     /// Signs one of this robot's own records.
-    pub(crate) fn sign(&self, r: &Record) -> SignedRecord {
+    pub(crate) fn sign(&mut self, r: &Record) -> SignedRecord {
+        self.signatures += 1;
         SignedRecord::sign(to_wire(r), self.gate.swarm(), &self.cfg.identity)
     }
 }

@@ -504,8 +504,11 @@ pub async fn run(c: Config, shutdown: CancellationToken) -> Result<()> {
         tracing::warn!("session close timed out");
     }
     let st = latencies.stats(&brain, &inbox);
+    let (signed, checked) = brain.signature_counts();
     tracing::info!(
         robot = c.robot,
+        signatures_made = signed,
+        signatures_checked = checked,
         records = st.records,
         latency_p50_ms = ?st.latency_p50_ms,
         latency_p99_ms = ?st.latency_p99_ms,
