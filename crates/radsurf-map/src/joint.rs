@@ -366,6 +366,7 @@ impl Reconstruction {
             })
             .collect();
         order.sort_by(|&x, &y| score[y].total_cmp(&score[x]).then(x.cmp(&y)));
+        let neighbours = four_neighbours(&cells, grid);
         let mut state = Solver {
             a: vec![0.0; n],
             mu,
@@ -408,13 +409,18 @@ impl Reconstruction {
                     break;
                 }
             }
+            // Coordinate ascent cannot move a source to a neighbouring cell, nor join two
+            // cells that split one (each cell's choice is sticky under the sparsity prior):
+            // moves of a whole cell's activity to a neighbour do, where they raise the
+            // posterior.
+            let moved = state.gather_pass(&order, &neighbours, nu);
             sweeps += 1;
             let mut change = 0.0;
             for &j in &order {
                 change += state.update(j, nu);
             }
             let total: f64 = state.a.iter().sum();
-            if change <= cfg.tolerance * total.max(eps) {
+            if moved == 0 && change <= cfg.tolerance * total.max(eps) {
                 converged = true;
                 break;
             }
@@ -501,6 +507,32 @@ const NEWTON_STEPS: usize = 3;
 /// Most Newton steps on the active cells between two full sweeps.
 const ACTIVE_SWEEPS: usize = 50;
 
+/// Per unknown, the unknowns among its four grid neighbours (left, right, below, above).
+fn four_neighbours(cells: &[usize], grid: &Grid) -> Vec<Vec<usize>> {
+    let nx = grid.nx();
+    let mut unknown = vec![u32::MAX; nx * grid.ny()];
+    for (j, &g) in cells.iter().enumerate() {
+        unknown[g] = j as u32;
+    }
+    cells
+        .iter()
+        .map(|&g| {
+            let (i, row) = (g % nx, g / nx);
+            [
+                (i > 0).then(|| g - 1),
+                (i + 1 < nx).then(|| g + 1),
+                (row > 0).then(|| g - nx),
+                (row + 1 < grid.ny()).then(|| g + nx),
+            ]
+            .into_iter()
+            .flatten()
+            .filter(|&q| unknown[q] != u32::MAX)
+            .map(|q| unknown[q] as usize)
+            .collect()
+        })
+        .collect()
+}
+
 /// The coordinate-ascent state: activities and expected counts.
 struct Solver<'a> {
     /// Activity of each unknown.
@@ -534,6 +566,84 @@ impl Solver<'_> {
         let d = best - self.a[j];
         self.a[j] = best;
         d.abs()
+    }
+
+    /// One pass in `order` over the cells holding activity or next to one: each tries
+    /// gathering into itself all the activity of its `neighbours`, and keeps it where that
+    /// raises the posterior (likelihood plus prior strength `nu`). A gather into an empty cell
+    /// from one side moves a source by a cell; from two sides it joins a source split around
+    /// its cell. Returns the gathers made.
+    fn gather_pass(&mut self, order: &[usize], neighbours: &[Vec<usize>], nu: f64) -> usize {
+        let mut gathers = 0;
+        let mut delta = vec![0.0; self.mu.len()];
+        for &c in order {
+            if neighbours[c].iter().any(|&q| self.a[q] > 0.0)
+                && self.try_gather(c, &neighbours[c], nu, &mut delta)
+            {
+                gathers += 1;
+            }
+        }
+        gathers
+    }
+
+    /// Gathers the activity of `from` into unknown `c` if that raises the posterior; whether
+    /// it did. `delta` is scratch, one zero per record (left zero).
+    fn try_gather(&mut self, c: usize, from: &[usize], nu: f64, delta: &mut [f64]) -> bool {
+        let moved: Vec<(usize, f64)> = from
+            .iter()
+            .filter(|&&q| self.a[q] > 0.0)
+            .map(|&q| (q, self.a[q]))
+            .collect();
+        let total = self.a[c] + moved.iter().map(|m| m.1).sum::<f64>();
+        if total > self.amax {
+            return false;
+        }
+        let span = |j: usize| self.cols.start[j]..self.cols.start[j + 1];
+        let (rows, vals) = (&self.cols.rows, &self.cols.vals);
+        let mut touched: Vec<u32> = Vec::new();
+        let mut add = |j: usize, x: f64, delta: &mut [f64]| {
+            for e in span(j) {
+                let r = rows[e];
+                if delta[r as usize] == 0.0 {
+                    touched.push(r);
+                }
+                delta[r as usize] += vals[e] * x;
+            }
+        };
+        let gained: f64 = moved.iter().map(|m| m.1).sum();
+        add(c, gained, delta);
+        for &(q, x) in &moved {
+            add(q, -x, delta);
+        }
+        // The likelihood's change over the records touched, each once, in record order.
+        touched.sort_unstable();
+        touched.dedup();
+        let mut gain = 0.0;
+        let mut feasible = true;
+        for &r in &touched {
+            let (old, d) = (self.mu[r as usize], delta[r as usize]);
+            let new = old + d;
+            if new <= 0.0 {
+                feasible = false;
+            }
+            gain += self.k[r as usize] * (new / old).ln() - d;
+        }
+        let lp = |v: f64| (v / self.eps).ln_1p();
+        gain += nu * (lp(self.a[c]) + moved.iter().map(|m| lp(m.1)).sum::<f64>() - lp(total));
+        let keep = feasible && gain > 1e-9;
+        for &r in &touched {
+            if keep {
+                self.mu[r as usize] += delta[r as usize];
+            }
+            delta[r as usize] = 0.0;
+        }
+        if keep {
+            for &(q, _) in &moved {
+                self.a[q] = 0.0;
+            }
+            self.a[c] = total;
+        }
+        keep
     }
 }
 
@@ -761,6 +871,7 @@ fn cell_posterior(a: f64, d: DataTerm, cfg: &JointConfig, limit: f64) -> CellPos
 #[cfg(test)]
 mod tests {
     use super::*;
+    use approx::assert_relative_eq;
 
     fn square(side: f64) -> (Grid, ConvexPolygon) {
         let region = ConvexPolygon::rectangle(Point::origin(), Point::new(side, side)).unwrap();
@@ -825,6 +936,99 @@ mod tests {
             "{near} near the source, {mirror} at its mirror image, total {}",
             r.total_activity()
         );
+    }
+
+    /// The log posterior `sum_r (k_r ln mu_r - mu_r) - nu sum_j ln(1 + a_j / eps)`, computed
+    /// from scratch (not from the solver's running expected counts).
+    fn log_posterior(rs: &[Record], cells: &[usize], grid: &Grid, a: &[f64], nu: f64) -> f64 {
+        let data: f64 = rs
+            .iter()
+            .map(|r| {
+                let (p0, p1) = (Point::new(r.p0[0], r.p0[1]), Point::new(r.p1[0], r.p1[1]));
+                let mu = 2.0 * r.duration()
+                    + cells
+                        .iter()
+                        .zip(a)
+                        .map(|(&g, &x)| {
+                            let q = grid.center(g % grid.nx(), g / grid.nx());
+                            x * segment_exposure(q, p0, p1, r.duration(), 0.5)
+                        })
+                        .sum::<f64>();
+                r.counts as f64 * mu.ln() - mu
+            })
+            .sum();
+        data - nu * a.iter().map(|x| x.ln_1p()).sum::<f64>()
+    }
+
+    #[test]
+    fn a_source_split_around_its_cell_or_one_cell_off_is_gathered_whole() {
+        // Reach the whole 12 m square so that every record sees every cell (the check below
+        // sums over all cells).
+        let (grid, region) = square(12.0);
+        let truth = [(Point::new(6.5, 6.5), 300.0)];
+        let rs = lanes(12.0, 3.0, |p0, p1| {
+            expected(&truth, p0, p1, 1.0).round() as u64
+        });
+        let k: Vec<f64> = rs.iter().map(|r| r.counts as f64).collect();
+        let (cells, cols) = build(&rs, &grid, &region, 30.0);
+        let n = cells.len();
+        let at = |i: usize, j: usize| cells.iter().position(|&g| g == j * 12 + i).unwrap();
+        let neighbours = four_neighbours(&cells, &grid);
+        assert_eq!(neighbours[at(0, 0)].len(), 2);
+        assert_eq!(neighbours[at(6, 6)].len(), 4);
+        let nu = 4.0;
+        // Starts a coordinate sweep cannot leave: the source split between its cell and the
+        // one to its right, or around its cell; the whole source one cell below where it is.
+        for start in [
+            vec![(at(6, 6), 150.0), (at(7, 6), 150.0)],
+            vec![(at(5, 6), 150.0), (at(7, 6), 150.0)],
+            vec![(at(6, 5), 300.0)],
+        ] {
+            let mut a = vec![0.0; n];
+            for &(j, x) in &start {
+                a[j] = x;
+            }
+            let mut mu: Vec<f64> = rs.iter().map(|r| 2.0 * r.duration()).collect();
+            for (j, &x) in a.iter().enumerate() {
+                for e in cols.start[j]..cols.start[j + 1] {
+                    mu[cols.rows[e] as usize] += cols.vals[e] * x;
+                }
+            }
+            let before = log_posterior(&rs, &cells, &grid, &a, nu);
+            let mut state = Solver {
+                a,
+                mu,
+                k: &k,
+                cols: &cols,
+                sums: (0..n)
+                    .map(|j| cols.vals[cols.start[j]..cols.start[j + 1]].iter().sum())
+                    .collect(),
+                eps: 1.0,
+                amax: 1000.0,
+            };
+            let order: Vec<usize> = (0..n).collect();
+            assert!(state.gather_pass(&order, &neighbours, nu) >= 1, "{start:?}");
+            let after = log_posterior(&rs, &cells, &grid, &state.a, nu);
+            assert!(after > before, "{start:?}: {before} -> {after}");
+            // All of it is in the source's cell, and the running expected counts are right.
+            let held: Vec<(usize, usize, f64)> = (0..n)
+                .filter(|&j| state.a[j] > 0.0)
+                .map(|j| (cells[j] % 12, cells[j] / 12, state.a[j]))
+                .collect();
+            assert_eq!(held, [(6, 6, 300.0)], "{start:?}");
+            assert_relative_eq!(state.a.iter().sum::<f64>(), 300.0, max_relative = 1e-12);
+            for (r, &m) in rs.iter().zip(&state.mu) {
+                let exact = expected(
+                    &truth,
+                    Point::new(r.p0[0], r.p0[1]),
+                    Point::new(r.p1[0], r.p1[1]),
+                    1.0,
+                );
+                assert_relative_eq!(m, exact, max_relative = 1e-9);
+            }
+            // No further move raises it.
+            assert_eq!(state.gather_pass(&order, &neighbours, nu), 0, "{start:?}");
+        }
     }
 
     /// Poisson counts of mean `mean` from `rng`.

@@ -242,7 +242,6 @@ fn sim_joint_scores_the_joint_map_of_the_same_records_beside_the_cell_map() {
 }
 
 #[test]
-#[ignore = "known defect, issue #10: the canonical solve of quick's 339 records splits the 150 cps source into 96 cps one cell off and 41 cps 5.7 m away (phantom 0.29, count-rate error 0.71); run with --ignored"]
 fn the_canonical_joint_map_of_a_finished_quick_run_is_close_to_the_truth() {
     let o = radsurf(&["sim", "--scenario", &shipped("quick"), "--json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
