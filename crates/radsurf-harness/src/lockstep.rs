@@ -94,8 +94,10 @@ pub struct Outcome {
     pub tracks: Vec<Vec<Point>>,
     /// Final Voronoi cells of the live robots.
     pub cells: Vec<Vec<Point>>,
-    /// Final positions of the live robots.
+    /// Final positions of every robot (where a lost one was lost), as `tracks`.
     pub positions: Vec<Point>,
+    /// Every robot's id, as `tracks`.
+    pub ids: Vec<u32>,
     /// Time series.
     pub series: Vec<Sample>,
     /// Which live robots follow the retask's plan version (id, version).
@@ -433,7 +435,8 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
             .filter_map(|u| u.brain.cell())
             .map(|c| c.vertices().to_vec())
             .collect(),
-        positions: live.iter().map(|u| u.hw.drive.actual_position()).collect(),
+        positions: units.iter().map(|u| u.hw.drive.actual_position()).collect(),
+        ids: units.iter().map(|u| u.brain.id()).collect(),
         series,
         plan_versions: live
             .iter()
@@ -522,6 +525,7 @@ mod tests {
         // Cells of the new region are all at target; the union map was rebuilt on it.
         assert_eq!(o.union.config().region.area(), 5000.0);
         for p in &o.positions {
+            // (No robot is lost in this run: every final position is a live robot's.)
             assert!(p.x <= 50.0 + 1e-6, "robot outside the new region at {p:?}");
         }
     }

@@ -54,6 +54,20 @@ impl Layer {
         }
     }
 
+    /// What the colour scale is and, where it helps, what the values mean.
+    fn note(self) -> &'static str {
+        match self {
+            Layer::Mean | Layer::Std => {
+                "LOG SCALE FITTED TO THE VALUES (AT MOST 4 DECADES BELOW THE LARGEST)"
+            }
+            Layer::Entropy => {
+                "LINEAR SCALE FITTED TO THE VALUES. ENTROPY OF A CONTINUOUS QUANTITY: BELOW 0 WHERE ITS SPREAD (SD) IS UNDER ABOUT 0.25 CPS"
+            }
+            Layer::Information => "LINEAR SCALE FITTED TO THE VALUES: BITS LEARNT SINCE THE PRIOR",
+            Layer::Exposure => "LOG SCALE, 4 DECADES BELOW THE LARGEST, ONE COLOUR PER ROBOT",
+        }
+    }
+
     fn log_scale(self) -> bool {
         matches!(self, Layer::Mean | Layer::Std | Layer::Exposure)
     }
@@ -66,8 +80,10 @@ pub struct Overlay {
     pub tracks: Vec<Vec<Point>>,
     /// Polygons (Voronoi cells) to outline.
     pub cells: Vec<Vec<Point>>,
-    /// Robots' current positions.
+    /// Robots' current positions (robot `k` here is robot `k` of `tracks`).
     pub robots: Vec<Point>,
+    /// The robots' ids in the same order, for the key (empty: numbered from 1).
+    pub ids: Vec<u32>,
     /// Ground-truth sources, when known.
     pub true_sources: Vec<Point>,
 }
@@ -218,25 +234,23 @@ impl Snapshot {
     /// A PNG image of `layer` with its colour scale, legend and `overlay`.
     pub fn png(&self, layer: Layer, overlay: &Overlay) -> Vec<u8> {
         let vals = self.values(layer);
-        // Colour range.
-        let (lo, hi) = match layer {
-            Layer::Mean | Layer::Std => (self.prior[0].max(1e-12), self.prior[1]),
-            Layer::Entropy | Layer::Information => {
-                let (mut a, mut b) = (f64::INFINITY, f64::NEG_INFINITY);
-                for v in vals.iter().flatten() {
-                    a = a.min(*v);
-                    b = b.max(*v);
-                }
-                if !a.is_finite() || b - a < 1e-9 {
-                    (a.min(0.0), a.max(0.0) + 1.0)
-                } else {
-                    (a, b)
-                }
+        // Colour range, fitted to the values: the smallest and largest (log layers: at most
+        // four decades below the largest).
+        let (mut a, mut b) = (f64::INFINITY, f64::NEG_INFINITY);
+        for v in vals.iter().flatten() {
+            if !layer.log_scale() || *v > 0.0 {
+                a = a.min(*v);
+                b = b.max(*v);
             }
-            Layer::Exposure => {
-                let hi = vals.iter().flatten().copied().fold(0.0, f64::max).max(1e-6);
-                (hi * 1e-4, hi)
-            }
+        }
+        let (lo, hi) = if !a.is_finite() {
+            (0.0, 1.0)
+        } else if layer.log_scale() {
+            (a.max(b * 1e-4), b)
+        } else if b - a < 1e-9 {
+            (a - 0.5, a + 0.5)
+        } else {
+            (a, b)
         };
         let scale = if layer.log_scale() {
             Scale::Log(lo, hi)
@@ -255,6 +269,7 @@ impl Snapshot {
             vals,
             scale,
             layer.title(),
+            layer.note(),
             tracks,
             overlay,
             &self.sources,
@@ -284,14 +299,52 @@ pub struct Frame {
     pub ny: usize,
 }
 
+/// Colours of the robots' tracks and markers, by their place in the overlay (the key names
+/// them): bright or dark enough to stand out on every colour of the viridis map.
+pub const ROBOT_COLOURS: [[u8; 3]; 8] = [
+    [255, 255, 255],
+    [255, 140, 0],
+    [255, 0, 255],
+    [0, 230, 255],
+    [0, 0, 0],
+    [255, 60, 60],
+    [160, 160, 160],
+    [255, 190, 220],
+];
+
+/// The colour of the robot at place `k` of an overlay.
+pub fn robot_colour(k: usize) -> [u8; 3] {
+    ROBOT_COLOURS[k % ROBOT_COLOURS.len()]
+}
+
+/// A tick step for `span` metres: 1, 2 or 5 times a power of ten, giving 3 to 8 ticks.
+fn tick_step(span: f64) -> f64 {
+    let raw = (span / 5.0).max(1e-9);
+    let p = 10f64.powf(raw.log10().floor());
+    [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * p)
+        .find(|&st| st >= raw)
+        .unwrap_or(10.0 * p)
+}
+
+/// An axis label: whole metres when the step is, else as many decimals as the step has.
+fn tick_label(t: f64, step: f64) -> String {
+    let decimals = (-step.log10().floor()).max(0.0) as usize;
+    format!("{t:.decimals$}")
+}
+
 /// A PNG image of row-major `vals` (`None`: outside the region) on `frame`, coloured by
-/// `scale` with its legend, titled `title`, with `overlay` (tracks only if `tracks`) and the
-/// found `sources`.
+/// `scale` with its legend, titled `title` with `note` under it (what the scale is fitted to,
+/// what the values mean), with axes in metres, `overlay` (tracks only if `tracks`, one colour
+/// per robot, named in the key) and the found `sources`.
+#[allow(clippy::too_many_arguments)]
 pub fn render(
     frame: &Frame,
     vals: &[Option<f64>],
     scale: Scale,
     title: &str,
+    note: &str,
     tracks: bool,
     overlay: &Overlay,
     sources: &[FoundSource],
@@ -312,8 +365,38 @@ pub fn render(
     let (nx, ny, origin, cell) = (frame.nx, frame.ny, frame.origin, frame.cell_size_m);
     let s = (720 / nx.max(ny)).clamp(1, 12);
     let (mw, mh) = (nx * s, ny * s);
-    let (left, top, legend) = (12usize, 34usize, 150usize);
-    let (w, h) = (left + mw + legend, top + mh + 16);
+    // Margins: the title and its note above, the y axis's labels on the left, the x axis's
+    // below, the colour bar and the key on the right.
+    let (left, top, bottom) = (48usize, 44usize, 34usize);
+    // The key: found and true sources, then one line per robot.
+    let mut key: Vec<(String, [u8; 3], char)> = Vec::new();
+    if !sources.is_empty() {
+        key.push(("FOUND SOURCE".into(), [230, 30, 30], 'o'));
+    }
+    if !overlay.true_sources.is_empty() {
+        key.push(("TRUE SOURCE".into(), [0, 0, 0], 'x'));
+    }
+    let robots = overlay.robots.len().max(overlay.tracks.len());
+    for k in 0..robots {
+        let id = overlay.ids.get(k).map_or(k as u32 + 1, |&id| id);
+        let what = if tracks && k < overlay.tracks.len() {
+            "TRACK, LAST POSITION"
+        } else {
+            "POSITION"
+        };
+        key.push((format!("ROBOT {id}: {what}"), robot_colour(k), 's'));
+    }
+    // Wide enough for the colour bar's labels and the longest line of the key.
+    let widest = key
+        .iter()
+        .map(|k| crate::font::text_width(&k.0, 1))
+        .max()
+        .unwrap_or(0);
+    let legend = (14 + 14 + widest + 8).max(150);
+    let bh = mh.max(120);
+    let key_top = top + bh + 16;
+    let key_end = key_top + 12 * key.len();
+    let (w, h) = (left + mw + legend, (top + mh + bottom).max(key_end + 6));
     let mut img = Canvas::new(w, h, [255, 255, 255]);
     for j in 0..ny {
         for i in 0..nx {
@@ -325,6 +408,43 @@ pub fn render(
             img.fill(px, py, s, s, colour);
         }
     }
+    // Axes in metres: ticks and labels along the bottom and the left of the map.
+    let (wx, wy) = (nx as f64 * cell, ny as f64 * cell);
+    let step = tick_step(wx.max(wy));
+    let mut t = (origin[0] / step).ceil() * step;
+    while t <= origin[0] + wx + 1e-9 {
+        let x = left + ((t - origin[0]) / cell * s as f64).round() as usize;
+        img.fill(x.min(left + mw - 1), top + mh, 1, 5, [0, 0, 0]);
+        let l = tick_label(t, step);
+        let lw = crate::font::text_width(&l, 1);
+        img.text(&l, x.saturating_sub(lw / 2), top + mh + 8, 1, [0, 0, 0]);
+        t += step;
+    }
+    let mut t = (origin[1] / step).ceil() * step;
+    while t <= origin[1] + wy + 1e-9 {
+        let y = top + mh - ((t - origin[1]) / cell * s as f64).round() as usize;
+        let y = y.min(top + mh - 1);
+        img.fill(left - 5, y, 5, 1, [0, 0, 0]);
+        let l = tick_label(t, step);
+        let lw = crate::font::text_width(&l, 1);
+        img.text(
+            &l,
+            (left - 8).saturating_sub(lw),
+            y.saturating_sub(3),
+            1,
+            [0, 0, 0],
+        );
+        t += step;
+    }
+    let axis = "EAST (M)";
+    img.text(
+        axis,
+        left + mw / 2 - crate::font::text_width(axis, 1).min(mw) / 2,
+        top + mh + 20,
+        1,
+        [0, 0, 0],
+    );
+    img.text("NORTH (M)", 2, top - 10, 1, [0, 0, 0]);
     // Overlays, in world coordinates.
     let to_px = |p: Point| -> (f64, f64) {
         let x = left as f64 + (p.x - origin[0]) / cell * s as f64;
@@ -340,11 +460,10 @@ pub fn render(
             );
         }
     }
-    let track_colour = [255, 255, 255];
     if tracks {
-        for t in &overlay.tracks {
-            for k in 1..t.len() {
-                img.line(to_px(t[k - 1]), to_px(t[k]), track_colour);
+        for (k, t) in overlay.tracks.iter().enumerate() {
+            for q in 1..t.len() {
+                img.line(to_px(t[q - 1]), to_px(t[q]), robot_colour(k));
             }
         }
     }
@@ -355,21 +474,23 @@ pub fn render(
     }
     for f in sources {
         let (x, y) = to_px(Point::new(f.position[0], f.position[1]));
-        img.circle(x, y, 6.0, [255, 40, 40]);
+        img.circle(x, y, 6.0, [230, 30, 30]);
     }
-    for &p in &overlay.robots {
+    // Robots: a square of the robot's colour with a dark border, kept inside the map.
+    let clamp = |v: f64, lo: usize, hi: usize| (v.round().max(lo as f64) as usize).min(hi);
+    for (k, &p) in overlay.robots.iter().enumerate() {
         let (x, y) = to_px(p);
-        img.fill(
-            (x - 2.0).max(0.0) as usize,
-            (y - 2.0).max(0.0) as usize,
-            5,
-            5,
-            [255, 0, 255],
+        let (x, y) = (
+            clamp(x, left + 3, left + mw - 4),
+            clamp(y, top + 3, top + mh - 4),
         );
+        img.fill(x - 3, y - 3, 7, 7, [30, 30, 30]);
+        img.fill(x - 2, y - 2, 5, 5, robot_colour(k));
     }
-    // Title and legend.
-    img.text(title, left, 10, 2, [0, 0, 0]);
-    let (bx, by, bw, bh) = (left + mw + 14, top, 22usize, mh.max(120));
+    // Title, note, colour bar with its labels, and the key below them.
+    img.text(title, left, 8, 2, [0, 0, 0]);
+    img.text(note, left, 25, 1, [60, 60, 60]);
+    let (bx, by, bw) = (left + mw + 14, top, 22usize);
     for y in 0..bh.min(h - by) {
         let t = 1.0 - y as f64 / (bh - 1).max(1) as f64;
         img.fill(bx, by + y, bw, 1, viridis(t));
@@ -391,11 +512,21 @@ pub fn render(
             [0, 0, 0],
         );
     }
-    if !sources.is_empty() {
-        img.text("O FOUND", bx, (by + bh + 2).min(h - 8), 1, [200, 30, 30]);
-    }
-    if !overlay.true_sources.is_empty() {
-        img.text("X TRUE", bx + 54, (by + bh + 2).min(h - 8), 1, [0, 0, 0]);
+    for (n, (text, colour, mark)) in key.iter().enumerate() {
+        let (x, y) = (bx, key_top + 12 * n);
+        let (cx, cy) = (x as f64 + 4.0, y as f64 + 3.0);
+        match mark {
+            'o' => img.circle(cx, cy, 4.0, *colour),
+            'x' => {
+                img.line((cx - 3.0, cy - 3.0), (cx + 3.0, cy + 3.0), *colour);
+                img.line((cx - 3.0, cy + 3.0), (cx + 3.0, cy - 3.0), *colour);
+            }
+            _ => {
+                img.fill(x, y, 9, 7, [30, 30, 30]);
+                img.fill(x + 1, y + 1, 7, 5, *colour);
+            }
+        }
+        img.text(text, x + 14, y, 1, [0, 0, 0]);
     }
     img.encode()
 }
@@ -592,6 +723,66 @@ impl Canvas {
 mod tests {
     use super::*;
     use crate::map_tests::{config, track};
+
+    fn decode(png: Vec<u8>) -> (usize, usize, Vec<[u8; 3]>) {
+        let dec = png::Decoder::new(std::io::Cursor::new(png));
+        let mut reader = dec.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        let px = buf[..info.buffer_size()]
+            .chunks(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect();
+        (info.width as usize, info.height as usize, px)
+    }
+
+    #[test]
+    fn images_colour_each_robot_keep_markers_inside_and_fit_the_scale_to_the_values() {
+        let mut m = Map::new(config(40.0)).unwrap();
+        m.merge_all(&track(1, 20, (5.0, 20.0), |s| 5 + s % 3));
+        let snap = Snapshot::new("test", &mut m, Vec::new());
+        // Two robots: one's last position at the region's very corner.
+        let overlay = Overlay {
+            tracks: vec![
+                vec![Point::new(5.0, 20.0), Point::new(19.0, 22.0)],
+                vec![Point::new(30.0, 5.0), Point::new(0.0, 0.0)],
+            ],
+            robots: vec![Point::new(19.0, 22.0), Point::new(0.0, 0.0)],
+            ids: vec![3, 7],
+            ..Overlay::default()
+        };
+        let (w, h, px) = decode(snap.png(Layer::Exposure, &overlay));
+        let count = |c: [u8; 3]| px.iter().filter(|&&p| p == c).count();
+        // Each robot's own colour: its track and a full 5 x 5 marker (the corner one too).
+        for k in 0..2 {
+            assert!(
+                count(robot_colour(k)) >= 25 + 10,
+                "robot {k}: {}",
+                count(robot_colour(k))
+            );
+        }
+        // The corner robot's marker is whole: its 5 x 5 core lies inside the image's map.
+        let at = |x: usize, y: usize| px[y * w + x];
+        let s = (720 / 40usize).clamp(1, 12);
+        let (left, top) = (48, 44);
+        let corner = (left + 3, top + 40 * s - 4);
+        assert!(corner.0 < w && corner.1 < h);
+        assert_eq!(at(corner.0, corner.1), robot_colour(1));
+        // The std layer's scale is fitted to its values: the map shows several colours, not
+        // one (it used to be coloured on the prior's range, 1-1000, far above its values).
+        let (w, _, px) = decode(snap.png(Layer::Std, &overlay));
+        let mut colours: Vec<[u8; 3]> = (top..top + 40 * s)
+            .flat_map(|y| (left..left + 40 * s).map(move |x| (x, y)))
+            .map(|(x, y)| px[y * w + x])
+            .collect();
+        colours.sort_unstable();
+        colours.dedup();
+        assert!(
+            colours.len() > 10,
+            "{} colours in the std map",
+            colours.len()
+        );
+    }
 
     #[test]
     fn snapshot_has_every_layer_and_valid_images() {

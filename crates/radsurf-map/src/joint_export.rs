@@ -58,6 +58,22 @@ impl JointLayer {
             JointLayer::Exposure => "EXPOSURE (S/M2) AND TRACKS",
         }
     }
+
+    /// What the colour scale is and, where it helps, what the values mean.
+    fn note(self) -> &'static str {
+        match self {
+            JointLayer::Activity | JointLayer::Upper95 => {
+                "LOG SCALE FROM 0.1 CPS (EMPTY GROUND IS THE DARKEST) TO THE LARGEST VALUE"
+            }
+            JointLayer::CountRate => {
+                "LOG SCALE FITTED TO THE VALUES: WHAT THE DETECTOR WOULD COUNT THERE, BACKGROUND INCLUDED"
+            }
+            JointLayer::Cleared => {
+                "0 = NOT CLEARED, 0.5 = EXPLAINED BY A FOUND SOURCE, 1 = CLEARED (P(ABOVE THE LIMIT) UNDER 5%)"
+            }
+            JointLayer::Exposure => "LOG SCALE, 4 DECADES BELOW THE LARGEST, ONE COLOUR PER ROBOT",
+        }
+    }
 }
 
 /// The joint map's layers on its whole grid, row-major from the south-west cell, `None`
@@ -210,6 +226,15 @@ impl JointSnapshot {
             ny: self.ny,
         };
         let tracks = layer == JointLayer::Exposure;
-        render(&frame, vals, scale, layer.title(), tracks, overlay, sources)
+        render(
+            &frame,
+            vals,
+            scale,
+            layer.title(),
+            layer.note(),
+            tracks,
+            overlay,
+            sources,
+        )
     }
 }

@@ -198,6 +198,7 @@ pub fn write_out(dir: &Path, s: &Scenario, o: &mut Outcome) -> Result<()> {
         tracks: o.tracks.clone(),
         cells: o.cells.clone(),
         robots: o.positions.clone(),
+        ids: o.ids.clone(),
         true_sources: s.sources.iter().map(|x| x.position).collect(),
     };
     let series: Vec<SeriesRow> = o
@@ -345,6 +346,7 @@ pub fn run(a: SimArgs) -> Result<()> {
             tracks: o.tracks.clone(),
             cells: o.cells.clone(),
             robots: o.positions.clone(),
+            ids: o.ids.clone(),
             true_sources: s.sources.iter().map(|x| x.position).collect(),
         };
         write_joint(dir, snap, &overlay)?;
@@ -356,7 +358,7 @@ pub fn run(a: SimArgs) -> Result<()> {
             eprintln!();
         }
         println!(
-            "{} with {} robot(s), {}: {} after {:.0} s simulated ({:.1}% at target, mean entropy {:.2} bits), {:.0} m driven, {} escapes, {:.0} B/s per robot",
+            "{} with {} robot(s), {}: {} after {:.0} s simulated ({:.1}% at target, mean entropy {:.2} bits), {:.0} m driven, {} escapes (drives to the nearest unfinished ground when the gradient stalls), {:.0} B/s per robot",
             s.file.name,
             s.robots.len(),
             s.file.control.strategy.name(),

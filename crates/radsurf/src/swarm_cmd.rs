@@ -404,14 +404,29 @@ pub fn run(a: RunArgs) -> Result<()> {
             .or_default()
             .push(Point::new(r.p1[0], r.p1[1]));
     }
+    // One entry per robot heard (by records or state), in id order: its track, its last
+    // position (or the end of its track when no state was heard).
+    let ids: Vec<u32> = tracks
+        .keys()
+        .chain(obs.states.keys())
+        .copied()
+        .collect::<std::collections::BTreeSet<u32>>()
+        .into_iter()
+        .collect();
     let overlay = Overlay {
-        tracks: tracks.into_values().collect(),
-        cells: Vec::new(),
-        robots: obs
-            .states
-            .values()
-            .map(|st| Point::new(st.position[0], st.position[1]))
+        tracks: ids
+            .iter()
+            .map(|id| tracks.get(id).cloned().unwrap_or_default())
             .collect(),
+        cells: Vec::new(),
+        robots: ids
+            .iter()
+            .filter_map(|id| match obs.states.get(id) {
+                Some(st) => Some(Point::new(st.position[0], st.position[1])),
+                None => tracks.get(id).and_then(|t| t.last().copied()),
+            })
+            .collect(),
+        ids,
         true_sources: s.sources.iter().map(|x| x.position).collect(),
     };
     sim_cmd::write_snapshot(&a.out, &s, &mut obs.union, &found, &overlay, &obs.series)?;
