@@ -3,7 +3,9 @@
 //! Each is checked for what a user sees: the exit status, the fields printed, the files
 //! written. Every wait is on a condition with a generous bound.
 
-use radsurf_system_tests::{radsurf, scenario, show, wait_until, Scratch};
+use radsurf_system_tests::{
+    free_port, http_get, radsurf, radsurf_spawn, scenario, show, wait_until, Scratch,
+};
 use std::time::Duration;
 
 /// The map files every snapshot writes.
@@ -196,6 +198,54 @@ fn operator_commands_against_a_running_swarm() {
     let text = String::from_utf8_lossy(&w.stdout);
     assert_eq!(text.matches("robot  position").count(), 2, "{text}");
     assert!(!text.contains('\x1b'), "escape codes on a pipe: {text:?}");
+
+    // dashboard: the page, the robots in its state, a solved map's layers as PNG, and a
+    // 404 that names the layers.
+    let addr = format!("127.0.0.1:{}", free_port());
+    let _dash = radsurf_spawn(
+        &[
+            "dashboard",
+            "--swarm-dir",
+            &dir,
+            "--listen",
+            &addr,
+            "--solve-every",
+            "1",
+        ],
+        &scratch.0.join("dashboard"),
+    );
+    let dash_log = || {
+        let p = scratch.0.join("dashboard");
+        format!(
+            "dashboard stdout: {}\nstderr: {}",
+            std::fs::read_to_string(p.with_extension("out")).unwrap_or_default(),
+            std::fs::read_to_string(p.with_extension("err")).unwrap_or_default()
+        )
+    };
+    let state = wait_until(
+        "the dashboard to show three robots and a solved map",
+        Duration::from_secs(90),
+        || {
+            let (code, body) = http_get(&addr, "/api/state")?;
+            let v: serde_json::Value = serde_json::from_slice(&body).ok()?;
+            (code == 200 && v["robots"].as_array()?.len() == 3 && !v["map"].is_null()).then_some(v)
+        },
+        dash_log,
+    );
+    assert!(state["records"].as_u64().unwrap() > 0, "{state}");
+    for r in state["robots"].as_array().unwrap() {
+        assert_eq!(r["lost"], false, "{r}");
+    }
+    let (code, page) = http_get(&addr, "/").expect("the page");
+    assert_eq!(code, 200);
+    assert!(String::from_utf8_lossy(&page).contains("radsurf dashboard"));
+    let (code, png) = http_get(&addr, "/api/layer/activity").expect("a layer");
+    assert_eq!(code, 200, "{}", String::from_utf8_lossy(&png));
+    assert_eq!(&png[1..4], b"PNG");
+    let (code, body) = http_get(&addr, "/api/layer/nonsense").expect("an answer");
+    assert_eq!(code, 404);
+    assert!(String::from_utf8_lossy(&body).contains("count_rate"));
+    drop(_dash);
 
     // retask, every kind: each is confirmed by all three robots.
     let kinds: [&[&str]; 8] = [

@@ -119,3 +119,48 @@ pub fn show(o: &Output) -> String {
         String::from_utf8_lossy(&o.stderr)
     )
 }
+
+/// A plain HTTP/1.1 GET of `path` from `addr` (no client library: the request is one line
+/// and the server sends a length): the status code and body, or `None` when nothing answers
+/// or the answer is not HTTP.
+pub fn http_get(addr: &str, path: &str) -> Option<(u16, Vec<u8>)> {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(30))).ok()?;
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )
+    .ok()?;
+    let mut all = Vec::new();
+    s.read_to_end(&mut all).ok()?;
+    let end = all.windows(4).position(|w| w == b"\r\n\r\n")?;
+    let head = String::from_utf8_lossy(&all[..end]).to_string();
+    let code = head.split_whitespace().nth(1)?.parse().ok()?;
+    Some((code, all[end + 4..].to_vec()))
+}
+
+/// A child process killed (and reaped) when dropped.
+#[derive(Debug)]
+pub struct Killed(pub std::process::Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts the `radsurf` binary with `args`, its output to files `<log>.out`/`<log>.err`.
+pub fn radsurf_spawn(args: &[&str], log: &Path) -> Killed {
+    let out = std::fs::File::create(log.with_extension("out")).expect("log file");
+    let err = std::fs::File::create(log.with_extension("err")).expect("log file");
+    Killed(
+        Command::new(bin("radsurf"))
+            .args(args)
+            .stdout(out)
+            .stderr(err)
+            .spawn()
+            .expect("start radsurf"),
+    )
+}

@@ -1,5 +1,6 @@
 //! `radsurf`: the operator and developer command line.
 
+mod dashboard;
 mod keys_cmd;
 mod listen;
 mod map_cmd;
@@ -31,6 +32,8 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Serve the live picture of the running swarm to a browser (read-only).
+    Dashboard(dashboard::DashboardArgs),
     /// A table of the running swarm's robots.
     Status {
         #[command(flatten)]
@@ -129,6 +132,7 @@ fn main() -> Result<()> {
         Command::Swarm(SwarmCommand::Restart { swarm_dir, robot }) => {
             swarm_cmd::restart(&swarm_dir, robot)
         }
+        Command::Dashboard(a) => dashboard::run(a),
         Command::Status { dir, json } => operator::status(dir, json),
         Command::Watch { dir, updates } => operator::watch(dir, updates),
         Command::Retask { dir, wait, command } => operator::retask(dir, wait, command),

@@ -14,7 +14,7 @@ use radsurf_map::{locate, LocateConfig, Map, Overlay};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_proto::keys::Keys;
 use radsurf_proto::trust::{plan_version, SignedRoster};
-use radsurf_proto::{decode, encode, Command, Message, Plan, SignedPlan, State};
+use radsurf_proto::{decode, encode, Command, Message, Plan, SignedPlan, SignedRecord, State};
 use radsurf_sim::Scenario;
 use radsurfd::clock::sim_now;
 use std::collections::BTreeMap;
@@ -74,21 +74,28 @@ pub enum Retask {
     Release,
 }
 
-struct Swarm {
+/// A running swarm, as its state directory describes it.
+pub(crate) struct Swarm {
+    /// The state directory.
     dir: PathBuf,
-    keys: Keys,
+    /// The swarm's key expressions.
+    pub(crate) keys: Keys,
+    /// Where its daemons listen.
     endpoints: Vec<String>,
-    epoch: f64,
-    scenario: Scenario,
+    /// Unix time of simulated time zero.
+    pub(crate) epoch: f64,
+    /// The scenario it runs.
+    pub(crate) scenario: Scenario,
+    /// Who may speak.
     roster: SignedRoster,
 }
 
 impl Swarm {
     /// Simulated seconds now.
-    fn now(&self) -> f64 {
+    pub(crate) fn now(&self) -> f64 {
         sim_now(self.epoch, self.scenario.file.time_scale)
     }
-    fn listener(&self) -> Result<Listener> {
+    pub(crate) fn listener(&self) -> Result<Listener> {
         Listener::new(
             self.keys.clone(),
             self.roster.clone(),
@@ -107,7 +114,7 @@ fn read(dir: &Path, name: &str) -> Result<String> {
     })
 }
 
-fn open(dir: &SwarmDir) -> Result<Swarm> {
+pub(crate) fn open(dir: &SwarmDir) -> Result<Swarm> {
     let d = &dir.swarm_dir;
     let keys = Keys::new(read(d, "name")?.trim())?;
     let endpoints = read(d, "endpoints")?.lines().map(str::to_string).collect();
@@ -124,7 +131,7 @@ fn open(dir: &SwarmDir) -> Result<Swarm> {
     })
 }
 
-async fn session(sw: &Swarm) -> Result<zenoh::Session> {
+pub(crate) async fn session(sw: &Swarm) -> Result<zenoh::Session> {
     let z = radsurfd::peer_config("tcp/127.0.0.1:0", &sw.endpoints)?;
     zenoh::open(z).await.map_err(|e| anyhow!("zenoh open: {e}"))
 }
@@ -155,7 +162,7 @@ async fn states(
 
 /// How a robot's map stands against the others', in words.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum MapState {
+pub(crate) enum MapState {
     /// It holds every record any robot holds, and its map is the majority's.
     InSync,
     /// It lacks records other robots hold (normal while records flow).
@@ -166,7 +173,7 @@ enum MapState {
 }
 
 impl MapState {
-    fn words(self) -> String {
+    pub(crate) fn words(self) -> String {
         match self {
             MapState::InSync => "in sync".into(),
             MapState::CatchingUp(n) => format!("catching up ({n} behind)"),
@@ -184,7 +191,7 @@ impl MapState {
 
 /// Every robot's [`MapState`]: its version vector against the union of everyone's, and its
 /// digest against the majority of those that hold everything.
-fn map_states(sts: &BTreeMap<u32, (State, Instant)>) -> BTreeMap<u32, MapState> {
+pub(crate) fn map_states(sts: &BTreeMap<u32, (State, Instant)>) -> BTreeMap<u32, MapState> {
     let mut best: BTreeMap<u32, u64> = BTreeMap::new();
     for (s, _) in sts.values() {
         for &(o, n) in &s.versions {
@@ -546,6 +553,43 @@ impl Swarm {
 
 /// `radsurf snapshot --out DIR`: the merged map fetched from a live robot, verified record
 /// by record, written out over the region and target of the plan in force.
+/// The verified records and plan in force of the first live robot that answers its snapshot
+/// query, with its id (`None`: no robot answered).
+pub(crate) async fn fetch_records(
+    s: &zenoh::Session,
+    sw: &Swarm,
+    listener: &mut Listener,
+) -> Result<Option<(u32, Option<SignedPlan>, Vec<SignedRecord>)>> {
+    let live = states(s, sw, listener, Duration::from_millis(2500)).await?;
+    for id in live.keys() {
+        let replies = s
+            .get(sw.keys.snapshot_query(*id))
+            .consolidation(zenoh::query::ConsolidationMode::None)
+            .timeout(Duration::from_secs(10))
+            .await
+            .map_err(|e| anyhow!("query: {e}"))?;
+        let mut plan = None;
+        let mut records = Vec::new();
+        let mut answered = false;
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                match listener.open_reply(*id, &sample.payload().to_bytes(), sw.now()) {
+                    Some((_, Message::Records(rs))) => {
+                        answered = true;
+                        records.extend(rs);
+                    }
+                    Some((_, Message::Plan(p))) => plan = Some(p),
+                    _ => {}
+                }
+            }
+        }
+        if answered {
+            return Ok(Some((*id, plan, records)));
+        }
+    }
+    Ok(None)
+}
+
 pub fn snapshot(dir: SwarmDir, out: PathBuf, joint: bool) -> Result<()> {
     let sw = open(&dir)?;
     let scenario = sw.scenario.clone();
@@ -553,37 +597,9 @@ pub fn snapshot(dir: SwarmDir, out: PathBuf, joint: bool) -> Result<()> {
     let (from, plan, records) = runtime()?
         .block_on(async {
             let s = session(&sw).await?;
-            let live = states(&s, &sw, &mut listener, Duration::from_millis(2500)).await?;
-            let mut got = None;
-            for id in live.keys() {
-                let replies = s
-                    .get(sw.keys.snapshot_query(*id))
-                    .consolidation(zenoh::query::ConsolidationMode::None)
-                    .timeout(Duration::from_secs(10))
-                    .await
-                    .map_err(|e| anyhow!("query: {e}"))?;
-                let mut plan = None;
-                let mut records = Vec::new();
-                let mut answered = false;
-                while let Ok(reply) = replies.recv_async().await {
-                    if let Ok(sample) = reply.result() {
-                        match listener.open_reply(*id, &sample.payload().to_bytes(), sw.now()) {
-                            Some((_, Message::Records(rs))) => {
-                                answered = true;
-                                records.extend(rs);
-                            }
-                            Some((_, Message::Plan(p))) => plan = Some(p),
-                            _ => {}
-                        }
-                    }
-                }
-                if answered {
-                    got = Some((*id, plan, records));
-                    break;
-                }
-            }
+            let got = fetch_records(&s, &sw, &mut listener).await;
             let _ = tokio::time::timeout(Duration::from_secs(3), s.close()).await;
-            Ok::<_, anyhow::Error>(got)
+            got
         })?
         .ok_or_else(|| anyhow!("no robot answered the snapshot query"))?;
     report_ignored(&listener);
