@@ -23,8 +23,9 @@ use axum::routing::get;
 use axum::Router;
 use radsurf_harness::map_config;
 use radsurf_map::{locate, FoundSource, JointLayer, JointSnapshot, LocateConfig, Map, Overlay};
+use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::Point;
-use radsurf_proto::{Message, Mode, State};
+use radsurf_proto::{Message, Mode, Plan, State};
 use radsurf_sim::Scenario;
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -88,6 +89,8 @@ pub struct View {
     robots: BTreeMap<u32, Robot>,
     /// The newest plan version heard.
     plan_version: u64,
+    /// The version of the plan whose region and target the map follows (0: the scenario's).
+    plan_applied: u64,
     /// Records merged since the last solve started.
     unsolved: usize,
     /// The latest joint map, if one was solved.
@@ -110,6 +113,7 @@ impl View {
             map,
             robots: BTreeMap::new(),
             plan_version: 0,
+            plan_applied: 0,
             unsolved: 0,
             solved: None,
             lost_after: Duration::from_secs_f64(lost),
@@ -141,6 +145,28 @@ impl View {
             if self.map.merge(&radsurf_robot::from_wire(&r.record)).is_ok() {
                 self.unsolved += 1;
             }
+        }
+        if let Message::Plan(p) = msg {
+            self.follow(&p.plan);
+        }
+    }
+
+    /// Follows a newer plan's region and target (a retask): the map is rebuilt on it from
+    /// the records held, and the next solve covers the new region.
+    fn follow(&mut self, plan: &Plan) {
+        if plan.version <= self.plan_applied {
+            return;
+        }
+        let Ok(region) = ConvexPolygon::from_xy(&plan.region) else {
+            return;
+        };
+        if let Ok(m) = self.map.rebuilt(region.clone(), plan.target_bits) {
+            self.map = m;
+            self.scenario.region = region;
+            self.scenario.file.target.entropy_bits = plan.target_bits;
+            self.plan_applied = plan.version;
+            self.plan_version = self.plan_version.max(plan.version);
+            self.unsolved += 1;
         }
     }
 
@@ -333,8 +359,11 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
     let session = operator::session(&sw).await?;
     let mut listener: Listener = sw.listener()?;
     // What the robots held before we joined: one robot's snapshot (they agree).
-    if let Some((_, _, records)) = operator::fetch_records(&session, &sw, &mut listener).await? {
+    if let Some((_, plan, records)) = operator::fetch_records(&session, &sw, &mut listener).await? {
         let mut v = lock(&view);
+        if let Some(p) = plan {
+            v.follow(&p.plan);
+        }
         for r in &records {
             if v.map.merge(&radsurf_robot::from_wire(&r.record)).is_ok() {
                 v.unsolved += 1;
@@ -495,6 +524,31 @@ mod tests {
         assert!(String::from_utf8(body).unwrap().contains("count_rate"));
         let (s, _) = get(&v, "/api/nothing").await;
         assert_eq!(s, StatusCode::NOT_FOUND);
+    }
+
+    #[test]
+    fn a_newer_plan_moves_the_map_to_its_region_and_an_older_one_does_not() {
+        let v = view();
+        let mut w = lock(&v);
+        let plan = |version: u64, side: f64| Plan {
+            version,
+            region: vec![[0.0, 0.0], [side, 0.0], [side, side], [0.0, side]],
+            focus: None,
+            target_bits: 3.0,
+            paused: false,
+            recalled: false,
+        };
+        w.follow(&plan(5, 40.0));
+        assert_eq!(w.scenario.region.area(), 1600.0);
+        assert_eq!(w.map.config().region.area(), 1600.0);
+        assert_eq!(w.state_json()["plan_version"], 5);
+        w.follow(&plan(4, 20.0));
+        assert_eq!(w.scenario.region.area(), 1600.0);
+        // A plan whose region is not a convex polygon changes nothing.
+        let mut bad = plan(9, 30.0);
+        bad.region = vec![[0.0, 0.0], [1.0, 1.0]];
+        w.follow(&bad);
+        assert_eq!(w.scenario.region.area(), 1600.0);
     }
 
     #[test]
