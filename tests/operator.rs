@@ -3,9 +3,7 @@
 //! Each is checked for what a user sees: the exit status, the fields printed, the files
 //! written. Every wait is on a condition with a generous bound.
 
-use radsurf_system_tests::{
-    free_port, http_get, radsurf, radsurf_spawn, scenario, show, wait_until, Scratch,
-};
+use radsurf_system_tests::{free_port, http_get, radsurf, scenario, show, wait_until, Scratch};
 use std::time::Duration;
 
 /// The map files every snapshot writes.
@@ -152,6 +150,7 @@ fn operator_commands_against_a_running_swarm() {
     let out_dir = scratch.join("out");
     let dir = scratch.join("out/swarm");
     let swarm = format!("sysops{}", std::process::id());
+    let addr = format!("127.0.0.1:{}", free_port());
     let up = radsurf(&[
         "swarm",
         "up",
@@ -165,9 +164,16 @@ fn operator_commands_against_a_running_swarm() {
         &out_dir,
         "--swarm",
         &swarm,
+        "--dashboard",
+        &addr,
     ]);
     let _down = Down(dir.clone());
     assert!(up.status.success(), "{}", show(&up));
+    assert!(
+        String::from_utf8_lossy(&up.stdout).contains(&format!("dashboard at http://{addr}/")),
+        "{}",
+        show(&up)
+    );
     assert!(
         String::from_utf8_lossy(&up.stdout).contains("3 daemon(s)"),
         "{}",
@@ -199,28 +205,11 @@ fn operator_commands_against_a_running_swarm() {
     assert_eq!(text.matches("robot  position").count(), 2, "{text}");
     assert!(!text.contains('\x1b'), "escape codes on a pipe: {text:?}");
 
-    // dashboard: the page, the robots in its state, a solved map's layers as PNG, and a
-    // 404 that names the layers.
-    let addr = format!("127.0.0.1:{}", free_port());
-    let _dash = radsurf_spawn(
-        &[
-            "dashboard",
-            "--swarm-dir",
-            &dir,
-            "--listen",
-            &addr,
-            "--solve-every",
-            "1",
-        ],
-        &scratch.0.join("dashboard"),
-    );
+    // dashboard (started by `swarm up --dashboard`): the page, the robots in its state, a
+    // solved map's layers as PNG, and a 404 that names the layers.
     let dash_log = || {
-        let p = scratch.0.join("dashboard");
-        format!(
-            "dashboard stdout: {}\nstderr: {}",
-            std::fs::read_to_string(p.with_extension("out")).unwrap_or_default(),
-            std::fs::read_to_string(p.with_extension("err")).unwrap_or_default()
-        )
+        std::fs::read_to_string(std::path::Path::new(&dir).join("dashboard.log"))
+            .unwrap_or_default()
     };
     let state = wait_until(
         "the dashboard to show three robots and a solved map",
@@ -245,7 +234,6 @@ fn operator_commands_against_a_running_swarm() {
     let (code, body) = http_get(&addr, "/api/layer/nonsense").expect("an answer");
     assert_eq!(code, 404);
     assert!(String::from_utf8_lossy(&body).contains("count_rate"));
-    drop(_dash);
 
     // retask, every kind: each is confirmed by all three robots.
     let kinds: [&[&str]; 8] = [
@@ -364,6 +352,16 @@ fn operator_commands_against_a_running_swarm() {
         String::from_utf8_lossy(&o.stdout).contains("stopped 3 daemon(s)"),
         "{}",
         show(&o)
+    );
+    // The dashboard went with them.
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("stopped the dashboard"),
+        "{}",
+        show(&o)
+    );
+    assert!(
+        http_get(&addr, "/api/state").is_none(),
+        "the dashboard still answers"
     );
     let o = radsurf(&["status", "--swarm-dir", &dir]);
     assert!(!o.status.success(), "{}", show(&o));

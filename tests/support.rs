@@ -139,28 +139,3 @@ pub fn http_get(addr: &str, path: &str) -> Option<(u16, Vec<u8>)> {
     let code = head.split_whitespace().nth(1)?.parse().ok()?;
     Some((code, all[end + 4..].to_vec()))
 }
-
-/// A child process killed (and reaped) when dropped.
-#[derive(Debug)]
-pub struct Killed(pub std::process::Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Starts the `radsurf` binary with `args`, its output to files `<log>.out`/`<log>.err`.
-pub fn radsurf_spawn(args: &[&str], log: &Path) -> Killed {
-    let out = std::fs::File::create(log.with_extension("out")).expect("log file");
-    let err = std::fs::File::create(log.with_extension("err")).expect("log file");
-    Killed(
-        Command::new(bin("radsurf"))
-            .args(args)
-            .stdout(out)
-            .stderr(err)
-            .spawn()
-            .expect("start radsurf"),
-    )
-}

@@ -54,6 +54,62 @@ pub struct RunArgs {
     /// or joint.
     #[arg(long)]
     model: Option<radsurf_sim::MapModel>,
+    /// Also start `radsurf dashboard` on this address (127.0.0.1:8080 if none is given) and
+    /// print it; `swarm down` (after `up`) or the end of the run stops it.
+    #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
+    dashboard: Option<std::net::SocketAddr>,
+}
+
+/// The dashboard's pid file in a swarm's state directory.
+const DASHBOARD_PID: &str = "dashboard.pid";
+
+/// Starts `radsurf dashboard` for the swarm in `dir` on `addr` as a child process (its
+/// output in `dir/dashboard.log`), and waits until it accepts connections: an error, with
+/// its log, if it exits first or does not listen within 30 s.
+fn start_dashboard(dir: &std::path::Path, addr: std::net::SocketAddr) -> Result<Child> {
+    let log_path = dir.join("dashboard.log");
+    let log = std::fs::File::create(&log_path)
+        .with_context(|| format!("cannot create {}", log_path.display()))?;
+    let mut child = Command::new(std::env::current_exe()?)
+        .arg("dashboard")
+        .arg("--swarm-dir")
+        .arg(dir)
+        .arg("--listen")
+        .arg(addr.to_string())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .context("cannot start radsurf dashboard")?;
+    std::fs::write(dir.join(DASHBOARD_PID), child.id().to_string())?;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        if let Some(status) = child.try_wait()? {
+            let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+            bail!("the dashboard exited ({status}) before serving:\n{text}");
+        }
+        if std::net::TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_ok() {
+            return Ok(child);
+        }
+        if Instant::now() >= deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            bail!(
+                "the dashboard did not listen on {addr} within 30 s; see {}",
+                log_path.display()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// A child process killed and reaped when dropped.
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
 }
 
 fn free_port() -> Result<u16> {
@@ -351,6 +407,12 @@ pub fn up(a: RunArgs) -> Result<()> {
         endpoints.join(", "),
         a.out.join("swarm").display()
     );
+    if let Some(addr) = a.dashboard {
+        // Detached like the daemons; `swarm down` stops it by its pid file.
+        start_dashboard(&a.out.join("swarm"), addr)
+            .context("the swarm is up (`radsurf swarm down` stops it), but not its dashboard")?;
+        println!("dashboard at http://{addr}/");
+    }
     Ok(())
 }
 
@@ -361,12 +423,28 @@ pub fn down(dir: &std::path::Path) -> Result<()> {
     terminate(&pids);
     std::fs::remove_file(dir.join("pids")).ok();
     println!("stopped {} daemon(s)", pids.len());
+    if let Ok(text) = std::fs::read_to_string(dir.join(DASHBOARD_PID)) {
+        if let Ok(pid) = text.trim().parse::<u32>() {
+            terminate(&[pid]);
+            println!("stopped the dashboard");
+        }
+        std::fs::remove_file(dir.join(DASHBOARD_PID)).ok();
+    }
     Ok(())
 }
 
 /// Runs `radsurf swarm run`.
 pub fn run(a: RunArgs) -> Result<()> {
     let (s, mut daemons, endpoints, epoch, roster) = launch(&a)?;
+    // The dashboard, for the run's length: killed when this function returns.
+    let _dashboard = match a.dashboard {
+        Some(addr) => {
+            let child = start_dashboard(&a.out.join("swarm"), addr)?;
+            eprintln!("dashboard at http://{addr}/");
+            Some(KillOnDrop(child))
+        }
+        None => None,
+    };
     let keys = Keys::new(&a.swarm)?;
     let listener = Listener::new(keys.clone(), roster, s.file.time_scale)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
