@@ -41,7 +41,8 @@ pub struct DashboardArgs {
     /// Address to serve on (loopback by default: the page is for this machine unless asked).
     #[arg(long, default_value = "127.0.0.1:8080")]
     pub listen: SocketAddr,
-    /// Seconds between two solves of the joint map (when records came in between).
+    /// Seconds between two solves of the joint map (when records came in between); at
+    /// least four times the last solve's duration.
     #[arg(long, default_value_t = 3.0)]
     pub solve_every: f64,
 }
@@ -394,12 +395,15 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
     tokio::spawn(async move {
         loop {
             let v = solve_view.clone();
+            let start = Instant::now();
             match tokio::task::spawn_blocking(move || solve_once(&v)).await {
                 Ok(Ok(())) => {}
                 Ok(Err(e)) => eprintln!("joint solve failed: {e:#}"),
                 Err(e) => eprintln!("joint solve panicked: {e}"),
             }
-            tokio::time::sleep(every).await;
+            // At most a fifth of a core on solving: a large map's solve takes seconds, and
+            // the solve starts from scratch each time (the robots' incremental tracker does not).
+            tokio::time::sleep(every.max(4 * start.elapsed())).await;
         }
     });
     println!(
