@@ -25,7 +25,7 @@ use radsurf_harness::map_config;
 use radsurf_map::{locate, FoundSource, JointLayer, JointSnapshot, LocateConfig, Map, Overlay};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::Point;
-use radsurf_proto::{Message, Mode, Plan, State};
+use radsurf_proto::{Message, Mode, Plan, SignedRecord, State};
 use radsurf_sim::Scenario;
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -142,13 +142,18 @@ impl View {
             }
             self.plan_version = self.plan_version.max(st.plan_version);
         }
-        for r in msg.records() {
+        self.merge(msg.records());
+        if let Message::Plan(p) = msg {
+            self.follow(&p.plan);
+        }
+    }
+
+    /// Merges verified records; those new to the map wait for the next solve.
+    fn merge(&mut self, records: &[SignedRecord]) {
+        for r in records {
             if self.map.merge(&radsurf_robot::from_wire(&r.record)).is_ok() {
                 self.unsolved += 1;
             }
-        }
-        if let Message::Plan(p) = msg {
-            self.follow(&p.plan);
         }
     }
 
@@ -365,11 +370,7 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
         if let Some(p) = plan {
             v.follow(&p.plan);
         }
-        for r in &records {
-            if v.map.merge(&radsurf_robot::from_wire(&r.record)).is_ok() {
-                v.unsolved += 1;
-            }
-        }
+        v.merge(&records);
     }
     let inbox = radsurfd::InboxCounters::default();
     let (_sub, mut rx) = radsurfd::subscribe_all(&session, &sw.keys, 4096, inbox.clone()).await?;
@@ -425,7 +426,7 @@ mod tests {
     use super::*;
     use axum::body::Body;
     use axum::http::Request;
-    use radsurf_proto::{SignedRecord, WireRecord};
+    use radsurf_proto::WireRecord;
     use tower::ServiceExt;
 
     fn view() -> Shared {
