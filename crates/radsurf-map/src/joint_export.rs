@@ -49,7 +49,8 @@ impl JointLayer {
         }
     }
 
-    fn title(self) -> &'static str {
+    /// The title its picture carries.
+    pub fn title(self) -> &'static str {
         match self {
             JointLayer::Activity => "ACTIVITY (CPS AT 1 M)",
             JointLayer::Upper95 => "ACTIVITY, UPPER 95% BOUND (CPS AT 1 M)",
@@ -60,7 +61,7 @@ impl JointLayer {
     }
 
     /// What the colour scale is and, where it helps, what the values mean.
-    fn note(self) -> &'static str {
+    pub fn note(self) -> &'static str {
         match self {
             JointLayer::Activity | JointLayer::Upper95 => {
                 "LOG SCALE FROM 0.1 CPS (EMPTY GROUND IS THE DARKEST) TO THE LARGEST VALUE"
@@ -199,17 +200,22 @@ impl JointSnapshot {
         serde_json::to_string(self).expect("snapshot serialises")
     }
 
-    /// A PNG image of `layer` with `overlay` and the found `sources`.
-    pub fn png(&self, layer: JointLayer, overlay: &Overlay, sources: &[FoundSource]) -> Vec<u8> {
-        let vals = match layer {
+    /// The values of `layer`, row-major from the south-west cell, `None` outside the region.
+    pub fn values(&self, layer: JointLayer) -> &[Option<f64>] {
+        match layer {
             JointLayer::Activity => &self.activity,
             JointLayer::Upper95 => &self.activity_upper95,
             JointLayer::CountRate => &self.count_rate,
             JointLayer::Cleared => &self.cleared,
             JointLayer::Exposure => &self.exposure,
-        };
+        }
+    }
+
+    /// The colour scale `layer` is drawn on (fitted to its values, as its note says).
+    pub fn scale(&self, layer: JointLayer) -> Scale {
+        let vals = self.values(layer);
         let top = vals.iter().flatten().copied().fold(0.0, f64::max);
-        let scale = match layer {
+        match layer {
             JointLayer::Cleared => Scale::Linear(0.0, 1.0),
             // Activity from a tenth of a cps: ground that holds nothing is the darkest colour.
             JointLayer::Activity | JointLayer::Upper95 => Scale::Log(0.1, top.max(1.0)),
@@ -218,7 +224,13 @@ impl JointSnapshot {
                 Scale::Log(low.clamp(1e-3, 1e6), top.max(low * 10.0))
             }
             JointLayer::Exposure => Scale::Log(top.max(1e-6) * 1e-4, top.max(1e-6)),
-        };
+        }
+    }
+
+    /// A PNG image of `layer` with `overlay` and the found `sources`.
+    pub fn png(&self, layer: JointLayer, overlay: &Overlay, sources: &[FoundSource]) -> Vec<u8> {
+        let vals = self.values(layer);
+        let scale = self.scale(layer);
         let frame = Frame {
             origin: self.origin,
             cell_size_m: self.cell_size_m,

@@ -1,13 +1,18 @@
-//! `radsurf dashboard`: the live picture of a running swarm in a browser (read-only so far).
+//! `radsurf dashboard`: the live picture of a running swarm in a browser, and retasking it.
 //!
 //! The process joins the swarm's bus as an observer, believing only what verifies (the
 //! operator tools' [`Listener`]): the robots' states (where each is, its mode and plan, when
 //! it was last heard) and every record, merged into one map. Every few seconds, when records
 //! came in, it solves the canonical joint map of what it holds (the same solve as `snapshot`)
-//! in a blocking task. An HTTP server (axum) serves one page, the state as JSON and each
-//! layer as a PNG drawn by the same code as the snapshot files, with the robots' tracks,
-//! positions and the found sources on it. The page polls; everything it needs comes from
-//! this binary (the site network has no internet).
+//! in a blocking task. An HTTP server (axum) serves one page and pushes to it, over
+//! server-sent events, the robots' states and Voronoi cells a few times a second, the new
+//! points of their tracks, and after each solve the tiles of the map layer the page shows
+//! whose values changed (never the whole map again). Commands from the page (region drawn
+//! on the map, focus point, target, pause, resume, recall, release) need the token the
+//! dashboard printed; the server checks them as a robot would, signs them with the operator
+//! key (which never leaves this process) and publishes them; the page shows which robots
+//! adopted or refused each. Everything the page needs comes from this binary (the site
+//! network has no internet).
 //!
 //! Layout: [`View`] is the state the bus task writes and the handlers read; [`router`] the
 //! HTTP surface (unit-tested without a network); [`run`] the I/O shell.
@@ -16,21 +21,31 @@ use crate::listen::Listener;
 use crate::operator::{self, Swarm, SwarmDir};
 use crate::sim_cmd;
 use anyhow::{anyhow, Context, Result};
-use axum::extract::{Path, State as AxState};
-use axum::http::{header, StatusCode};
+use axum::extract::rejection::JsonRejection;
+use axum::extract::{DefaultBodyLimit, Path, Query, State as AxState};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{Html, IntoResponse, Response};
-use axum::routing::get;
-use axum::Router;
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use base64::Engine as _;
 use radsurf_harness::map_config;
+use radsurf_map::export::Scale;
 use radsurf_map::{locate, FoundSource, JointLayer, JointSnapshot, LocateConfig, Map, Overlay};
 use radsurf_math::polygon::ConvexPolygon;
+use radsurf_math::voronoi::{partition, Site};
 use radsurf_math::Point;
-use radsurf_proto::{Message, Mode, Plan, SignedRecord, State};
+use radsurf_proto::{Command, Message, Mode, Plan, SignedPlan, SignedRecord, State};
 use radsurf_sim::Scenario;
-use std::collections::BTreeMap;
+use serde::Deserialize;
+use std::collections::{BTreeMap, BTreeSet};
+use std::convert::Infallible;
+use std::hash::{Hash, Hasher};
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+use tokio_stream::StreamExt as _;
 
 /// `radsurf dashboard`'s options.
 #[derive(Debug, clap::Args)]
@@ -45,10 +60,36 @@ pub struct DashboardArgs {
     /// least four times the last solve's duration.
     #[arg(long, default_value_t = 3.0)]
     pub solve_every: f64,
+    /// The token a page must hold to send commands (a random one is made if none is given;
+    /// either way it is printed and kept in the swarm directory as `dashboard.token`).
+    /// Without it the page is read-only.
+    #[arg(long)]
+    pub token: Option<String>,
 }
 
 /// Most points kept of one robot's track (older ones are thinned out).
 const TRACK_POINTS: usize = 4000;
+
+/// Cells along a side of one map tile sent to the page.
+const TILE: usize = 64;
+
+/// Tiles per `tiles` event (a 1 km map at 1 m cells is 256 tiles of about 22 KB).
+const TILES_PER_EVENT: usize = 16;
+
+/// How often a page's stream looks for news (at most this many updates a second: 4).
+const PUSH_PERIOD: Duration = Duration::from_millis(250);
+
+/// The largest command body accepted (a polygon of a few thousand vertices).
+const MAX_BODY: usize = 64 * 1024;
+
+/// Commands whose adoption the page shows.
+const SENT_KEPT: usize = 20;
+
+/// Points of the cleared-fraction history kept (older ones thinned out).
+const HISTORY_POINTS: usize = 2000;
+
+/// The file in the swarm directory that holds the token.
+pub const TOKEN_FILE: &str = "dashboard.token";
 
 /// The page.
 const INDEX: &str = include_str!("dashboard.html");
@@ -62,11 +103,15 @@ struct Robot {
     heard: Instant,
     /// Where it has been (from its states), oldest first.
     track: Vec<Point>,
+    /// Bumped each time the track is thinned: a page that holds an older one gets it whole.
+    track_epoch: u64,
 }
 
 /// The latest joint map and what was found in it.
 #[derive(Debug, Clone)]
 struct Solved {
+    /// Which solve this is (1, 2, ...): a page's stream sends each once.
+    seq: u64,
     /// Its layers.
     snap: Arc<JointSnapshot>,
     /// Sources found in the records (the snapshot's point-source fit).
@@ -79,10 +124,27 @@ struct Solved {
     summary: serde_json::Value,
 }
 
+/// A command sent from the page, and what the robots made of it.
+#[derive(Debug, Clone)]
+struct Sent {
+    /// Its plan version.
+    version: u64,
+    /// What it was, in words.
+    words: String,
+    /// When it was sent.
+    at: Instant,
+    /// The robots alive when it was sent: each should adopt it.
+    expected: BTreeSet<u32>,
+    /// Robots heard with this plan or a newer one.
+    adopted: BTreeSet<u32>,
+    /// Robots that refused it, with their reason.
+    refused: BTreeMap<u32, String>,
+}
+
 /// Everything the page shows, written by the bus task, read by the handlers.
 #[derive(Debug)]
 pub struct View {
-    /// The scenario the swarm runs (region, grid, detector).
+    /// The scenario the swarm runs (region, grid, detector), following retasks.
     scenario: Scenario,
     /// Every verified record heard, merged.
     map: Map,
@@ -90,16 +152,24 @@ pub struct View {
     robots: BTreeMap<u32, Robot>,
     /// The newest plan version heard.
     plan_version: u64,
-    /// The version of the plan whose region and target the map follows (0: the scenario's).
-    plan_applied: u64,
+    /// The plan whose region, focus and target the map follows (version 0: the scenario's).
+    plan: Plan,
     /// Records merged since the last solve started.
     unsolved: usize,
     /// The latest joint map, if one was solved.
     solved: Option<Solved>,
+    /// How many solves there have been.
+    solves: u64,
+    /// (simulated seconds, fraction of the region cleared) after each solve.
+    history: Vec<[f64; 2]>,
     /// A robot not heard for this long (wall) is shown lost.
     lost_after: Duration,
     /// Messages not believed, by kind (shown: someone may be forging).
     ignored: BTreeMap<&'static str, u64>,
+    /// Commands sent from the page, newest last.
+    sent: Vec<Sent>,
+    /// The region the swarm was started on (drawn regions must lie in it).
+    mission_area: Vec<[f64; 2]>,
 }
 
 impl View {
@@ -109,26 +179,39 @@ impl View {
         // Three state periods of wall time, and never less than two seconds.
         let f = &scenario.file;
         let lost = (3.0 * f.control.state_period_s / f.time_scale).max(2.0);
+        let plan = Plan {
+            version: 0,
+            region: scenario.region.to_xy(),
+            focus: None,
+            target_bits: f.target.entropy_bits,
+            paused: false,
+            recalled: false,
+        };
         Ok(Self {
-            scenario,
             map,
             robots: BTreeMap::new(),
             plan_version: 0,
-            plan_applied: 0,
+            plan,
             unsolved: 0,
             solved: None,
+            solves: 0,
+            history: Vec::new(),
             lost_after: Duration::from_secs_f64(lost),
             ignored: BTreeMap::new(),
+            sent: Vec::new(),
+            mission_area: scenario.region.to_xy(),
+            scenario,
         })
     }
 
-    /// A verified message from robot `from`.
+    /// A verified message.
     fn on_message(&mut self, msg: &Message) {
         if let Some(st) = msg.state() {
             let r = self.robots.entry(st.id).or_insert_with(|| Robot {
                 state: st.clone(),
                 heard: Instant::now(),
                 track: Vec::new(),
+                track_epoch: 0,
             });
             r.state = st.clone();
             r.heard = Instant::now();
@@ -139,8 +222,19 @@ impl View {
                 let mut kept: Vec<Point> = r.track[..half].iter().step_by(2).copied().collect();
                 kept.extend_from_slice(&r.track[half..]);
                 r.track = kept;
+                r.track_epoch += 1;
             }
             self.plan_version = self.plan_version.max(st.plan_version);
+            for s in &mut self.sent {
+                if st.plan_version >= s.version {
+                    s.adopted.insert(st.id);
+                    s.refused.remove(&st.id);
+                } else if let Some((v, why)) = &st.refused_plan {
+                    if *v == s.version {
+                        s.refused.insert(st.id, why.clone());
+                    }
+                }
+            }
         }
         self.merge(msg.records());
         if let Message::Plan(p) = msg {
@@ -157,10 +251,10 @@ impl View {
         }
     }
 
-    /// Follows a newer plan's region and target (a retask): the map is rebuilt on it from
-    /// the records held, and the next solve covers the new region.
+    /// Follows a newer plan's region, focus and target (a retask): the map is rebuilt on
+    /// it from the records held, and the next solve covers the new region.
     fn follow(&mut self, plan: &Plan) {
-        if plan.version <= self.plan_applied {
+        if plan.version <= self.plan.version {
             return;
         }
         let Ok(region) = ConvexPolygon::from_xy(&plan.region) else {
@@ -170,35 +264,55 @@ impl View {
             self.map = m;
             self.scenario.region = region;
             self.scenario.file.target.entropy_bits = plan.target_bits;
-            self.plan_applied = plan.version;
+            self.plan = plan.clone();
             self.plan_version = self.plan_version.max(plan.version);
             self.unsolved += 1;
         }
     }
 
-    /// The state as the page reads it.
+    /// The robots heard within the liveliness limit.
+    fn live(&self) -> impl Iterator<Item = &Robot> {
+        self.robots
+            .values()
+            .filter(|r| r.heard.elapsed() <= self.lost_after)
+    }
+
+    /// The newest simulated time a robot reported.
+    fn sim_time(&self) -> f64 {
+        self.robots.values().map(|r| r.state.t).fold(0.0, f64::max)
+    }
+
+    /// The state as the page reads it: the mission, the robots (without their tracks), their
+    /// Voronoi cells, the plan in force, the commands sent and the map's summary.
     fn state_json(&self) -> serde_json::Value {
         let robots: Vec<serde_json::Value> = self
             .robots
             .values()
             .map(|r| {
                 let age = r.heard.elapsed();
+                // Heading from the last move of at least a centimetre (None while still).
+                let here = Point::new(r.state.position[0], r.state.position[1]);
+                let heading = r
+                    .track
+                    .iter()
+                    .rev()
+                    .find(|p| (here - **p).norm() > 0.01)
+                    .map(|p| (here.y - p.y).atan2(here.x - p.x));
                 serde_json::json!({
                     "id": r.state.id,
                     "position": r.state.position,
+                    "heading": heading,
                     "mode": format!("{:?}", r.state.mode),
                     "plan_version": r.state.plan_version,
                     "records": r.state.records,
-                    "heard_s_ago": age.as_secs_f64(),
+                    "fraction_at_target": r.state.fraction_at_target,
+                    "refused_plan": r.state.refused_plan,
+                    "heard_s_ago": (age.as_secs_f64() * 10.0).round() / 10.0,
                     "lost": age > self.lost_after,
                 })
             })
             .collect();
-        let live: Vec<&Robot> = self
-            .robots
-            .values()
-            .filter(|r| r.heard.elapsed() <= self.lost_after)
-            .collect();
+        let live: Vec<&Robot> = self.live().collect();
         let mission = if live.is_empty() {
             "no robot heard"
         } else if live.iter().all(|r| r.state.mode == Mode::Complete) {
@@ -210,30 +324,99 @@ impl View {
         } else {
             "surveying"
         };
+        let sites: Vec<Site> = live
+            .iter()
+            .map(|r| Site {
+                id: u64::from(r.state.id),
+                pos: Point::new(r.state.position[0], r.state.position[1]),
+            })
+            .collect();
+        let cells: Vec<serde_json::Value> = partition(&self.scenario.region, &sites)
+            .into_iter()
+            .zip(&live)
+            .filter_map(|(c, r)| {
+                c.map(|c| serde_json::json!({"id": r.state.id, "polygon": c.to_xy()}))
+            })
+            .collect();
         let map = self.solved.as_ref().map(|s| {
             serde_json::json!({
+                "seq": s.seq,
                 "records": s.records,
                 "solve_s": s.solve_s,
                 "cleared_region_fraction": s.summary["cleared_region_fraction"],
                 "layers_digest": s.summary["layers_digest"],
-                "sources": s.found.iter().map(|f| serde_json::json!({
-                    "position": f.position,
-                    "position_sd": f.position_sd,
-                    "activity": f.activity,
-                    "activity_sd": f.activity_sd,
-                })).collect::<Vec<_>>(),
             })
         });
+        let sent: Vec<serde_json::Value> = self
+            .sent
+            .iter()
+            .map(|s| {
+                let waiting: Vec<u32> = s
+                    .expected
+                    .iter()
+                    .filter(|id| !s.adopted.contains(id) && !s.refused.contains_key(id))
+                    .copied()
+                    .collect();
+                serde_json::json!({
+                    "version": s.version,
+                    "command": s.words,
+                    "sent_s_ago": s.at.elapsed().as_secs_f64().round(),
+                    "adopted": s.adopted,
+                    "refused": s.refused,
+                    "waiting": waiting,
+                })
+            })
+            .collect();
         serde_json::json!({
             "swarm": self.scenario.file.name,
             "mission": mission,
+            "t": self.sim_time(),
+            "now_ms": std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_millis() as u64)
+                .unwrap_or(0),
+            "mission_area": self.mission_area,
             "plan_version": self.plan_version,
+            "plan": {
+                "version": self.plan.version,
+                "region": self.plan.region,
+                "focus": self.plan.focus,
+                "target_bits": self.plan.target_bits,
+                "paused": self.plan.paused,
+                "recalled": self.plan.recalled,
+            },
             "records": self.map.len(),
             "robots": robots,
+            "cells": cells,
             "map": map,
             "layers": JointLayer::ALL.iter().map(|l| l.name()).collect::<Vec<_>>(),
             "ignored": self.ignored,
+            "commands": sent,
         })
+    }
+
+    /// The track points a page holding `held` (robot -> epoch, points) has not seen:
+    /// `{id: {"reset": bool, "points": [[x, y], ...]}}`, and `held` brought up to date.
+    fn track_news(
+        &self,
+        held: &mut BTreeMap<u32, (u64, usize)>,
+    ) -> serde_json::Map<String, serde_json::Value> {
+        let mut out = serde_json::Map::new();
+        for (id, r) in &self.robots {
+            let (epoch, n) = held.get(id).copied().unwrap_or((u64::MAX, 0));
+            let reset = epoch != r.track_epoch;
+            let from = if reset { 0 } else { n.min(r.track.len()) };
+            if !reset && from == r.track.len() {
+                continue;
+            }
+            let pts: Vec<[f64; 2]> = r.track[from..].iter().map(|p| [p.x, p.y]).collect();
+            out.insert(
+                id.to_string(),
+                serde_json::json!({"reset": reset, "points": pts}),
+            );
+            held.insert(*id, (r.track_epoch, r.track.len()));
+        }
+        out
     }
 
     /// What the layer images draw over the map: tracks, positions, ids.
@@ -260,17 +443,140 @@ fn lock(v: &Shared) -> std::sync::MutexGuard<'_, View> {
     v.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// The HTTP surface: `/` (the page), `/api/state` (JSON), `/api/layer/{name}` (PNG).
-pub fn router(view: Shared) -> Router {
+/// Signs a command as the operator, given the newest plan version heard.
+pub type Signer = dyn Fn(&Command, u64) -> Result<SignedPlan> + Send + Sync;
+
+/// What lets the page command the swarm: the token it must show, the mission area a region
+/// must lie in, the operator's signature and the way out to the bus.
+pub struct Commander {
+    /// The token a command must carry.
+    token: String,
+    /// The region the swarm was started on: a drawn region or focus must lie inside it.
+    mission_area: ConvexPolygon,
+    /// Checks and signs a command (the operator key stays inside).
+    sign: Box<Signer>,
+    /// Signed plans to publish on the bus.
+    out: mpsc::Sender<SignedPlan>,
+}
+
+impl std::fmt::Debug for Commander {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Commander")
+            .field("mission_area", &self.mission_area)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Commander {
+    /// A commander that accepts `token`, keeps regions inside `mission_area`, signs with
+    /// `sign` and sends to `out`.
+    pub fn new(
+        token: String,
+        mission_area: ConvexPolygon,
+        sign: Box<Signer>,
+        out: mpsc::Sender<SignedPlan>,
+    ) -> Self {
+        Self {
+            token,
+            mission_area,
+            sign,
+            out,
+        }
+    }
+
+    /// Whether `given` is the token (compared in time independent of where they differ).
+    fn accepts(&self, given: &str) -> bool {
+        let (a, b) = (self.token.as_bytes(), given.as_bytes());
+        a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    }
+}
+
+/// What the handlers share.
+#[derive(Debug, Clone)]
+pub struct App {
+    /// The view.
+    view: Shared,
+    /// How commands are sent (`None`: the dashboard is read-only).
+    commander: Option<Arc<Commander>>,
+}
+
+/// A command from the page, as JSON: `{"command": "region", "vertices": [[x, y], ...]}`.
+#[derive(Debug, Deserialize)]
+#[serde(tag = "command", rename_all = "snake_case")]
+enum PageCommand {
+    /// Map this convex region instead.
+    Region {
+        /// Its vertices, metres.
+        vertices: Vec<[f64; 2]>,
+    },
+    /// Weight the information inside this polygon.
+    Focus {
+        /// Its vertices, metres.
+        vertices: Vec<[f64; 2]>,
+        /// Weight inside it.
+        weight: f64,
+    },
+    /// Remove the focus zone.
+    ClearFocus,
+    /// A new target, bits.
+    Target {
+        /// Bits.
+        bits: f64,
+    },
+    /// Stop where you are.
+    Pause,
+    /// Carry on after a pause.
+    Resume,
+    /// Go to the rally point and stay.
+    Recall,
+    /// Carry on after a recall.
+    Release,
+}
+
+/// An answer with a status and a message, as JSON `{"error": ...}`.
+fn error(status: StatusCode, msg: impl Into<String>) -> Response {
+    (status, Json(serde_json::json!({"error": msg.into()}))).into_response()
+}
+
+/// A polygon from the page: convex, and inside the mission area.
+fn page_polygon(c: &Commander, what: &str, v: &[[f64; 2]]) -> Result<(), Response> {
+    if let Err(e) = ConvexPolygon::from_xy(v) {
+        return Err(error(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("the {what} is not a convex polygon: {e}"),
+        ));
+    }
+    // A metre's slack: a vertex clicked on the boundary lands either side of it.
+    let inside = |p: &[f64; 2]| {
+        let q = Point::new(p[0], p[1]);
+        c.mission_area.contains(q) || (c.mission_area.project(q) - q).norm() <= 1.0
+    };
+    if let Some(p) = v.iter().find(|p| !inside(p)) {
+        return Err(error(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!(
+                "the {what}'s vertex ({:.1}, {:.1}) lies outside the mission area",
+                p[0], p[1]
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The HTTP surface: `/` (the page), `/api/state` (JSON), `/api/layer/{name}` (PNG),
+/// `/api/events?layer=NAME` (the update stream), `POST /api/command` (with the token).
+pub fn router(app: App) -> Router {
     Router::new()
         .route("/", get(|| async { Html(INDEX) }))
         .route("/api/state", get(state))
         .route("/api/layer/{name}", get(layer))
-        .with_state(view)
+        .route("/api/events", get(events))
+        .route("/api/command", post(command))
+        .layer(DefaultBodyLimit::max(MAX_BODY))
+        .with_state(app)
 }
 
-async fn state(AxState(view): AxState<Shared>) -> Response {
-    let body = lock(&view).state_json().to_string();
+fn json_response(body: String) -> Response {
     (
         [
             (header::CONTENT_TYPE, "application/json"),
@@ -281,26 +587,40 @@ async fn state(AxState(view): AxState<Shared>) -> Response {
         .into_response()
 }
 
-async fn layer(AxState(view): AxState<Shared>, Path(name): Path<String>) -> Response {
-    let name = name.strip_suffix(".png").unwrap_or(&name);
-    let Some(layer) = JointLayer::ALL.into_iter().find(|l| l.name() == name) else {
-        let known: Vec<&str> = JointLayer::ALL.iter().map(|l| l.name()).collect();
-        return (
-            StatusCode::NOT_FOUND,
-            format!("no layer {name:?}; the layers are {}", known.join(", ")),
-        )
-            .into_response();
+async fn state(AxState(app): AxState<App>) -> Response {
+    let mut j = lock(&app.view).state_json();
+    j["commands_allowed"] = serde_json::json!(app.commander.is_some());
+    json_response(j.to_string())
+}
+
+fn layer_named(name: &str) -> Result<JointLayer, Response> {
+    let name = name.strip_suffix(".png").unwrap_or(name);
+    JointLayer::ALL
+        .into_iter()
+        .find(|l| l.name() == name)
+        .ok_or_else(|| {
+            let known: Vec<&str> = JointLayer::ALL.iter().map(|l| l.name()).collect();
+            error(
+                StatusCode::NOT_FOUND,
+                format!("no layer {name:?}; the layers are {}", known.join(", ")),
+            )
+        })
+}
+
+async fn layer(AxState(app): AxState<App>, Path(name): Path<String>) -> Response {
+    let layer = match layer_named(&name) {
+        Ok(l) => l,
+        Err(r) => return r,
     };
     let (snap, overlay, found) = {
-        let v = lock(&view);
+        let v = lock(&app.view);
         match &v.solved {
             Some(s) => (s.snap.clone(), v.overlay(), s.found.clone()),
             None => {
-                return (
+                return error(
                     StatusCode::SERVICE_UNAVAILABLE,
                     "no map yet: no records heard, or the first solve is under way",
                 )
-                    .into_response()
             }
         }
     };
@@ -314,12 +634,284 @@ async fn layer(AxState(view): AxState<Shared>, Path(name): Path<String>) -> Resp
             png,
         )
             .into_response(),
-        Err(e) => (
+        Err(e) => error(
             StatusCode::INTERNAL_SERVER_ERROR,
             format!("drawing failed: {e}"),
-        )
-            .into_response(),
+        ),
     }
+}
+
+/// The token a request carries: `Authorization: Bearer T`.
+fn bearer(headers: &HeaderMap) -> Option<&str> {
+    headers
+        .get(header::AUTHORIZATION)?
+        .to_str()
+        .ok()?
+        .strip_prefix("Bearer ")
+        .map(str::trim)
+}
+
+async fn command(
+    AxState(app): AxState<App>,
+    headers: HeaderMap,
+    body: Result<Json<PageCommand>, JsonRejection>,
+) -> Response {
+    let Some(c) = &app.commander else {
+        return error(
+            StatusCode::FORBIDDEN,
+            "this dashboard is read-only: it has no operator key",
+        );
+    };
+    match bearer(&headers) {
+        None => {
+            return error(
+                StatusCode::UNAUTHORIZED,
+                "commands need the token the dashboard printed when it started (open the page with ?token=...)",
+            )
+        }
+        Some(t) if !c.accepts(t) => {
+            return error(StatusCode::FORBIDDEN, "wrong token: nothing was sent")
+        }
+        Some(_) => {}
+    }
+    let cmd = match body {
+        Ok(Json(cmd)) => cmd,
+        Err(e) => return error(e.status(), format!("not a command: {}", e.body_text())),
+    };
+    let command = match cmd {
+        PageCommand::Region { vertices } => {
+            if let Err(r) = page_polygon(c, "region", &vertices) {
+                return r;
+            }
+            Command::SetRegion(vertices)
+        }
+        PageCommand::Focus { vertices, weight } => {
+            if let Err(r) = page_polygon(c, "focus", &vertices) {
+                return r;
+            }
+            Command::SetFocus {
+                polygon: vertices,
+                weight,
+            }
+        }
+        PageCommand::ClearFocus => Command::ClearFocus,
+        PageCommand::Target { bits } => Command::SetTarget(bits),
+        PageCommand::Pause => Command::Pause,
+        PageCommand::Resume => Command::Resume,
+        PageCommand::Recall => Command::Recall,
+        PageCommand::Release => Command::Release,
+    };
+    let (newest, expected) = {
+        let v = lock(&app.view);
+        let live: BTreeSet<u32> = v.live().map(|r| r.state.id).collect();
+        (v.plan_version, live)
+    };
+    if expected.is_empty() {
+        return error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "no robot heard lately: nothing was sent",
+        );
+    }
+    let signed = match (c.sign)(&command, newest) {
+        Ok(s) => s,
+        Err(e) => return error(StatusCode::UNPROCESSABLE_ENTITY, format!("{e:#}")),
+    };
+    let version = signed.plan.version;
+    let words = format!("{command:?}");
+    let plan = signed.plan.clone();
+    if c.out.send(signed).await.is_err() {
+        return error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "the bus is closed: nothing was sent",
+        );
+    }
+    {
+        let mut v = lock(&app.view);
+        v.follow(&plan);
+        v.sent.push(Sent {
+            version,
+            words: words.clone(),
+            at: Instant::now(),
+            expected: expected.clone(),
+            adopted: BTreeSet::new(),
+            refused: BTreeMap::new(),
+        });
+        if v.sent.len() > SENT_KEPT {
+            v.sent.remove(0);
+        }
+    }
+    (
+        StatusCode::ACCEPTED,
+        Json(serde_json::json!({
+            "version": version,
+            "command": words,
+            "sent_to": expected,
+        })),
+    )
+        .into_response()
+}
+
+/// `?layer=NAME` of the update stream.
+#[derive(Debug, Deserialize)]
+struct EventsQuery {
+    /// The layer whose tiles are sent (activity if none).
+    layer: Option<String>,
+}
+
+async fn events(AxState(app): AxState<App>, Query(q): Query<EventsQuery>) -> Response {
+    let layer = match layer_named(q.layer.as_deref().unwrap_or("activity")) {
+        Ok(l) => l,
+        Err(r) => return r,
+    };
+    let (tx, rx) = mpsc::channel::<Event>(8);
+    tokio::spawn(push(app, layer, tx));
+    let stream = tokio_stream::wrappers::ReceiverStream::new(rx).map(Ok::<_, Infallible>);
+    Sse::new(stream)
+        .keep_alive(KeepAlive::default())
+        .into_response()
+}
+
+/// One page's update stream: the state when it changed, new track points, and after each
+/// solve the meta of the layer and the tiles whose values the page does not hold. Ends when
+/// the page goes away.
+async fn push(app: App, layer: JointLayer, tx: mpsc::Sender<Event>) {
+    let mut last_state = String::new();
+    let mut tracks: BTreeMap<u32, (u64, usize)> = BTreeMap::new();
+    let mut seq = 0u64;
+    let mut held = TileHashes::default();
+    loop {
+        let (mut state, news, solved) = {
+            let v = lock(&app.view);
+            let solved = v.solved.clone().filter(|s| s.seq != seq);
+            (v.state_json(), v.track_news(&mut tracks), solved)
+        };
+        state["commands_allowed"] = serde_json::json!(app.commander.is_some());
+        let state = state.to_string();
+        let mut out = Vec::new();
+        if state != last_state {
+            out.push(Event::default().event("state").data(&state));
+            last_state = state;
+        }
+        if !news.is_empty() {
+            out.push(
+                Event::default()
+                    .event("tracks")
+                    .data(serde_json::Value::Object(news).to_string()),
+            );
+        }
+        if let Some(s) = solved {
+            seq = s.seq;
+            let history = lock(&app.view).history.clone();
+            let h = std::mem::take(&mut held);
+            match tokio::task::spawn_blocking(move || {
+                let mut h = h;
+                let evs: Vec<Event> = solve_events(&s, layer, &history, &mut h)
+                    .into_iter()
+                    .map(|(kind, data)| Event::default().event(kind).data(data.to_string()))
+                    .collect();
+                (evs, h)
+            })
+            .await
+            {
+                Ok((evs, h)) => {
+                    held = h;
+                    out.extend(evs);
+                }
+                Err(_) => return,
+            }
+        }
+        for e in out {
+            if tx.send(e).await.is_err() {
+                return;
+            }
+        }
+        tokio::time::sleep(PUSH_PERIOD).await;
+    }
+}
+
+/// What a page holds of a layer: its grid and a hash of each tile's values.
+#[derive(Debug, Default)]
+struct TileHashes {
+    /// (nx, ny, origin bits) of the grid the hashes are of.
+    grid: (usize, usize, [u64; 2]),
+    /// Per tile, row-major; empty: nothing held.
+    hashes: Vec<u64>,
+}
+
+/// The `solve` event (the layer's frame, scale, title and note, the sources found, the
+/// cleared-fraction history) and the `tiles` events of the tiles that changed for a page
+/// holding `held`; the last `tiles` event says `"last": true`.
+fn solve_events(
+    s: &Solved,
+    layer: JointLayer,
+    history: &[[f64; 2]],
+    held: &mut TileHashes,
+) -> Vec<(&'static str, serde_json::Value)> {
+    let snap = &s.snap;
+    let (nx, ny) = (snap.nx, snap.ny);
+    let grid = (nx, ny, [snap.origin[0].to_bits(), snap.origin[1].to_bits()]);
+    let (tx, ty) = (nx.div_ceil(TILE), ny.div_ceil(TILE));
+    if held.grid != grid || held.hashes.len() != tx * ty {
+        held.grid = grid;
+        held.hashes = vec![0; tx * ty];
+    }
+    let vals = snap.values(layer);
+    let (log, lo, hi) = match snap.scale(layer) {
+        Scale::Linear(a, b) => (false, a, b),
+        Scale::Log(a, b) => (true, a, b),
+    };
+    let meta = serde_json::json!({
+        "seq": s.seq,
+        "layer": layer.name(),
+        "title": layer.title(),
+        "note": layer.note(),
+        "nx": nx, "ny": ny, "origin": snap.origin, "cell_size_m": snap.cell_size_m, "tile": TILE,
+        "scale": {"log": log, "min": lo, "max": hi},
+        "sources": s.found.iter().map(|f| serde_json::json!({
+            "position": f.position,
+            "position_sd": f.position_sd,
+            "activity": f.activity,
+            "activity_sd": f.activity_sd,
+        })).collect::<Vec<_>>(),
+        "history": history,
+        "records": s.records,
+        "solve_s": s.solve_s,
+    });
+    let mut events = vec![("solve", meta)];
+    let mut batch: Vec<serde_json::Value> = Vec::new();
+    let b64 = base64::engine::general_purpose::STANDARD;
+    for j in 0..ty {
+        for i in 0..tx {
+            let (x0, y0) = (i * TILE, j * TILE);
+            let (w, h) = (TILE.min(nx - x0), TILE.min(ny - y0));
+            let mut bytes = Vec::with_capacity(w * h * 4);
+            for y in y0..y0 + h {
+                for v in &vals[y * nx + x0..y * nx + x0 + w] {
+                    let f = v.map(|v| v as f32).unwrap_or(f32::NAN);
+                    bytes.extend_from_slice(&f.to_le_bytes());
+                }
+            }
+            let mut hasher = std::collections::hash_map::DefaultHasher::new();
+            bytes.hash(&mut hasher);
+            // 0 means "not held": a tile hashing to 0 is sent every time, which is harmless.
+            let hash = hasher.finish();
+            let k = j * tx + i;
+            if held.hashes[k] == hash && hash != 0 {
+                continue;
+            }
+            held.hashes[k] = hash;
+            batch.push(
+                serde_json::json!({"x0": x0, "y0": y0, "w": w, "h": h, "data": b64.encode(&bytes)}),
+            );
+            if batch.len() == TILES_PER_EVENT {
+                let data = serde_json::json!({"seq": s.seq, "tiles": std::mem::take(&mut batch), "last": false});
+                events.push(("tiles", data));
+            }
+        }
+    }
+    let data = serde_json::json!({"seq": s.seq, "tiles": batch, "last": true});
+    events.push(("tiles", data));
+    events
 }
 
 /// Solves the joint map of what the view holds, if records came in since the last solve.
@@ -335,15 +927,31 @@ fn solve_once(view: &Shared) -> Result<()> {
     let start = Instant::now();
     let found = locate(&mut map, &LocateConfig::default());
     let (snap, summary) = sim_cmd::joint_of(&scenario, &map, &found)?;
-    let solved = Solved {
+    let mut v = lock(view);
+    v.solves += 1;
+    let t = v.sim_time();
+    let fraction = summary["cleared_region_fraction"].as_f64().unwrap_or(0.0);
+    v.history.push([t, fraction]);
+    if v.history.len() > HISTORY_POINTS {
+        let half = v.history.len() / 2;
+        let mut kept: Vec<[f64; 2]> = v.history[..half].iter().step_by(2).copied().collect();
+        kept.extend_from_slice(&v.history[half..]);
+        v.history = kept;
+    }
+    v.solved = Some(Solved {
+        seq: v.solves,
         snap: Arc::new(snap),
         found,
         records: map.len(),
         solve_s: start.elapsed().as_secs_f64(),
         summary,
-    };
-    lock(view).solved = Some(solved);
+    });
     Ok(())
+}
+
+/// A fresh random token (128 bits, hex).
+fn new_token() -> String {
+    format!("{:032x}", rand::random::<u128>())
 }
 
 /// Runs the dashboard until interrupted.
@@ -358,6 +966,32 @@ pub fn run(a: DashboardArgs) -> Result<()> {
 }
 
 async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
+    // Commands are signed here with the operator key and published by one task. The token
+    // is kept before the port opens, so that whoever sees the port open can read it.
+    let sw = Arc::new(sw);
+    let (plan_tx, mut plan_rx) = mpsc::channel::<SignedPlan>(16);
+    let (commander, token) = match crate::keys_cmd::load_operator(sw.dir()) {
+        Ok((operator, _)) => {
+            let token = a.token.clone().unwrap_or_else(new_token);
+            anyhow::ensure!(
+                token.len() >= 8 && token.chars().all(|c| c.is_ascii_graphic()),
+                "--token must be at least 8 printable characters, without spaces"
+            );
+            let token_path = sw.dir().join(TOKEN_FILE);
+            write_private(&token_path, &token)
+                .with_context(|| format!("cannot write {}", token_path.display()))?;
+            let signer_sw = sw.clone();
+            let sign: Box<Signer> = Box::new(move |c: &Command, newest: u64| {
+                operator::sign_command(&signer_sw, &operator, c, newest)
+            });
+            let c = Commander::new(token.clone(), sw.scenario.region.clone(), sign, plan_tx);
+            (Some(Arc::new(c)), Some(token))
+        }
+        Err(e) => {
+            eprintln!("read-only: no operator key ({e:#})");
+            (None, None)
+        }
+    };
     let listener_tcp = tokio::net::TcpListener::bind(a.listen)
         .await
         .with_context(|| format!("cannot listen on {}", a.listen))?;
@@ -372,6 +1006,20 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
         }
         v.merge(&records);
     }
+    let pub_session = session.clone();
+    let pub_sw = sw.clone();
+    tokio::spawn(async move {
+        while let Some(signed) = plan_rx.recv().await {
+            let bytes = radsurf_proto::encode(&signed);
+            if let Err(e) = pub_session.put(pub_sw.keys.command(), bytes).await {
+                eprintln!("publishing plan {}: {e}", signed.plan.version);
+                continue;
+            }
+            if let Err(e) = operator::keep_plan(&pub_sw, &signed) {
+                eprintln!("{e:#}");
+            }
+        }
+    });
     let inbox = radsurfd::InboxCounters::default();
     let (_sub, mut rx) = radsurfd::subscribe_all(&session, &sw.keys, 4096, inbox.clone()).await?;
     let bus_view = view.clone();
@@ -407,11 +1055,18 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
             tokio::time::sleep(every.max(4 * start.elapsed())).await;
         }
     });
-    println!(
-        "dashboard of swarm {:?} at http://{addr}/ (Ctrl-C to stop)",
-        sw.scenario.file.name
-    );
-    axum::serve(listener_tcp, router(view))
+    match &token {
+        Some(t) => println!(
+            "dashboard of swarm {:?} at http://{addr}/?token={t} (read-only at http://{addr}/; Ctrl-C to stop)",
+            sw.scenario.file.name
+        ),
+        None => println!(
+            "dashboard of swarm {:?} at http://{addr}/ (read-only; Ctrl-C to stop)",
+            sw.scenario.file.name
+        ),
+    }
+    let app = App { view, commander };
+    axum::serve(listener_tcp, router(app))
         .with_graceful_shutdown(async {
             let _ = tokio::signal::ctrl_c().await;
         })
@@ -419,6 +1074,19 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
         .map_err(|e| anyhow!("http server: {e}"))?;
     let _ = tokio::time::timeout(Duration::from_secs(3), session.close()).await;
     Ok(())
+}
+
+/// Writes `text` to `path`, readable by this user only.
+fn write_private(path: &std::path::Path, text: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    #[cfg(unix)]
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut o = std::fs::OpenOptions::new();
+    o.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    o.mode(0o600);
+    let mut f = o.open(path)?;
+    f.write_all(text.as_bytes())
 }
 
 #[cfg(test)]
@@ -434,11 +1102,41 @@ mod tests {
         Arc::new(Mutex::new(View::new(s).unwrap()))
     }
 
+    fn read_only(v: &Shared) -> App {
+        App {
+            view: v.clone(),
+            commander: None,
+        }
+    }
+
+    /// An app that signs with a test key and hands the plans to the returned receiver.
+    fn commanding(v: &Shared) -> (App, mpsc::Receiver<SignedPlan>) {
+        let (tx, rx) = mpsc::channel(4);
+        let id = radsurf_proto::trust::Identity::from_seed([7; 32]);
+        let base = lock(v).plan.clone();
+        let sign: Box<Signer> = Box::new(move |c: &Command, newest: u64| {
+            let mut plan = base.apply(c);
+            radsurf_robot::validate(&plan).map_err(|e| anyhow!("refused before sending: {e}"))?;
+            plan.version = newest + 1;
+            Ok(SignedPlan::sign(plan, c.clone(), "test", &id))
+        });
+        let area = lock(v).scenario.region.clone();
+        let c = Commander::new("s3cret".into(), area, sign, tx);
+        (
+            App {
+                view: v.clone(),
+                commander: Some(Arc::new(c)),
+            },
+            rx,
+        )
+    }
+
     async fn get(v: &Shared, uri: &str) -> (StatusCode, Vec<u8>) {
-        let resp = router(v.clone())
-            .oneshot(Request::get(uri).body(Body::empty()).unwrap())
-            .await
-            .unwrap();
+        send(read_only(v), Request::get(uri).body(Body::empty()).unwrap()).await
+    }
+
+    async fn send(app: App, req: Request<Body>) -> (StatusCode, Vec<u8>) {
+        let resp = router(app).oneshot(req).await.unwrap();
         let status = resp.status();
         let body = axum::body::to_bytes(resp.into_body(), 64 << 20)
             .await
@@ -469,7 +1167,7 @@ mod tests {
         let v = view();
         let (s, body) = get(&v, "/").await;
         assert_eq!(s, StatusCode::OK);
-        assert!(String::from_utf8(body).unwrap().contains("/api/state"));
+        assert!(String::from_utf8(body).unwrap().contains("/api/events"));
         // Nothing heard yet: no robots, no map, and layers say why they are not there.
         let (s, body) = get(&v, "/api/state").await;
         assert_eq!(s, StatusCode::OK);
@@ -545,6 +1243,7 @@ mod tests {
         };
         w.follow(&plan(5, 40.0));
         assert_eq!(w.scenario.region.area(), 1600.0);
+        assert_eq!(w.state_json()["plan"]["region"][1][0], 40.0);
         assert_eq!(w.map.config().region.area(), 1600.0);
         assert_eq!(w.state_json()["plan_version"], 5);
         w.follow(&plan(4, 20.0));
@@ -581,5 +1280,282 @@ mod tests {
             r.track.last().unwrap().x,
             (3 * TRACK_POINTS - 1) as f64 * 0.01
         );
+    }
+
+    fn post(token: Option<&str>, body: impl Into<Body>) -> Request<Body> {
+        let mut r = Request::post("/api/command").header(header::CONTENT_TYPE, "application/json");
+        if let Some(t) = token {
+            r = r.header(header::AUTHORIZATION, format!("Bearer {t}"));
+        }
+        r.body(body.into()).unwrap()
+    }
+
+    fn message(body: &[u8]) -> String {
+        let j: serde_json::Value = serde_json::from_slice(body).unwrap();
+        j["error"].as_str().unwrap().to_string()
+    }
+
+    #[tokio::test]
+    async fn commands_need_the_token_and_bad_ones_are_refused_with_a_reason() {
+        let v = view();
+        lock(&v).on_message(&Message::State(state(1, 10.0, Mode::Surveying)));
+        let (app, mut rx) = commanding(&v);
+        let square =
+            r#"{"command": "region", "vertices": [[10, 10], [60, 10], [60, 60], [10, 60]]}"#;
+        // A read-only dashboard, no token, a wrong token: nothing is sent.
+        let (s, b) = send(read_only(&v), post(Some("s3cret"), square)).await;
+        assert_eq!(s, StatusCode::FORBIDDEN);
+        assert!(message(&b).contains("read-only"));
+        let (s, b) = send(app.clone(), post(None, square)).await;
+        assert_eq!(s, StatusCode::UNAUTHORIZED);
+        assert!(message(&b).contains("token"));
+        let (s, _) = send(app.clone(), post(Some("s3cre"), square)).await;
+        assert_eq!(s, StatusCode::FORBIDDEN);
+        // Malformed: not JSON, an unknown command, a field missing.
+        for body in ["{", r#"{"command": "fly"}"#, r#"{"command": "target"}"#] {
+            let (s, b) = send(app.clone(), post(Some("s3cret"), body)).await;
+            assert!(s.is_client_error(), "{body}: {s}");
+            assert!(message(&b).starts_with("not a command"), "{body}");
+        }
+        // Geometry: not convex, too few vertices, outside the mission area.
+        let bowtie =
+            r#"{"command": "region", "vertices": [[10, 10], [60, 60], [60, 10], [10, 60]]}"#;
+        let two = r#"{"command": "region", "vertices": [[10, 10], [60, 60]]}"#;
+        let outside =
+            r#"{"command": "focus", "weight": 4, "vertices": [[10, 10], [160, 10], [60, 60]]}"#;
+        for (body, says) in [
+            (bowtie, "convex"),
+            (two, "convex"),
+            (outside, "outside the mission area"),
+        ] {
+            let (s, b) = send(app.clone(), post(Some("s3cret"), body)).await;
+            assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+            assert!(message(&b).contains(says), "{body}: {}", message(&b));
+        }
+        // A target the robots would refuse is refused before sending.
+        let (s, b) = send(
+            app.clone(),
+            post(
+                Some("s3cret"),
+                r#"{"command": "focus", "weight": -1, "vertices": [[10, 10], [60, 10], [60, 60]]}"#,
+            ),
+        )
+        .await;
+        assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
+        assert!(
+            message(&b).contains("refused before sending"),
+            "{}",
+            message(&b)
+        );
+        // A huge body is cut off.
+        let huge = format!(
+            r#"{{"command": "region", "vertices": [{}[0, 0]]}}"#,
+            "[1, 1], ".repeat(20_000)
+        );
+        let (s, _) = send(app.clone(), post(Some("s3cret"), huge)).await;
+        assert_eq!(s, StatusCode::PAYLOAD_TOO_LARGE);
+        assert!(rx.try_recv().is_err(), "nothing was sent so far");
+        // A good one is signed, sent and followed; the robot's adoption shows.
+        let (s, b) = send(app.clone(), post(Some("s3cret"), square)).await;
+        assert_eq!(s, StatusCode::ACCEPTED, "{}", String::from_utf8_lossy(&b));
+        let j: serde_json::Value = serde_json::from_slice(&b).unwrap();
+        assert_eq!(j["sent_to"], serde_json::json!([1]));
+        let plan = rx.try_recv().unwrap();
+        assert_eq!(
+            plan.command,
+            Command::SetRegion(vec![[10.0, 10.0], [60.0, 10.0], [60.0, 60.0], [10.0, 60.0]])
+        );
+        assert_eq!(plan.plan.version, j["version"].as_u64().unwrap());
+        let st = lock(&v).state_json();
+        assert_eq!(st["plan"]["version"], plan.plan.version);
+        assert_eq!(lock(&v).map.config().region.area(), 2500.0);
+        assert_eq!(st["commands"][0]["waiting"], serde_json::json!([1]));
+        let mut adopted = state(1, 11.0, Mode::Surveying);
+        adopted.plan_version = plan.plan.version;
+        lock(&v).on_message(&Message::State(adopted));
+        let st = lock(&v).state_json();
+        assert_eq!(st["commands"][0]["adopted"], serde_json::json!([1]));
+        assert_eq!(st["commands"][0]["waiting"], serde_json::json!([]));
+        // A refusal is shown with the robot's reason.
+        let (s, b) = send(app.clone(), post(Some("s3cret"), r#"{"command": "pause"}"#)).await;
+        assert_eq!(s, StatusCode::ACCEPTED);
+        let version = serde_json::from_slice::<serde_json::Value>(&b).unwrap()["version"]
+            .as_u64()
+            .unwrap();
+        let mut refusing = state(1, 11.0, Mode::Surveying);
+        refusing.plan_version = plan.plan.version;
+        refusing.refused_plan = Some((version, "stale".into()));
+        lock(&v).on_message(&Message::State(refusing));
+        let st = lock(&v).state_json();
+        assert_eq!(st["commands"][1]["refused"]["1"], "stale");
+        // With no robot alive, nothing is sent.
+        let limit = lock(&v).lost_after;
+        {
+            let mut w = lock(&v);
+            let r = w.robots.get_mut(&1).unwrap();
+            r.heard = r
+                .heard
+                .checked_sub(limit + Duration::from_millis(1))
+                .unwrap();
+        }
+        let (s, _) = send(app, post(Some("s3cret"), r#"{"command": "resume"}"#)).await;
+        assert_eq!(s, StatusCode::SERVICE_UNAVAILABLE);
+    }
+
+    /// A view with one robot and `n` records along y = 20.
+    fn heard(n: u64) -> Shared {
+        let v = view();
+        let records = (0..n)
+            .map(|k| SignedRecord {
+                record: WireRecord {
+                    origin: 1,
+                    seq: k,
+                    t0: k as f64,
+                    t1: k as f64 + 1.0,
+                    p0: [10.0 + k as f64, 20.0],
+                    p1: [11.0 + k as f64, 20.0],
+                    counts: 3,
+                    chi: 1.0,
+                    standoff_m: 0.5,
+                    background_cps: 2.0,
+                },
+                sig: radsurf_proto::trust::Sig([0; 64]),
+            })
+            .collect();
+        lock(&v).on_message(&Message::Update {
+            state: state(1, 10.0, Mode::Surveying),
+            records,
+        });
+        v
+    }
+
+    fn tiles_sent(events: &[(&str, serde_json::Value)]) -> usize {
+        events
+            .iter()
+            .filter(|(k, _)| *k == "tiles")
+            .map(|(_, d)| d["tiles"].as_array().unwrap().len())
+            .sum()
+    }
+
+    #[test]
+    fn a_page_is_sent_each_tile_once_and_then_only_the_tiles_that_changed() {
+        let v = heard(5);
+        solve_once(&v).unwrap();
+        let s = lock(&v).solved.clone().unwrap();
+        let (nx, ny) = (s.snap.nx, s.snap.ny);
+        let all = nx.div_ceil(TILE) * ny.div_ceil(TILE);
+        let mut held = TileHashes::default();
+        let first = solve_events(&s, JointLayer::Exposure, &[], &mut held);
+        assert_eq!(tiles_sent(&first), all);
+        assert_eq!(first[0].0, "solve");
+        assert_eq!(first.last().unwrap().1["last"], true);
+        // Each tile holds its cells' values as little-endian f32.
+        let t = &first[1].1["tiles"][0];
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(t["data"].as_str().unwrap())
+            .unwrap();
+        let cells = (t["w"].as_u64().unwrap() * t["h"].as_u64().unwrap()) as usize;
+        assert_eq!(bytes.len(), 4 * cells);
+        let first_cell = f32::from_le_bytes(bytes[..4].try_into().unwrap());
+        let want = s.snap.values(JointLayer::Exposure)[0].map(|v| v as f32);
+        match want {
+            Some(w) => assert_eq!(first_cell, w),
+            None => assert!(first_cell.is_nan()),
+        }
+        // The same map again: nothing to send but the end marker.
+        let again = solve_events(&s, JointLayer::Exposure, &[], &mut held);
+        assert_eq!(tiles_sent(&again), 0);
+        assert_eq!(again.len(), 2);
+        // A record far away, in one tile: only the tiles its exposure reaches change.
+        lock(&v).merge(&[SignedRecord {
+            record: WireRecord {
+                origin: 2,
+                seq: 0,
+                t0: 0.0,
+                t1: 1.0,
+                p0: [90.0, 90.0],
+                p1: [90.5, 90.0],
+                counts: 2,
+                chi: 1.0,
+                standoff_m: 0.5,
+                background_cps: 2.0,
+            },
+            sig: radsurf_proto::trust::Sig([0; 64]),
+        }]);
+        solve_once(&v).unwrap();
+        let s2 = lock(&v).solved.clone().unwrap();
+        assert_eq!(s2.seq, s.seq + 1);
+        let delta = solve_events(&s2, JointLayer::Exposure, &[], &mut held);
+        let changed = tiles_sent(&delta);
+        assert!(changed >= 1 && changed < all, "{changed} of {all}");
+        // A page that connects late gets everything.
+        let late = solve_events(&s2, JointLayer::Exposure, &[], &mut TileHashes::default());
+        assert_eq!(tiles_sent(&late), all);
+    }
+
+    #[test]
+    fn track_news_sends_new_points_once_and_the_whole_track_after_thinning() {
+        let v = view();
+        let mut w = lock(&v);
+        for k in 0..10 {
+            w.on_message(&Message::State(state(1, k as f64, Mode::Surveying)));
+        }
+        let mut held = BTreeMap::new();
+        let n = w.track_news(&mut held);
+        assert_eq!(n["1"]["reset"], true);
+        assert_eq!(n["1"]["points"].as_array().unwrap().len(), 10);
+        assert!(w.track_news(&mut held).is_empty());
+        w.on_message(&Message::State(state(1, 50.0, Mode::Surveying)));
+        let n = w.track_news(&mut held);
+        assert_eq!(n["1"]["reset"], false);
+        assert_eq!(n["1"]["points"], serde_json::json!([[50.0, 20.0]]));
+        for k in 0..TRACK_POINTS {
+            w.on_message(&Message::State(state(1, k as f64 * 0.01, Mode::Surveying)));
+        }
+        let n = w.track_news(&mut held);
+        assert_eq!(n["1"]["reset"], true);
+        assert_eq!(
+            n["1"]["points"].as_array().unwrap().len(),
+            w.robots[&1].track.len()
+        );
+    }
+
+    #[tokio::test]
+    async fn the_stream_starts_with_the_state_and_the_whole_layer_and_knows_its_layers() {
+        let v = heard(3);
+        solve_once(&v).unwrap();
+        let (s, b) = get(&v, "/api/events?layer=nonsense").await;
+        assert_eq!(s, StatusCode::NOT_FOUND);
+        assert!(message(&b).contains("cleared"));
+        let resp = router(read_only(&v))
+            .oneshot(
+                Request::get("/api/events?layer=cleared")
+                    .body(Body::empty())
+                    .unwrap(),
+            )
+            .await
+            .unwrap();
+        assert_eq!(resp.status(), StatusCode::OK);
+        assert_eq!(resp.headers()[header::CONTENT_TYPE], "text/event-stream");
+        let mut body = resp.into_body().into_data_stream();
+        let mut text = String::new();
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while !text.contains(r#""last":true"#) {
+            assert!(Instant::now() < deadline, "no whole layer in 20 s: {text}");
+            let chunk = tokio::time::timeout(Duration::from_secs(20), body.next())
+                .await
+                .expect("a chunk within 20 s")
+                .expect("the stream stays open")
+                .unwrap();
+            text.push_str(std::str::from_utf8(&chunk).unwrap());
+        }
+        let kinds: Vec<&str> = text
+            .lines()
+            .filter_map(|l| l.strip_prefix("event: "))
+            .collect();
+        assert_eq!(&kinds[..3], &["state", "tracks", "solve"], "{kinds:?}");
+        assert!(kinds[3..].iter().all(|k| *k == "tiles"));
+        assert!(text.contains(r#""layer":"cleared""#));
+        assert!(text.contains(r#""commands_allowed":false"#));
     }
 }

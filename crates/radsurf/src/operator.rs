@@ -13,7 +13,7 @@ use radsurf_harness::map_config;
 use radsurf_map::{locate, LocateConfig, Map, Overlay};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_proto::keys::Keys;
-use radsurf_proto::trust::{plan_version, SignedRoster};
+use radsurf_proto::trust::{plan_version, Identity, SignedRoster};
 use radsurf_proto::{decode, encode, Command, Message, Plan, SignedPlan, SignedRecord, State};
 use radsurf_sim::Scenario;
 use radsurfd::clock::sim_now;
@@ -91,6 +91,10 @@ pub(crate) struct Swarm {
 }
 
 impl Swarm {
+    /// Its state directory.
+    pub(crate) fn dir(&self) -> &Path {
+        &self.dir
+    }
     /// Simulated seconds now.
     pub(crate) fn now(&self) -> f64 {
         sim_now(self.epoch, self.scenario.file.time_scale)
@@ -447,6 +451,33 @@ fn operator_plan(sw: &Swarm) -> Result<Plan> {
     }
 }
 
+/// The operator's plan after `command`, on top of the plan the operator last signed, checked
+/// as a robot checks it, versioned after `newest` (the newest version any robot was heard
+/// with) and signed with the operator key.
+pub(crate) fn sign_command(
+    sw: &Swarm,
+    operator: &Identity,
+    command: &Command,
+    newest: u64,
+) -> Result<SignedPlan> {
+    let base = operator_plan(sw)?;
+    let mut plan = base.apply(command);
+    radsurf_robot::validate(&plan).map_err(|e| anyhow!("refused before sending: {e}"))?;
+    plan.version = plan_version(sw.now(), newest.max(base.version));
+    Ok(SignedPlan::sign(
+        plan,
+        command.clone(),
+        sw.keys_swarm(),
+        operator,
+    ))
+}
+
+/// Keeps `signed` as the plan the next command builds on.
+pub(crate) fn keep_plan(sw: &Swarm, signed: &SignedPlan) -> Result<()> {
+    std::fs::write(sw.dir.join(OPERATOR_PLAN), encode(signed))
+        .context("cannot keep the plan in the state directory")
+}
+
 /// `radsurf retask ...`: the operator's new plan, signed, published, and confirmed by every
 /// robot heard; fails with the robots' reasons when one refuses or does not confirm in time.
 pub fn retask(dir: SwarmDir, wait: RetaskWait, r: Retask) -> Result<()> {
@@ -473,9 +504,8 @@ pub fn retask(dir: SwarmDir, wait: RetaskWait, r: Retask) -> Result<()> {
         roster == sw.roster,
         "the roster changed while reading it; try again"
     );
-    let base = operator_plan(&sw)?;
-    let mut plan = base.apply(&command);
-    radsurf_robot::validate(&plan).map_err(|e| anyhow!("refused before sending: {e}"))?;
+    // Checked before anything is sent (the version is set once the robots are heard).
+    sign_command(&sw, &operator, &command, 0)?;
     let mut listener = sw.listener()?;
     runtime()?.block_on(async {
         let s = session(&sw).await?;
@@ -487,16 +517,13 @@ pub fn retask(dir: SwarmDir, wait: RetaskWait, r: Retask) -> Result<()> {
             .values()
             .map(|(st, _)| st.plan_version)
             .max()
-            .unwrap_or(0)
-            .max(base.version);
-        plan.version = plan_version(sw.now(), newest);
-        let version = plan.version;
-        let signed = SignedPlan::sign(plan, command.clone(), sw.keys_swarm(), &operator);
+            .unwrap_or(0);
+        let signed = sign_command(&sw, &operator, &command, newest)?;
+        let version = signed.plan.version;
         s.put(sw.keys.command(), encode(&signed))
             .await
             .map_err(|e| anyhow!("publish: {e}"))?;
-        std::fs::write(sw.dir.join(OPERATOR_PLAN), encode(&signed))
-            .context("cannot keep the plan in the state directory")?;
+        keep_plan(&sw, &signed)?;
         let deadline = Instant::now() + Duration::from_secs_f64(wait.wait);
         let mut adopted = BTreeMap::new();
         let mut refused: BTreeMap<u32, String> = BTreeMap::new();

@@ -68,6 +68,8 @@ const DASHBOARD_PID: &str = "dashboard.pid";
 /// its log, if it exits first or does not listen within 30 s.
 fn start_dashboard(dir: &std::path::Path, addr: std::net::SocketAddr) -> Result<Child> {
     let log_path = dir.join("dashboard.log");
+    // A token left by an earlier dashboard is not this one's.
+    let _ = std::fs::remove_file(dir.join(crate::dashboard::TOKEN_FILE));
     let log = std::fs::File::create(&log_path)
         .with_context(|| format!("cannot create {}", log_path.display()))?;
     let mut child = Command::new(std::env::current_exe()?)
@@ -99,6 +101,18 @@ fn start_dashboard(dir: &std::path::Path, addr: std::net::SocketAddr) -> Result<
             );
         }
         std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Where the dashboard of the swarm in `dir` serves on `addr`: with the token it keeps there
+/// (commands need it), and without (read-only).
+fn dashboard_url(dir: &std::path::Path, addr: std::net::SocketAddr) -> String {
+    match std::fs::read_to_string(dir.join(crate::dashboard::TOKEN_FILE)) {
+        Ok(token) => format!(
+            "http://{addr}/?token={} (read-only without the token: http://{addr}/)",
+            token.trim()
+        ),
+        Err(_) => format!("http://{addr}/ (read-only: no operator key)"),
     }
 }
 
@@ -411,7 +425,7 @@ pub fn up(a: RunArgs) -> Result<()> {
         // Detached like the daemons; `swarm down` stops it by its pid file.
         start_dashboard(&a.out.join("swarm"), addr)
             .context("the swarm is up (`radsurf swarm down` stops it), but not its dashboard")?;
-        println!("dashboard at http://{addr}/");
+        println!("dashboard at {}", dashboard_url(&a.out.join("swarm"), addr));
     }
     Ok(())
 }
@@ -440,7 +454,7 @@ pub fn run(a: RunArgs) -> Result<()> {
     let _dashboard = match a.dashboard {
         Some(addr) => {
             let child = start_dashboard(&a.out.join("swarm"), addr)?;
-            eprintln!("dashboard at http://{addr}/");
+            eprintln!("dashboard at {}", dashboard_url(&a.out.join("swarm"), addr));
             Some(KillOnDrop(child))
         }
         None => None,
