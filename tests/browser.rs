@@ -360,6 +360,19 @@ async fn the_dashboard_in_headless_chromium_shows_the_swarm_and_retasks_it() {
         vec![],
     )
     .await;
+    // The snapshot link gives the snapshot's files in one zip.
+    let got = c
+        .execute_async(
+            "const done = arguments[arguments.length - 1];
+             fetch(document.getElementById('snapshot').href).then((r) => r.arrayBuffer().then(
+               (b) => done([r.status, r.headers.get('content-type'), b.byteLength])), (e) => done(String(e)));",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(got[0], 200, "{got}");
+    assert_eq!(got[1], "application/zip", "{got}");
+    assert!(got[2].as_u64().unwrap() > 10_000, "{got}");
     let err = c
         .execute("return document.body.dataset.jserror || null", vec![])
         .await

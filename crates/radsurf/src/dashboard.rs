@@ -572,6 +572,7 @@ pub fn router(app: App) -> Router {
         .route("/api/layer/{name}", get(layer))
         .route("/api/events", get(events))
         .route("/api/command", post(command))
+        .route("/api/snapshot.zip", get(snapshot))
         .layer(DefaultBodyLimit::max(MAX_BODY))
         .with_state(app)
 }
@@ -637,6 +638,102 @@ async fn layer(AxState(app): AxState<App>, Path(name): Path<String>) -> Response
         Err(e) => error(
             StatusCode::INTERNAL_SERVER_ERROR,
             format!("drawing failed: {e}"),
+        ),
+    }
+}
+
+/// Snapshots written so far by this process (each in a directory of its own).
+static SNAPSHOTS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// The files `radsurf snapshot --joint` writes, of what the dashboard holds now, in one zip.
+fn snapshot_zip(
+    scenario: &Scenario,
+    map: &mut Map,
+    solved: Option<&Solved>,
+    overlay: &Overlay,
+    plan: &Plan,
+) -> Result<Vec<u8>> {
+    use std::io::Write;
+    let n = SNAPSHOTS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("radsurf-dashboard-{}-{n}", std::process::id()));
+    let result = (|| -> Result<Vec<u8>> {
+        let found = match solved {
+            Some(s) => s.found.clone(),
+            None => locate(map, &LocateConfig::default()),
+        };
+        sim_cmd::write_snapshot(&dir, scenario, map, &found, overlay, &[])?;
+        if let Some(s) = solved {
+            sim_cmd::write_joint(&dir, &s.snap, overlay)?;
+        }
+        let plan_json = serde_json::json!({
+            "version": plan.version,
+            "region": plan.region,
+            "focus": plan.focus,
+            "target_bits": plan.target_bits,
+            "paused": plan.paused,
+            "recalled": plan.recalled,
+        });
+        std::fs::write(dir.join("plan.json"), plan_json.to_string())?;
+        let mut names: Vec<std::path::PathBuf> = std::fs::read_dir(&dir)?
+            .map(|e| e.map(|e| e.path()))
+            .collect::<std::io::Result<_>>()?;
+        names.sort();
+        let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+        let opts = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored);
+        for p in names {
+            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("file");
+            zip.start_file(name, opts)?;
+            zip.write_all(&std::fs::read(&p)?)?;
+        }
+        Ok(zip.finish()?.into_inner())
+    })();
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+async fn snapshot(AxState(app): AxState<App>) -> Response {
+    let (scenario, mut map, solved, overlay, plan) = {
+        let v = lock(&app.view);
+        if v.map.len() == 0 {
+            return error(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "no records heard yet: nothing to snapshot",
+            );
+        }
+        (
+            v.scenario.clone(),
+            v.map.clone(),
+            v.solved.clone(),
+            v.overlay(),
+            v.plan.clone(),
+        )
+    };
+    let name = format!("radsurf-{}-snapshot.zip", scenario.file.name);
+    match tokio::task::spawn_blocking(move || {
+        snapshot_zip(&scenario, &mut map, solved.as_ref(), &overlay, &plan)
+    })
+    .await
+    {
+        Ok(Ok(bytes)) => (
+            [
+                (header::CONTENT_TYPE, "application/zip".to_string()),
+                (header::CACHE_CONTROL, "no-store".to_string()),
+                (
+                    header::CONTENT_DISPOSITION,
+                    format!("attachment; filename=\"{name}\""),
+                ),
+            ],
+            bytes,
+        )
+            .into_response(),
+        Ok(Err(e)) => error(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("snapshot failed: {e:#}"),
+        ),
+        Err(e) => error(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("snapshot failed: {e}"),
         ),
     }
 }
@@ -1177,6 +1274,8 @@ mod tests {
         assert!(j["map"].is_null());
         let (s, _) = get(&v, "/api/layer/activity").await;
         assert_eq!(s, StatusCode::SERVICE_UNAVAILABLE);
+        let (s, _) = get(&v, "/api/snapshot.zip").await;
+        assert_eq!(s, StatusCode::SERVICE_UNAVAILABLE);
         // Two robots and a record heard; then a solve.
         let rec = WireRecord {
             origin: 1,
@@ -1221,6 +1320,26 @@ mod tests {
             assert_eq!(s, StatusCode::OK, "{name}");
             assert_eq!(&png[1..4], b"PNG", "{name}");
         }
+        // The snapshot: the files `radsurf snapshot --joint` writes, zipped.
+        let (s, zip) = get(&v, "/api/snapshot.zip").await;
+        assert_eq!(s, StatusCode::OK);
+        let mut z = zip::ZipArchive::new(std::io::Cursor::new(zip)).unwrap();
+        let mut names: Vec<String> = z.file_names().map(str::to_string).collect();
+        names.sort();
+        for want in [
+            "map.json",
+            "mean.png",
+            "joint.json",
+            "activity.png",
+            "cleared.png",
+            "plan.json",
+        ] {
+            assert!(names.iter().any(|n| n == want), "{want} not in {names:?}");
+        }
+        let mut json = String::new();
+        std::io::Read::read_to_string(&mut z.by_name("joint.json").unwrap(), &mut json).unwrap();
+        let j: serde_json::Value = serde_json::from_str(&json).unwrap();
+        assert_eq!(j["digest"], lock(&v).solved.as_ref().unwrap().snap.digest);
         // An unknown layer or path is a 404 that says what there is.
         let (s, body) = get(&v, "/api/layer/nonsense").await;
         assert_eq!(s, StatusCode::NOT_FOUND);
