@@ -695,7 +695,7 @@ fn snapshot_zip(
 async fn snapshot(AxState(app): AxState<App>) -> Response {
     let (scenario, mut map, solved, overlay, plan) = {
         let v = lock(&app.view);
-        if v.map.len() == 0 {
+        if v.map.is_empty() {
             return error(
                 StatusCode::SERVICE_UNAVAILABLE,
                 "no records heard yet: nothing to snapshot",
