@@ -388,3 +388,103 @@ async fn the_dashboard_in_headless_chromium_shows_the_swarm_and_retasks_it() {
     eprintln!("screenshot: {}", shot.display());
     c.close().await.expect("close the browser");
 }
+
+/// A measurement, not a check (run it with `cargo test --release -p radsurf-system-tests
+/// --test browser -- --ignored --nocapture`): the page's first paint of a 1 km x 1 km map at
+/// 1 m cells (a million cells), and its update-to-screen lag with 16 daemons on that
+/// square, printed as one JSON line. `RADSURF_MEASURE_ROBOTS` and `RADSURF_MEASURE_SECONDS`
+/// change the swarm's size and how long the lag is watched.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "a measurement of minutes, run by hand"]
+async fn measure_first_paint_and_lag_on_the_square_km() {
+    let (chromium, chromedriver) = browser_binaries();
+    let robots = std::env::var("RADSURF_MEASURE_ROBOTS").unwrap_or_else(|_| "16".into());
+    let watch_s: u64 = std::env::var("RADSURF_MEASURE_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(60);
+    let scratch = Scratch::new("browser-km");
+    let out_dir = scratch.join("out");
+    let dir = scratch.join("out/swarm");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let up = radsurf(&[
+        "swarm",
+        "up",
+        "--scenario",
+        &radsurf_system_tests::scenario("square_km"),
+        "--robots",
+        &robots,
+        "--out",
+        &out_dir,
+        "--swarm",
+        &format!("syskm{}", std::process::id()),
+        "--dashboard",
+        &addr,
+    ]);
+    let _down = Down(dir.clone());
+    assert!(up.status.success(), "{}", show(&up));
+    wait_until(
+        "the dashboard's first solve of the square",
+        Duration::from_secs(600),
+        || {
+            let (code, body) = radsurf_system_tests::http_get(&addr, "/api/state")?;
+            let v: Value = serde_json::from_slice(&body).ok()?;
+            (code == 200 && !v["map"].is_null()).then_some(())
+        },
+        String::new,
+    );
+    let port = free_port();
+    let _driver = Reap(
+        Command::new(&chromedriver)
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start chromedriver"),
+    );
+    wait_until(
+        "chromedriver to listen",
+        Duration::from_secs(30),
+        || std::net::TcpStream::connect(("127.0.0.1", port)).ok(),
+        String::new,
+    );
+    let profile = scratch.join("chrome-profile");
+    let mut caps = serde_json::Map::new();
+    caps.insert(
+        "goog:chromeOptions".into(),
+        json!({
+            "binary": chromium,
+            "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                     "--disable-quic", "--no-first-run", "--disable-background-networking",
+                     "--disable-component-update", "--disable-sync", "--window-size=1500,1100",
+                     format!("--user-data-dir={profile}")],
+        }),
+    );
+    let c = ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+        .capabilities(caps)
+        .connect(&format!("http://127.0.0.1:{port}"))
+        .await
+        .expect("a browser session");
+    c.goto(&format!("http://{addr}/")).await.expect("the page");
+    let paint = until(
+        &c,
+        "the first paint",
+        Duration::from_secs(120),
+        "return document.getElementById('grid').dataset.firstPaintMs || null;",
+        vec![],
+    )
+    .await;
+    tokio::time::sleep(Duration::from_secs(watch_s)).await;
+    let lag = c
+        .execute(
+            "const l = document.getElementById('lag'); return [l.dataset.p99 || null, l.textContent];",
+            vec![],
+        )
+        .await
+        .unwrap();
+    println!(
+        "{}",
+        json!({"robots": robots, "cells": 1_000_000, "first_paint_ms": paint, "lag_p99_ms": lag[0], "lag": lag[1]})
+    );
+    c.close().await.unwrap();
+}

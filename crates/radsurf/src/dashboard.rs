@@ -56,10 +56,15 @@ pub struct DashboardArgs {
     /// Address to serve on (loopback by default: the page is for this machine unless asked).
     #[arg(long, default_value = "127.0.0.1:8080")]
     pub listen: SocketAddr,
-    /// Seconds between two solves of the joint map (when records came in between); at
-    /// least four times the last solve's duration.
+    /// Seconds between two solves of the joint map at least (a solve happens only when
+    /// records came in since the last).
     #[arg(long, default_value_t = 3.0)]
     pub solve_every: f64,
+    /// The share of one core the solves may take: after a solve of `d` seconds the next
+    /// waits `d * (1 / share - 1)` at least. Each solve starts from scratch, so a large map
+    /// is refreshed less often unless this is raised.
+    #[arg(long, default_value_t = 0.05)]
+    pub solve_share: f64,
     /// The token a page must hold to send commands (a random one is made if none is given;
     /// either way it is printed and kept in the swarm directory as `dashboard.token`).
     /// Without it the page is read-only.
@@ -1137,7 +1142,13 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
         }
     });
     let solve_view = view.clone();
+    anyhow::ensure!(
+        a.solve_share > 0.0 && a.solve_share <= 1.0,
+        "--solve-share must be in (0, 1], got {}",
+        a.solve_share
+    );
     let every = Duration::from_secs_f64(a.solve_every.max(0.5));
+    let idle_per_busy = 1.0 / a.solve_share - 1.0;
     tokio::spawn(async move {
         loop {
             let v = solve_view.clone();
@@ -1147,9 +1158,9 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
                 Ok(Err(e)) => eprintln!("joint solve failed: {e:#}"),
                 Err(e) => eprintln!("joint solve panicked: {e}"),
             }
-            // At most a fifth of a core on solving: a large map's solve takes seconds, and
-            // the solve starts from scratch each time (the robots' incremental tracker does not).
-            tokio::time::sleep(every.max(4 * start.elapsed())).await;
+            // At most `solve_share` of a core on solving: a large map's solve takes seconds,
+            // and it starts from scratch each time (the robots' incremental tracker does not).
+            tokio::time::sleep(every.max(start.elapsed().mul_f64(idle_per_busy))).await;
         }
     });
     match &token {
