@@ -392,8 +392,9 @@ async fn the_dashboard_in_headless_chromium_shows_the_swarm_and_retasks_it() {
 /// A measurement, not a check (run it with `cargo test --release -p radsurf-system-tests
 /// --test browser -- --ignored --nocapture`): the page's first paint of a 1 km x 1 km map at
 /// 1 m cells (a million cells), and its update-to-screen lag with 16 daemons on that
-/// square, printed as one JSON line. `RADSURF_MEASURE_ROBOTS` and `RADSURF_MEASURE_SECONDS`
-/// change the swarm's size and how long the lag is watched.
+/// square, printed as one JSON line. `RADSURF_MEASURE_ROBOTS`, `RADSURF_MEASURE_TIME_SCALE`
+/// (20) and `RADSURF_MEASURE_SECONDS` change the swarm's size, its speed and how long the
+/// lag is watched.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "a measurement of minutes, run by hand"]
 async fn measure_first_paint_and_lag_on_the_square_km() {
@@ -403,6 +404,7 @@ async fn measure_first_paint_and_lag_on_the_square_km() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(60);
+    let time_scale = std::env::var("RADSURF_MEASURE_TIME_SCALE").unwrap_or_else(|_| "20".into());
     let scratch = Scratch::new("browser-km");
     let out_dir = scratch.join("out");
     let dir = scratch.join("out/swarm");
@@ -414,6 +416,8 @@ async fn measure_first_paint_and_lag_on_the_square_km() {
         &radsurf_system_tests::scenario("square_km"),
         "--robots",
         &robots,
+        "--time-scale",
+        &time_scale,
         "--out",
         &out_dir,
         "--swarm",
@@ -484,7 +488,7 @@ async fn measure_first_paint_and_lag_on_the_square_km() {
         .unwrap();
     println!(
         "{}",
-        json!({"robots": robots, "cells": 1_000_000, "first_paint_ms": paint, "lag_p99_ms": lag[0], "lag": lag[1]})
+        json!({"robots": robots, "time_scale": time_scale, "cells": 1_000_000, "first_paint_ms": paint, "lag_p99_ms": lag[0], "lag": lag[1]})
     );
     c.close().await.unwrap();
 }

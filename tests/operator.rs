@@ -356,7 +356,11 @@ fn operator_commands_against_a_running_swarm() {
         "{}",
         show(&o)
     );
-    // The dashboard went with them.
+    // The dashboard went with them, and its token with it.
+    assert!(
+        !std::path::Path::new(&dir).join("dashboard.token").exists(),
+        "the token outlived the dashboard"
+    );
     assert!(
         String::from_utf8_lossy(&o.stdout).contains("stopped the dashboard"),
         "{}",

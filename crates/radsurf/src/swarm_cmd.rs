@@ -443,6 +443,8 @@ pub fn down(dir: &std::path::Path) -> Result<()> {
             println!("stopped the dashboard");
         }
         std::fs::remove_file(dir.join(DASHBOARD_PID)).ok();
+        // Its token commands nothing any more.
+        std::fs::remove_file(dir.join(crate::dashboard::TOKEN_FILE)).ok();
     }
     Ok(())
 }
