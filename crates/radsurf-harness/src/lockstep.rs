@@ -92,7 +92,8 @@ pub struct Outcome {
     pub digests: Vec<(u32, String)>,
     /// Tracks (true positions) of every robot.
     pub tracks: Vec<Vec<Point>>,
-    /// Final Voronoi cells of the live robots.
+    /// The live robots' Voronoi cells when the mission ended (before they gathered at the
+    /// rally point).
     pub cells: Vec<Vec<Point>>,
     /// Final positions of every robot (where a lost one was lost), as `tracks`.
     pub positions: Vec<Point>,
@@ -367,6 +368,14 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     // robots keep talking until their maps agree (records still in flight, or held by robots
     // that the radio range had kept apart, arrive hop by hop), for at most ten minutes.
     let mission_end = t;
+    // The partition as the mission ended: once the robots gather at the rally point their
+    // cells are thin rays out of it, which say nothing.
+    let cells_at_end: Vec<Vec<Point>> = units
+        .iter()
+        .filter(|u| u.alive)
+        .filter_map(|u| u.brain.cell())
+        .map(|c| c.vertices().to_vec())
+        .collect();
     let mission_wall_s = mission_clock.elapsed().as_secs_f64() - look_wall;
     let rally = s.rally;
     let settle_steps = if opts.skip_settle {
@@ -430,11 +439,7 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         digests_agree,
         digests,
         tracks: units.iter().map(|u| u.track.clone()).collect(),
-        cells: live
-            .iter()
-            .filter_map(|u| u.brain.cell())
-            .map(|c| c.vertices().to_vec())
-            .collect(),
+        cells: cells_at_end,
         positions: units.iter().map(|u| u.hw.drive.actual_position()).collect(),
         ids: units.iter().map(|u| u.brain.id()).collect(),
         series,
