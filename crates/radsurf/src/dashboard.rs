@@ -503,6 +503,9 @@ pub struct App {
     view: Shared,
     /// How commands are sent (`None`: the dashboard is read-only).
     commander: Option<Arc<Commander>>,
+    /// Bumped when the view changed (a message heard, a solve done): the streams push
+    /// then, at most every [`PUSH_PERIOD`], instead of waiting for their next round.
+    changed: tokio::sync::watch::Receiver<u64>,
 }
 
 /// A command from the page, as JSON: `{"command": "region", "vertices": [[x, y], ...]}`.
@@ -927,7 +930,11 @@ async fn push(app: App, layer: JointLayer, tx: mpsc::Sender<Event>) {
                 return;
             }
         }
-        tokio::time::sleep(PUSH_PERIOD).await;
+        // Wait for news (or a second, for the ages shown), then keep the pace.
+        let round = Instant::now();
+        let mut changed = app.changed.clone();
+        let _ = tokio::time::timeout(Duration::from_secs(1), changed.changed()).await;
+        tokio::time::sleep(PUSH_PERIOD.saturating_sub(round.elapsed())).await;
     }
 }
 
@@ -1124,6 +1131,9 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
     });
     let inbox = radsurfd::InboxCounters::default();
     let (_sub, mut rx) = radsurfd::subscribe_all(&session, &sw.keys, 4096, inbox.clone()).await?;
+    let (changed_tx, changed_rx) = tokio::sync::watch::channel(0u64);
+    let changed_tx = Arc::new(changed_tx);
+    let bus_changed = changed_tx.clone();
     let bus_view = view.clone();
     let epoch = sw.epoch;
     let scale = sw.scenario.file.time_scale;
@@ -1137,11 +1147,13 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
             let mut v = lock(&bus_view);
             if let Some((_, msg)) = opened {
                 v.on_message(&msg);
+                bus_changed.send_modify(|n| *n += 1);
             }
             v.ignored = listener.ignored.clone();
         }
     });
     let solve_view = view.clone();
+    let solve_changed = changed_tx.clone();
     anyhow::ensure!(
         a.solve_share > 0.0 && a.solve_share <= 1.0,
         "--solve-share must be in (0, 1], got {}",
@@ -1154,7 +1166,7 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
             let v = solve_view.clone();
             let start = Instant::now();
             match tokio::task::spawn_blocking(move || solve_once(&v)).await {
-                Ok(Ok(())) => {}
+                Ok(Ok(())) => solve_changed.send_modify(|n| *n += 1),
                 Ok(Err(e)) => eprintln!("joint solve failed: {e:#}"),
                 Err(e) => eprintln!("joint solve panicked: {e}"),
             }
@@ -1173,7 +1185,11 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
             sw.scenario.file.name
         ),
     }
-    let app = App { view, commander };
+    let app = App {
+        view,
+        commander,
+        changed: changed_rx,
+    };
     axum::serve(listener_tcp, router(app))
         .with_graceful_shutdown(async {
             let _ = tokio::signal::ctrl_c().await;
@@ -1214,6 +1230,7 @@ mod tests {
         App {
             view: v.clone(),
             commander: None,
+            changed: tokio::sync::watch::channel(0).1,
         }
     }
 
@@ -1234,6 +1251,7 @@ mod tests {
             App {
                 view: v.clone(),
                 commander: Some(Arc::new(c)),
+                changed: tokio::sync::watch::channel(0).1,
             },
             rx,
         )
