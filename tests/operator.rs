@@ -238,6 +238,53 @@ fn operator_commands_against_a_running_swarm() {
     assert_eq!(code, 404);
     assert!(String::from_utf8_lossy(&body).contains("count_rate"));
 
+    // A dashboard of its own joining through one daemon's endpoint, then through a Zenoh
+    // configuration file: both see the three robots.
+    let endpoint = std::fs::read_to_string(std::path::Path::new(&dir).join("endpoints"))
+        .unwrap()
+        .lines()
+        .next()
+        .unwrap()
+        .to_string();
+    let zconf = scratch.join("dashboard-zenoh.json5");
+    std::fs::write(
+        &zconf,
+        format!(
+            r#"{{ mode: "peer", listen: {{ endpoints: ["tcp/127.0.0.1:0"] }}, connect: {{ endpoints: ["{endpoint}"] }}, scouting: {{ multicast: {{ enabled: false }} }} }}"#
+        ),
+    )
+    .unwrap();
+    for how in [["--connect", &endpoint], ["--zenoh-config", &zconf]] {
+        let addr2 = format!("127.0.0.1:{}", free_port());
+        let log = scratch.join("dashboard2.log");
+        let mut child = std::process::Command::new(radsurf_system_tests::bin("radsurf"))
+            .args([
+                "dashboard",
+                "--swarm-dir",
+                &dir,
+                "--listen",
+                &addr2,
+                how[0],
+                how[1],
+            ])
+            .stdout(std::fs::File::create(&log).unwrap())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        wait_until(
+            &format!("a dashboard joined with {} to show three robots", how[0]),
+            Duration::from_secs(90),
+            || {
+                let (code, body) = http_get(&addr2, "/api/state")?;
+                let v: serde_json::Value = serde_json::from_slice(&body).ok()?;
+                (code == 200 && v["robots"].as_array()?.len() == 3).then_some(())
+            },
+            || std::fs::read_to_string(&log).unwrap_or_default(),
+        );
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+
     // retask, every kind: each is confirmed by all three robots.
     let kinds: [&[&str]; 8] = [
         &["region", "0,0 30,0 30,40 0,40"],

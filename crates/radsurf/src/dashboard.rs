@@ -66,10 +66,20 @@ pub struct DashboardArgs {
     #[arg(long, default_value_t = 0.05)]
     pub solve_share: f64,
     /// The token a page must hold to send commands (a random one is made if none is given;
-    /// either way it is printed and kept in the swarm directory as `dashboard.token`).
-    /// Without it the page is read-only.
+    /// either way it is printed). Without it the page is read-only.
     #[arg(long)]
     pub token: Option<String>,
+    /// Also keep the token in this file, readable by this user only (`swarm up
+    /// --dashboard` keeps it as `dashboard.token` in the state directory).
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<std::path::PathBuf>,
+    /// Join the bus through these Zenoh endpoints (a router, or daemons on the LAN) instead
+    /// of the state directory's (which still gives the swarm's name, keys and scenario).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Join the bus with this Zenoh configuration file (TLS, a router) instead.
+    #[arg(long, value_name = "FILE", conflicts_with = "connect")]
+    pub zenoh_config: Option<std::path::PathBuf>,
 }
 
 /// Most points kept of one robot's track (older ones are thinned out).
@@ -93,7 +103,7 @@ const SENT_KEPT: usize = 20;
 /// Points of the cleared-fraction history kept (older ones thinned out).
 const HISTORY_POINTS: usize = 2000;
 
-/// The file in the swarm directory that holds the token.
+/// The file in the swarm directory that holds the token of the dashboard `swarm up` started.
 pub const TOKEN_FILE: &str = "dashboard.token";
 
 /// The page.
@@ -1086,9 +1096,10 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
                 token.len() >= 8 && token.chars().all(|c| c.is_ascii_graphic()),
                 "--token must be at least 8 printable characters, without spaces"
             );
-            let token_path = sw.dir().join(TOKEN_FILE);
-            write_private(&token_path, &token)
-                .with_context(|| format!("cannot write {}", token_path.display()))?;
+            if let Some(token_path) = &a.token_file {
+                write_private(token_path, &token)
+                    .with_context(|| format!("cannot write {}", token_path.display()))?;
+            }
             let signer_sw = sw.clone();
             let sign: Box<Signer> = Box::new(move |c: &Command, newest: u64| {
                 operator::sign_command(&signer_sw, &operator, c, newest)
@@ -1105,7 +1116,20 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
         .await
         .with_context(|| format!("cannot listen on {}", a.listen))?;
     let addr = listener_tcp.local_addr()?;
-    let session = operator::session(&sw).await?;
+    let session = if let Some(p) = &a.zenoh_config {
+        let z = zenoh::Config::from_file(p)
+            .map_err(|e| anyhow!("zenoh config {}: {e}", p.display()))?;
+        zenoh::open(z)
+            .await
+            .map_err(|e| anyhow!("zenoh open: {e}"))?
+    } else if !a.connect.is_empty() {
+        let z = radsurfd::peer_config("tcp/127.0.0.1:0", &a.connect)?;
+        zenoh::open(z)
+            .await
+            .map_err(|e| anyhow!("zenoh open: {e}"))?
+    } else {
+        operator::session(&sw).await?
+    };
     let mut listener: Listener = sw.listener()?;
     // What the robots held before we joined: one robot's snapshot (they agree).
     if let Some((_, plan, records)) = operator::fetch_records(&session, &sw, &mut listener).await? {

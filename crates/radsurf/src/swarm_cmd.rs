@@ -78,6 +78,8 @@ fn start_dashboard(dir: &std::path::Path, addr: std::net::SocketAddr) -> Result<
         .arg(dir)
         .arg("--listen")
         .arg(addr.to_string())
+        .arg("--token-file")
+        .arg(dir.join(crate::dashboard::TOKEN_FILE))
         .stdout(log.try_clone()?)
         .stderr(log)
         .spawn()
