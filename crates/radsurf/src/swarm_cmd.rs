@@ -118,13 +118,17 @@ fn dashboard_url(dir: &std::path::Path, addr: std::net::SocketAddr) -> String {
     }
 }
 
-/// A child process killed and reaped when dropped.
-struct KillOnDrop(Child);
+/// A child process killed and reaped when dropped, and files of its removed then (its pid
+/// file, its token).
+struct KillOnDrop(Child, Vec<PathBuf>);
 
 impl Drop for KillOnDrop {
     fn drop(&mut self) {
         let _ = self.0.kill();
         let _ = self.0.wait();
+        for f in &self.1 {
+            let _ = std::fs::remove_file(f);
+        }
     }
 }
 
@@ -459,7 +463,14 @@ pub fn run(a: RunArgs) -> Result<()> {
         Some(addr) => {
             let child = start_dashboard(&a.out.join("swarm"), addr)?;
             eprintln!("dashboard at {}", dashboard_url(&a.out.join("swarm"), addr));
-            Some(KillOnDrop(child))
+            let dir = a.out.join("swarm");
+            Some(KillOnDrop(
+                child,
+                vec![
+                    dir.join(DASHBOARD_PID),
+                    dir.join(crate::dashboard::TOKEN_FILE),
+                ],
+            ))
         }
         None => None,
     };
