@@ -8,7 +8,7 @@
 
 use fantoccini::actions::{InputSource, MouseActions, PointerAction, MOUSE_BUTTON_LEFT};
 use fantoccini::{Client, ClientBuilder, Locator};
-use radsurf_system_tests::{free_port, radsurf, show, wait_until, Scratch};
+use radsurf_system_tests::{free_port, radsurf, show, wait_until, Scratch, SwarmDown};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -33,6 +33,44 @@ fn browser_binaries() -> (PathBuf, PathBuf) {
     )
 }
 
+/// Starts chromedriver on a free loopback port and a headless Chromium session through it,
+/// with a fresh profile in `scratch`. The driver stops when the returned guard drops.
+async fn browser(chromium: &Path, chromedriver: &Path, scratch: &Scratch) -> (Reap, Client) {
+    let port = free_port();
+    let driver = Reap(
+        Command::new(chromedriver)
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start chromedriver"),
+    );
+    wait_until(
+        "chromedriver to listen",
+        Duration::from_secs(30),
+        || std::net::TcpStream::connect(("127.0.0.1", port)).ok(),
+        String::new,
+    );
+    let profile = scratch.join("chrome-profile");
+    let mut caps = serde_json::Map::new();
+    caps.insert(
+        "goog:chromeOptions".into(),
+        json!({
+            "binary": chromium,
+            "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                     "--disable-quic", "--no-first-run", "--disable-background-networking",
+                     "--disable-component-update", "--disable-sync", "--window-size=1500,1100",
+                     format!("--user-data-dir={profile}")],
+        }),
+    );
+    let c = ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+        .capabilities(caps)
+        .connect(&format!("http://127.0.0.1:{port}"))
+        .await
+        .expect("a browser session");
+    (driver, c)
+}
+
 /// Kills and reaps a child process when dropped.
 struct Reap(Child);
 
@@ -40,15 +78,6 @@ impl Drop for Reap {
     fn drop(&mut self) {
         let _ = self.0.kill();
         let _ = self.0.wait();
-    }
-}
-
-/// Stops the swarm (and its dashboard) when dropped.
-struct Down(String);
-
-impl Drop for Down {
-    fn drop(&mut self) {
-        let _ = radsurf(&["swarm", "down", "--swarm-dir", &self.0]);
     }
 }
 
@@ -153,7 +182,7 @@ async fn the_dashboard_in_headless_chromium_shows_the_swarm_and_retasks_it() {
         "--dashboard",
         &addr,
     ]);
-    let _down = Down(dir.clone());
+    let _down = SwarmDown(dir.clone());
     assert!(up.status.success(), "{}", show(&up));
     let token = std::fs::read_to_string(Path::new(&dir).join("dashboard.token"))
         .expect("the dashboard keeps its token")
@@ -165,40 +194,7 @@ async fn the_dashboard_in_headless_chromium_shows_the_swarm_and_retasks_it() {
         show(&up)
     );
 
-    let port = free_port();
-    let _driver = Reap(
-        Command::new(&chromedriver)
-            .arg(format!("--port={port}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start chromedriver"),
-    );
-    let driver_url = format!("http://127.0.0.1:{port}");
-    wait_until(
-        "chromedriver to listen",
-        Duration::from_secs(30),
-        || std::net::TcpStream::connect(("127.0.0.1", port)).ok(),
-        String::new,
-    );
-    let profile = scratch.join("chrome-profile");
-    let mut caps = serde_json::Map::new();
-    caps.insert(
-        "goog:chromeOptions".into(),
-        json!({
-            "binary": chromium,
-            "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                     "--disable-quic", "--no-first-run", "--disable-background-networking",
-                     "--disable-component-update", "--disable-sync", "--window-size=1500,1100",
-                     format!("--user-data-dir={profile}")],
-        }),
-    );
-    let connector = hyper_util::client::legacy::connect::HttpConnector::new();
-    let c = ClientBuilder::new(connector)
-        .capabilities(caps)
-        .connect(&driver_url)
-        .await
-        .expect("a browser session");
+    let (_driver, c) = browser(&chromium, &chromedriver, &scratch).await;
     let minute = Duration::from_secs(60);
 
     // Read-only: the page without the token.
@@ -425,7 +421,7 @@ async fn measure_first_paint_and_lag_on_the_square_km() {
         "--dashboard",
         &addr,
     ]);
-    let _down = Down(dir.clone());
+    let _down = SwarmDown(dir.clone());
     assert!(up.status.success(), "{}", show(&up));
     wait_until(
         "the dashboard's first solve of the square",
@@ -437,38 +433,7 @@ async fn measure_first_paint_and_lag_on_the_square_km() {
         },
         String::new,
     );
-    let port = free_port();
-    let _driver = Reap(
-        Command::new(&chromedriver)
-            .arg(format!("--port={port}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start chromedriver"),
-    );
-    wait_until(
-        "chromedriver to listen",
-        Duration::from_secs(30),
-        || std::net::TcpStream::connect(("127.0.0.1", port)).ok(),
-        String::new,
-    );
-    let profile = scratch.join("chrome-profile");
-    let mut caps = serde_json::Map::new();
-    caps.insert(
-        "goog:chromeOptions".into(),
-        json!({
-            "binary": chromium,
-            "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                     "--disable-quic", "--no-first-run", "--disable-background-networking",
-                     "--disable-component-update", "--disable-sync", "--window-size=1500,1100",
-                     format!("--user-data-dir={profile}")],
-        }),
-    );
-    let c = ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
-        .capabilities(caps)
-        .connect(&format!("http://127.0.0.1:{port}"))
-        .await
-        .expect("a browser session");
+    let (_driver, c) = browser(&chromium, &chromedriver, &scratch).await;
     c.goto(&format!("http://{addr}/")).await.expect("the page");
     let paint = until(
         &c,

@@ -3,7 +3,9 @@
 //! Each is checked for what a user sees: the exit status, the fields printed, the files
 //! written. Every wait is on a condition with a generous bound.
 
-use radsurf_system_tests::{free_port, http_get, radsurf, scenario, show, wait_until, Scratch};
+use radsurf_system_tests::{
+    free_port, http_get, radsurf, scenario, show, wait_until, Scratch, SwarmDown,
+};
 use std::time::Duration;
 
 /// The map files every snapshot writes.
@@ -117,15 +119,6 @@ fn swarm_run_maps_the_quick_scenario_with_three_daemons() {
     assert!(!status.status.success(), "{}", show(&status));
 }
 
-/// Stops the swarm when the test ends, however it ends.
-struct Down(String);
-
-impl Drop for Down {
-    fn drop(&mut self) {
-        let _ = radsurf(&["swarm", "down", "--swarm-dir", &self.0]);
-    }
-}
-
 /// `status --json` of the swarm, once every one of `n` robots is in it.
 fn status_of(dir: &str, n: usize) -> Vec<serde_json::Value> {
     wait_until(
@@ -170,7 +163,7 @@ fn operator_commands_against_a_running_swarm() {
         "--dashboard",
         &addr,
     ]);
-    let _down = Down(dir.clone());
+    let _down = SwarmDown(dir.clone());
     assert!(up.status.success(), "{}", show(&up));
     assert!(
         String::from_utf8_lossy(&up.stdout).contains(&format!("dashboard at http://{addr}/")),

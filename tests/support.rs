@@ -62,6 +62,17 @@ impl Drop for Scratch {
     }
 }
 
+/// Runs `radsurf swarm down` on the state directory it holds when dropped: the swarm (and
+/// its dashboard) stops when the test ends, however it ends.
+#[derive(Debug)]
+pub struct SwarmDown(pub String);
+
+impl Drop for SwarmDown {
+    fn drop(&mut self) {
+        let _ = radsurf(&["swarm", "down", "--swarm-dir", &self.0]);
+    }
+}
+
 /// A loopback TCP port free at the time of the call.
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")

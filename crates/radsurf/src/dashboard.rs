@@ -897,7 +897,12 @@ async fn push(app: App, layer: JointLayer, tx: mpsc::Sender<Event>) {
     loop {
         let (mut state, news, solved) = {
             let v = lock(&app.view);
-            let solved = v.solved.clone().filter(|s| s.seq != seq);
+            // A solve this page has not had, with the cleared-fraction history to go with it.
+            let solved = v
+                .solved
+                .clone()
+                .filter(|s| s.seq != seq)
+                .map(|s| (s, v.history.clone()));
             (v.state_json(), v.track_news(&mut tracks), solved)
         };
         state["commands_allowed"] = serde_json::json!(app.commander.is_some());
@@ -914,9 +919,8 @@ async fn push(app: App, layer: JointLayer, tx: mpsc::Sender<Event>) {
                     .data(serde_json::Value::Object(news).to_string()),
             );
         }
-        if let Some(s) = solved {
+        if let Some((s, history)) = solved {
             seq = s.seq;
-            let history = lock(&app.view).history.clone();
             let h = std::mem::take(&mut held);
             match tokio::task::spawn_blocking(move || {
                 let mut h = h;
@@ -1294,6 +1298,33 @@ mod tests {
         (status, body.to_vec())
     }
 
+    /// Record `seq` of `origin`, one second from `p0` to `p1` starting at `seq` seconds,
+    /// unsigned (the view believes what the bus task hands it; the listener checks).
+    fn record(
+        origin: u32,
+        seq: u64,
+        p0: [f64; 2],
+        p1: [f64; 2],
+        counts: u64,
+        background_cps: f64,
+    ) -> SignedRecord {
+        SignedRecord {
+            record: WireRecord {
+                origin,
+                seq,
+                t0: seq as f64,
+                t1: seq as f64 + 1.0,
+                p0,
+                p1,
+                counts,
+                chi: 1.0,
+                standoff_m: 0.5,
+                background_cps,
+            },
+            sig: radsurf_proto::trust::Sig([0; 64]),
+        }
+    }
+
     fn state(id: u32, x: f64, mode: Mode) -> State {
         State {
             id,
@@ -1330,26 +1361,11 @@ mod tests {
         let (s, _) = get(&v, "/api/snapshot.zip").await;
         assert_eq!(s, StatusCode::SERVICE_UNAVAILABLE);
         // Two robots and a record heard; then a solve.
-        let rec = WireRecord {
-            origin: 1,
-            seq: 0,
-            t0: 0.0,
-            t1: 1.0,
-            p0: [10.0, 20.0],
-            p1: [11.0, 20.0],
-            counts: 9,
-            chi: 1.0,
-            standoff_m: 0.5,
-            background_cps: 5.0,
-        };
         {
             let mut w = lock(&v);
             w.on_message(&Message::Update {
                 state: state(1, 10.0, Mode::Surveying),
-                records: vec![SignedRecord {
-                    record: rec,
-                    sig: radsurf_proto::trust::Sig([0; 64]),
-                }],
+                records: vec![record(1, 0, [10.0, 20.0], [11.0, 20.0], 9, 5.0)],
             });
             w.on_message(&Message::State(state(2, 40.0, Mode::Complete)));
         }
@@ -1578,20 +1594,9 @@ mod tests {
     fn heard(n: u64) -> Shared {
         let v = view();
         let records = (0..n)
-            .map(|k| SignedRecord {
-                record: WireRecord {
-                    origin: 1,
-                    seq: k,
-                    t0: k as f64,
-                    t1: k as f64 + 1.0,
-                    p0: [10.0 + k as f64, 20.0],
-                    p1: [11.0 + k as f64, 20.0],
-                    counts: 3,
-                    chi: 1.0,
-                    standoff_m: 0.5,
-                    background_cps: 2.0,
-                },
-                sig: radsurf_proto::trust::Sig([0; 64]),
+            .map(|k| {
+                let x = k as f64;
+                record(1, k, [10.0 + x, 20.0], [11.0 + x, 20.0], 3, 2.0)
             })
             .collect();
         lock(&v).on_message(&Message::Update {
@@ -1639,21 +1644,7 @@ mod tests {
         assert_eq!(tiles_sent(&again), 0);
         assert_eq!(again.len(), 2);
         // A record far away, in one tile: only the tiles its exposure reaches change.
-        lock(&v).merge(&[SignedRecord {
-            record: WireRecord {
-                origin: 2,
-                seq: 0,
-                t0: 0.0,
-                t1: 1.0,
-                p0: [90.0, 90.0],
-                p1: [90.5, 90.0],
-                counts: 2,
-                chi: 1.0,
-                standoff_m: 0.5,
-                background_cps: 2.0,
-            },
-            sig: radsurf_proto::trust::Sig([0; 64]),
-        }]);
+        lock(&v).merge(&[record(2, 0, [90.0, 90.0], [90.5, 90.0], 2, 2.0)]);
         solve_once(&v).unwrap();
         let s2 = lock(&v).solved.clone().unwrap();
         assert_eq!(s2.seq, s.seq + 1);
