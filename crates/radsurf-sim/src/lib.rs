@@ -20,5 +20,5 @@ pub use hardware::{
 };
 pub use radio::Radio;
 pub use radsurf_math::Strategy;
-pub use scenario::{MapModel, Scenario, ScenarioError, DEFAULT_SCENARIO};
+pub use scenario::{Geo, MapModel, Scenario, ScenarioError, DEFAULT_SCENARIO};
 pub use world::{Area, Source, World};

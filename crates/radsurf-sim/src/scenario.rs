@@ -228,6 +228,23 @@ pub struct MapSpec {
     pub model: MapModel,
 }
 
+/// `[geo]`: where the local frame lies on the Earth (optional). Positions stay local metres
+/// inside the system; exports (GeoTIFF, GeoJSON, N42) and `retask --geo` use this.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GeoSpec {
+    /// WGS 84 latitude and longitude of the local point (0, 0), degrees.
+    pub origin: Vec<f64>,
+    /// Compass bearing (clockwise from true north) of the local +x axis, degrees; the +y axis
+    /// points 90 degrees anticlockwise of it (90: x east, y north).
+    #[serde(default = "east")]
+    pub x_bearing_deg: f64,
+    /// The UTC time of simulated time 0, RFC 3339 (`2026-12-14T09:00:00Z`), for formats that
+    /// carry absolute times (N42). Default: 2000-01-01T00:00:00Z.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_utc: Option<String>,
+}
+
 /// `[[robots]]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -279,6 +296,9 @@ pub struct ScenarioFile {
     /// The robots.
     #[serde(default)]
     pub robots: Vec<RobotSpec>,
+    /// Where the local frame lies on the Earth, if known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub geo: Option<GeoSpec>,
 }
 
 fn one() -> f64 {
@@ -313,6 +333,9 @@ fn neighbour_timeout() -> f64 {
 }
 fn request_period() -> f64 {
     2.0
+}
+fn east() -> f64 {
+    90.0
 }
 fn surf() -> Strategy {
     Strategy::Surf
@@ -350,6 +373,146 @@ pub struct Scenario {
     pub robots: Vec<RobotStart>,
     /// The rally point, inside the region.
     pub rally: Point,
+    /// Where the local frame lies on the Earth, validated.
+    pub geo: Option<Geo>,
+}
+
+/// A validated `[geo]`: numbers in range, the start time parsed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Geo {
+    /// WGS 84 latitude of local (0, 0), degrees in [-80, 84] (where UTM is defined).
+    pub lat_deg: f64,
+    /// WGS 84 longitude of local (0, 0), degrees in [-180, 180].
+    pub lon_deg: f64,
+    /// Compass bearing of local +x, degrees in [0, 360).
+    pub x_bearing_deg: f64,
+    /// Simulated time 0 as seconds since 1970-01-01T00:00:00Z (UTC, no leap seconds).
+    pub start_unix_s: i64,
+}
+
+/// 2000-01-01T00:00:00Z, the start time when `[geo] start_utc` is not given.
+pub const DEFAULT_START_UNIX_S: i64 = 946_684_800;
+
+/// Days from 1970-01-01 to the proleptic Gregorian date `y-m-d` (Howard Hinnant's algorithm).
+pub fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let mp = (i64::from(m) + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + i64::from(d) - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    era * 146_097 + doe - 719_468
+}
+
+/// The date `(y, m, d)` of a day number from 1970-01-01 (the inverse of [`days_from_civil`]).
+pub fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (
+        if m <= 2 {
+            yoe + era * 400 + 1
+        } else {
+            yoe + era * 400
+        },
+        m,
+        d,
+    )
+}
+
+/// Parses a UTC time `YYYY-MM-DDTHH:MM:SSZ` (whole seconds, `Z` or `+00:00`) into seconds
+/// since 1970-01-01T00:00:00Z.
+pub fn parse_utc(text: &str) -> Result<i64, String> {
+    let bad = || format!("`{text}` is not a UTC time like 2026-12-14T09:00:00Z");
+    let t = text.trim();
+    let body = t
+        .strip_suffix('Z')
+        .or_else(|| t.strip_suffix("+00:00"))
+        .ok_or_else(bad)?;
+    let (date, time) = body.split_once(['T', ' ']).ok_or_else(bad)?;
+    let d: Vec<&str> = date.split('-').collect();
+    let h: Vec<&str> = time.split(':').collect();
+    if d.len() != 3 || h.len() != 3 || d[0].len() != 4 {
+        return Err(bad());
+    }
+    let num = |s: &str| s.parse::<u32>().map_err(|_| bad());
+    let (y, mo, da) = (i64::from(num(d[0])?), num(d[1])?, num(d[2])?);
+    let (hh, mm, ss) = (num(h[0])?, num(h[1])?, num(h[2])?);
+    let month_days = [
+        31,
+        28 + u32::from(y % 4 == 0 && (y % 100 != 0 || y % 400 == 0)),
+        31,
+        30,
+        31,
+        30,
+        31,
+        31,
+        30,
+        31,
+        30,
+        31,
+    ];
+    if !(1..=12).contains(&mo)
+        || da == 0
+        || da > month_days[mo as usize - 1]
+        || hh > 23
+        || mm > 59
+        || ss > 59
+    {
+        return Err(bad());
+    }
+    Ok(days_from_civil(y, mo, da) * 86_400 + i64::from(hh * 3600 + mm * 60 + ss))
+}
+
+fn validate_geo(g: &GeoSpec) -> Result<Geo, ScenarioError> {
+    let [lat, lon] = g.origin[..] else {
+        return Err(invalid(
+            "geo.origin",
+            format!(
+                "must be a pair [latitude, longitude] in degrees, got {} number(s)",
+                g.origin.len()
+            ),
+        ));
+    };
+    if !(lat.is_finite() && (-90.0..=90.0).contains(&lat)) {
+        return Err(invalid(
+            "geo.origin",
+            format!("latitude {lat} is outside [-90, 90] degrees"),
+        ));
+    }
+    if !(-80.0..=84.0).contains(&lat) {
+        return Err(invalid(
+            "geo.origin",
+            format!("latitude {lat} is outside [-80, 84] degrees, where UTM (and so the exports' projection) is defined"),
+        ));
+    }
+    if !(lon.is_finite() && (-180.0..=180.0).contains(&lon)) {
+        return Err(invalid(
+            "geo.origin",
+            format!("longitude {lon} is outside [-180, 180] degrees"),
+        ));
+    }
+    if !g.x_bearing_deg.is_finite() {
+        return Err(invalid(
+            "geo.x_bearing_deg",
+            "must be a finite number of degrees",
+        ));
+    }
+    let start_unix_s = match &g.start_utc {
+        None => DEFAULT_START_UNIX_S,
+        Some(t) => parse_utc(t).map_err(|e| invalid("geo.start_utc", e))?,
+    };
+    Ok(Geo {
+        lat_deg: lat,
+        lon_deg: lon,
+        x_bearing_deg: g.x_bearing_deg.rem_euclid(360.0),
+        start_unix_s,
+    })
 }
 
 fn finite_positive(field: &str, v: f64) -> Result<(), ScenarioError> {
@@ -502,6 +665,7 @@ impl Scenario {
             let start = point_in(&region, &format!("robots[{i}].start"), rb.start)?;
             robots.push(RobotStart { id: rb.id, start });
         }
+        let geo = file.geo.as_ref().map(validate_geo).transpose()?;
         Ok(Self {
             file,
             region,
@@ -510,6 +674,7 @@ impl Scenario {
             areas,
             robots,
             rally,
+            geo,
         })
     }
 
@@ -627,6 +792,74 @@ mod tests {
             Err(ScenarioError::Invalid { field, .. }) => field,
             other => panic!("expected an invalid field, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn the_geo_section_is_validated_by_name() {
+        let geo = |body: &str| {
+            let body = body.to_string();
+            with(move |t: &mut String| {
+                let at = t.find("[geo]").expect("the default scenario has [geo]");
+                t.truncate(at);
+                t.push_str(&body);
+            })
+        };
+        let ok = geo("[geo]\norigin = [35.0, -106.5]\n").unwrap();
+        let g = ok.geo.unwrap();
+        assert_eq!(
+            (g.lat_deg, g.lon_deg, g.x_bearing_deg),
+            (35.0, -106.5, 90.0)
+        );
+        assert_eq!(g.start_unix_s, DEFAULT_START_UNIX_S);
+        let d = Scenario::default_scenario().geo.unwrap();
+        // 2026-12-14T09:00:00Z: 20 801 days after 1970-01-01 (Python's datetime).
+        assert_eq!(d.start_unix_s, 20_801 * 86_400 + 9 * 3600);
+        for (body, field) in [
+            ("[geo]\norigin = [91.0, 0.0]\n", "geo.origin"),
+            ("[geo]\norigin = [-90.5, 0.0]\n", "geo.origin"),
+            ("[geo]\norigin = [85.0, 0.0]\n", "geo.origin"),
+            ("[geo]\norigin = [35.0]\n", "geo.origin"),
+            ("[geo]\norigin = [35.0, 181.0]\n", "geo.origin"),
+            ("[geo]\norigin = [35.0, nan]\n", "geo.origin"),
+            (
+                "[geo]\norigin = [35.0, 1.0]\nx_bearing_deg = inf\n",
+                "geo.x_bearing_deg",
+            ),
+            (
+                "[geo]\norigin = [35.0, 1.0]\nstart_utc = \"yesterday\"\n",
+                "geo.start_utc",
+            ),
+            (
+                "[geo]\norigin = [35.0, 1.0]\nstart_utc = \"2026-02-30T00:00:00Z\"\n",
+                "geo.start_utc",
+            ),
+        ] {
+            assert_eq!(field_of(geo(body)), field, "{body}");
+        }
+        let missing = geo("[geo]\nx_bearing_deg = 0.0\n").unwrap_err().to_string();
+        assert!(missing.contains("origin"), "{missing}");
+        assert_eq!(
+            geo("[geo]\norigin = [0.0, 0.0]\nx_bearing_deg = -90.0\n")
+                .unwrap()
+                .geo
+                .unwrap()
+                .x_bearing_deg,
+            270.0
+        );
+        assert!(geo("").unwrap().geo.is_none());
+    }
+
+    #[test]
+    fn days_and_dates_convert_both_ways() {
+        assert_eq!(days_from_civil(1970, 1, 1), 0);
+        assert_eq!(days_from_civil(2000, 3, 1), 11_017);
+        for z in [-800_000, -1, 0, 59, 60, 11_016, 20_436, 1_000_000] {
+            let (y, m, d) = civil_from_days(z);
+            assert_eq!(days_from_civil(y, m, d), z);
+        }
+        assert_eq!(parse_utc("2000-01-01T00:00:00Z"), Ok(DEFAULT_START_UNIX_S));
+        assert_eq!(parse_utc("2024-02-29T23:59:59+00:00"), Ok(1_709_251_199));
+        assert!(parse_utc("2023-02-29T00:00:00Z").is_err());
     }
 
     #[test]
