@@ -380,7 +380,7 @@ pub struct Scenario {
 /// A validated `[geo]`: numbers in range, the start time parsed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Geo {
-    /// WGS 84 latitude of local (0, 0), degrees in [-80, 84] (where UTM is defined).
+    /// WGS 84 latitude of local (0, 0), degrees in (-90, 90).
     pub lat_deg: f64,
     /// WGS 84 longitude of local (0, 0), degrees in [-180, 180].
     pub lon_deg: f64,
@@ -485,10 +485,10 @@ fn validate_geo(g: &GeoSpec) -> Result<Geo, ScenarioError> {
             format!("latitude {lat} is outside [-90, 90] degrees"),
         ));
     }
-    if !(-80.0..=84.0).contains(&lat) {
+    if lat.abs() == 90.0 {
         return Err(invalid(
             "geo.origin",
-            format!("latitude {lat} is outside [-80, 84] degrees, where UTM (and so the exports' projection) is defined"),
+            "latitude ±90 is a pole, where no compass bearing is defined",
         ));
     }
     if !(lon.is_finite() && (-180.0..=180.0).contains(&lon)) {
@@ -817,7 +817,7 @@ mod tests {
         for (body, field) in [
             ("[geo]\norigin = [91.0, 0.0]\n", "geo.origin"),
             ("[geo]\norigin = [-90.5, 0.0]\n", "geo.origin"),
-            ("[geo]\norigin = [85.0, 0.0]\n", "geo.origin"),
+            ("[geo]\norigin = [90.0, 0.0]\n", "geo.origin"),
             ("[geo]\norigin = [35.0]\n", "geo.origin"),
             ("[geo]\norigin = [35.0, 181.0]\n", "geo.origin"),
             ("[geo]\norigin = [35.0, nan]\n", "geo.origin"),
