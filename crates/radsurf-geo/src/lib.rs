@@ -7,6 +7,7 @@
 #![deny(missing_docs)]
 
 pub mod frame;
+pub mod geojson;
 pub mod geotiff;
 
 pub use frame::{Frame, FrameError};
