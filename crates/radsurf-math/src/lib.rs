@@ -14,6 +14,7 @@
 //! Degenerate input is a typed error of the module concerned, never a panic.
 #![deny(missing_docs)]
 
+pub mod civil;
 pub mod control;
 pub mod exposure;
 pub mod fastmath;

@@ -393,80 +393,15 @@ pub struct Geo {
 /// 2000-01-01T00:00:00Z, the start time when `[geo] start_utc` is not given.
 pub const DEFAULT_START_UNIX_S: i64 = 946_684_800;
 
-/// Days from 1970-01-01 to the proleptic Gregorian date `y-m-d` (Howard Hinnant's algorithm).
-pub fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let mp = (i64::from(m) + 9) % 12;
-    let doy = (153 * mp + 2) / 5 + i64::from(d) - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    era * 146_097 + doe - 719_468
-}
-
-/// The date `(y, m, d)` of a day number from 1970-01-01 (the inverse of [`days_from_civil`]).
-pub fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    (
-        if m <= 2 {
-            yoe + era * 400 + 1
-        } else {
-            yoe + era * 400
-        },
-        m,
-        d,
-    )
-}
-
-/// Parses a UTC time `YYYY-MM-DDTHH:MM:SSZ` (whole seconds, `Z` or `+00:00`) into seconds
+/// Parses a UTC time `YYYY-MM-DDTHH:MM:SSZ` (whole seconds; an offset is applied) into seconds
 /// since 1970-01-01T00:00:00Z.
 pub fn parse_utc(text: &str) -> Result<i64, String> {
-    let bad = || format!("`{text}` is not a UTC time like 2026-12-14T09:00:00Z");
-    let t = text.trim();
-    let body = t
-        .strip_suffix('Z')
-        .or_else(|| t.strip_suffix("+00:00"))
-        .ok_or_else(bad)?;
-    let (date, time) = body.split_once(['T', ' ']).ok_or_else(bad)?;
-    let d: Vec<&str> = date.split('-').collect();
-    let h: Vec<&str> = time.split(':').collect();
-    if d.len() != 3 || h.len() != 3 || d[0].len() != 4 {
-        return Err(bad());
+    match radsurf_math::civil::parse_datetime(text)? {
+        (s, f) if f == 0.0 => Ok(s),
+        _ => Err(format!(
+            "`{text}` has a fraction of a second; give whole seconds"
+        )),
     }
-    let num = |s: &str| s.parse::<u32>().map_err(|_| bad());
-    let (y, mo, da) = (i64::from(num(d[0])?), num(d[1])?, num(d[2])?);
-    let (hh, mm, ss) = (num(h[0])?, num(h[1])?, num(h[2])?);
-    let month_days = [
-        31,
-        28 + u32::from(y % 4 == 0 && (y % 100 != 0 || y % 400 == 0)),
-        31,
-        30,
-        31,
-        30,
-        31,
-        31,
-        30,
-        31,
-        30,
-        31,
-    ];
-    if !(1..=12).contains(&mo)
-        || da == 0
-        || da > month_days[mo as usize - 1]
-        || hh > 23
-        || mm > 59
-        || ss > 59
-    {
-        return Err(bad());
-    }
-    Ok(days_from_civil(y, mo, da) * 86_400 + i64::from(hh * 3600 + mm * 60 + ss))
 }
 
 fn validate_geo(g: &GeoSpec) -> Result<Geo, ScenarioError> {
@@ -847,19 +782,6 @@ mod tests {
             270.0
         );
         assert!(geo("").unwrap().geo.is_none());
-    }
-
-    #[test]
-    fn days_and_dates_convert_both_ways() {
-        assert_eq!(days_from_civil(1970, 1, 1), 0);
-        assert_eq!(days_from_civil(2000, 3, 1), 11_017);
-        for z in [-800_000, -1, 0, 59, 60, 11_016, 20_436, 1_000_000] {
-            let (y, m, d) = civil_from_days(z);
-            assert_eq!(days_from_civil(y, m, d), z);
-        }
-        assert_eq!(parse_utc("2000-01-01T00:00:00Z"), Ok(DEFAULT_START_UNIX_S));
-        assert_eq!(parse_utc("2024-02-29T23:59:59+00:00"), Ok(1_709_251_199));
-        assert!(parse_utc("2023-02-29T00:00:00Z").is_err());
     }
 
     #[test]
