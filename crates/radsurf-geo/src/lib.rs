@@ -9,5 +9,6 @@
 pub mod frame;
 pub mod geojson;
 pub mod geotiff;
+pub mod n42;
 
 pub use frame::{Frame, FrameError};
