@@ -5,9 +5,9 @@
 //! - `region`: Polygon; `name`.
 //! - `track`: LineString of one robot's detector positions; `robot` (id), `t_s` (simulated
 //!   seconds of each vertex), `start_utc` (the time of t = 0).
-//! - `source`: Point of a found source; `id` (from 1), `activity_cps` (cps at 1 m),
+//! - `source`: Point of a found source; `source_id` (from 1), `activity_cps` (cps at 1 m),
 //!   `activity_sd_cps`, `position_sd_m` ([along local x, along local y]), `x_m`, `y_m` (local).
-//! - `source_ellipse`: Polygon, the source's two-sigma ellipse (64 vertices); `id`, `sigma` (2).
+//! - `source_ellipse`: Polygon, the source's two-sigma ellipse (64 vertices); `source_id`, `sigma` (2).
 //! - `cleared`: MultiPolygon of the cells cleared at the detection limit; `detection_limit_cps`,
 //!   `cells`, `area_m2`.
 //! - `explained`: MultiPolygon of the cells not cleared but explained by a found source; `cells`,
@@ -270,7 +270,7 @@ pub fn feature_collection(frame: &Frame, m: &Mission) -> Result<String, FrameErr
             json!({"type": "Point", "coordinates": lonlat(frame, c)?}),
             json!({
                 "kind": "source",
-                "id": k + 1,
+                "source_id": k + 1,
                 "activity_cps": s.activity,
                 "activity_sd_cps": s.activity_sd,
                 "position_sd_m": s.position_sd,
@@ -289,7 +289,7 @@ pub fn feature_collection(frame: &Frame, m: &Mission) -> Result<String, FrameErr
             .collect();
         features.push(feature(
             json!({"type": "Polygon", "coordinates": [ring(frame, &ellipse)?]}),
-            json!({"kind": "source_ellipse", "id": k + 1, "sigma": 2}),
+            json!({"kind": "source_ellipse", "source_id": k + 1, "sigma": 2}),
         ));
     }
     let cell_area = |g: &CellGrid, n: usize| n as f64 * g.cell_size_m * g.cell_size_m;

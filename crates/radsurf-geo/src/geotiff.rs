@@ -89,9 +89,11 @@ pub fn geotiff(frame: &Frame, r: &Raster, description: &str) -> Result<Vec<u8>, 
             r.ny
         )));
     }
-    if !(r.cell_size_m.is_finite() && r.cell_size_m > 0.0)
-        || !(r.origin[0].is_finite() && r.origin[1].is_finite())
-    {
+    let usable = r.cell_size_m.is_finite()
+        && r.cell_size_m > 0.0
+        && r.origin[0].is_finite()
+        && r.origin[1].is_finite();
+    if !usable {
         return Err(GeoTiffError::Grid(format!(
             "cell size {} or origin {:?} is not usable",
             r.cell_size_m, r.origin

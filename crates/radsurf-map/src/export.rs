@@ -221,7 +221,8 @@ impl Snapshot {
         serde_json::to_string(self).expect("snapshot serialises")
     }
 
-    fn values(&self, layer: Layer) -> &[Option<f64>] {
+    /// The values of `layer`, row-major from the south-west cell, `None` outside the region.
+    pub fn values(&self, layer: Layer) -> &[Option<f64>] {
         match layer {
             Layer::Mean => &self.layers.mean,
             Layer::Std => &self.layers.std,

@@ -397,7 +397,7 @@ pub const DEFAULT_START_UNIX_S: i64 = 946_684_800;
 /// since 1970-01-01T00:00:00Z.
 pub fn parse_utc(text: &str) -> Result<i64, String> {
     match radsurf_math::civil::parse_datetime(text)? {
-        (s, f) if f == 0.0 => Ok(s),
+        (s, 0.0) => Ok(s),
         _ => Err(format!(
             "`{text}` has a fraction of a second; give whole seconds"
         )),

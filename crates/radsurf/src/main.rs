@@ -1,6 +1,7 @@
 //! `radsurf`: the operator and developer command line.
 
 mod dashboard;
+mod gis_cmd;
 mod keys_cmd;
 mod listen;
 mod map_cmd;
@@ -79,6 +80,12 @@ enum Command {
     /// Survey a scenario into a map, and benchmark merging.
     #[command(subcommand)]
     Map(map_cmd::MapCommand),
+    /// Files for other tools: GeoTIFF, GeoJSON and N42 of a run's records.
+    #[command(subcommand)]
+    Export(gis_cmd::ExportCommand),
+    /// Read measurements from other tools' files into a map.
+    #[command(subcommand)]
+    Import(gis_cmd::ImportCommand),
     /// Validate scenario files and show the embedded default.
     #[command(subcommand)]
     Scenario(scenario_cmd::ScenarioCommand),
@@ -123,6 +130,8 @@ fn main() -> Result<()> {
         Command::Keys(cmd) => keys_cmd::run(cmd),
         Command::Scenario(cmd) => scenario_cmd::run(cmd),
         Command::Map(cmd) => map_cmd::run(cmd),
+        Command::Export(cmd) => gis_cmd::export(cmd),
+        Command::Import(cmd) => gis_cmd::import(cmd),
         Command::Sim(a) => sim_cmd::run(a),
         Command::Bench(BenchCommand::Strategies(a)) => sim_cmd::strategies(a),
         Command::Bench(BenchCommand::Speed(a)) => sim_cmd::speed(a),

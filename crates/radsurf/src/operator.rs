@@ -44,12 +44,20 @@ pub enum Retask {
     /// Map this convex region instead: vertices `x,y x,y x,y ...`, as separate words or
     /// as one quoted string.
     Region {
+        /// The vertices are `latitude,longitude` (WGS 84 degrees), placed by the scenario's
+        /// `[geo]`.
+        #[arg(long)]
+        geo: bool,
         /// Vertices.
         #[arg(num_args = 1.., required = true, allow_hyphen_values = true)]
         vertices: Vec<String>,
     },
     /// Weight the information inside this polygon.
     Focus {
+        /// The vertices are `latitude,longitude` (WGS 84 degrees), placed by the scenario's
+        /// `[geo]`.
+        #[arg(long)]
+        geo: bool,
         /// Weight inside the polygon.
         #[arg(long)]
         weight: f64,
@@ -481,10 +489,30 @@ pub(crate) fn keep_plan(sw: &Swarm, signed: &SignedPlan) -> Result<()> {
 /// `radsurf retask ...`: the operator's new plan, signed, published, and confirmed by every
 /// robot heard; fails with the robots' reasons when one refuses or does not confirm in time.
 pub fn retask(dir: SwarmDir, wait: RetaskWait, r: Retask) -> Result<()> {
+    let sw = open(&dir)?;
+    let polygon = |geo: bool, vertices: &[String]| -> Result<Vec<[f64; 2]>> {
+        let v = parse_vertices(vertices)?;
+        if !geo {
+            return Ok(v);
+        }
+        let frame = crate::gis_cmd::frame_of(&sw.scenario).context("--geo")?;
+        v.iter()
+            .map(|[lat, lon]| {
+                let p = frame
+                    .from_latlon(*lat, *lon)
+                    .with_context(|| format!("vertex {lat},{lon}"))?;
+                Ok([p.x, p.y])
+            })
+            .collect()
+    };
     let command = match r {
-        Retask::Region { vertices } => Command::SetRegion(parse_vertices(&vertices)?),
-        Retask::Focus { weight, vertices } => Command::SetFocus {
-            polygon: parse_vertices(&vertices)?,
+        Retask::Region { geo, vertices } => Command::SetRegion(polygon(geo, &vertices)?),
+        Retask::Focus {
+            geo,
+            weight,
+            vertices,
+        } => Command::SetFocus {
+            polygon: polygon(geo, &vertices)?,
             weight,
         },
         Retask::ClearFocus => Command::ClearFocus,
@@ -498,7 +526,6 @@ pub fn retask(dir: SwarmDir, wait: RetaskWait, r: Retask) -> Result<()> {
         wait.wait.is_finite() && wait.wait > 0.0,
         "--wait must be > 0 seconds"
     );
-    let sw = open(&dir)?;
     let (operator, roster) = keys_cmd::load_operator(&sw.dir)?;
     anyhow::ensure!(
         roster == sw.roster,
@@ -656,7 +683,7 @@ pub fn snapshot(dir: SwarmDir, out: PathBuf, joint: bool) -> Result<()> {
         true_sources: scenario.sources.iter().map(|x| x.position).collect(),
         ..Overlay::default()
     };
-    sim_cmd::write_snapshot(&out, &scenario, &mut map, &found, &overlay, &[])?;
+    let cell = sim_cmd::write_snapshot(&out, &scenario, &mut map, &found, &overlay, &[])?;
     let plan_json = match &plan {
         Some(p) => serde_json::json!({
             "version": p.plan.version,
@@ -676,6 +703,7 @@ pub fn snapshot(dir: SwarmDir, out: PathBuf, joint: bool) -> Result<()> {
         .with_context(|| format!("cannot write {}", out.join("plan.json").display()))?;
     let st = map.stats();
     println!("snapshot of robot {from}'s map under {plan_words_in_force}: {} verified records, {:.1}% at target, {} source(s) found; written to {}", st.records, 100.0 * st.fraction_at_target, found.len(), out.display());
+    let mut joint_snap = None;
     if joint || scenario.file.map.model == radsurf_sim::MapModel::Joint {
         let (snap, _) = sim_cmd::joint_of(&scenario, &map, &found)?;
         sim_cmd::write_joint(&out, &snap, &overlay)?;
@@ -684,6 +712,15 @@ pub fn snapshot(dir: SwarmDir, out: PathBuf, joint: bool) -> Result<()> {
             100.0 * snap.cleared_fraction,
             snap.detection_limit_cps,
             &snap.digest[..16]
+        );
+        joint_snap = Some(snap);
+    }
+    if scenario.geo.is_some() {
+        let gis =
+            crate::gis_cmd::write_gis(&out, &scenario, &map, &cell, &found, joint_snap.as_ref())?;
+        println!(
+            "GIS files (GeoTIFF layers, mission.geojson, measurements.n42) in {}",
+            gis.display()
         );
     }
     Ok(())

@@ -193,7 +193,7 @@ fn tick_stats(v: &[f64]) -> serde_json::Value {
 }
 
 /// Writes the snapshot (PNG layers with tracks and cells, map.json) and series.csv to `dir`.
-pub fn write_out(dir: &Path, s: &Scenario, o: &mut Outcome) -> Result<()> {
+pub fn write_out(dir: &Path, s: &Scenario, o: &mut Outcome) -> Result<Snapshot> {
     let overlay = Overlay {
         tracks: o.tracks.clone(),
         cells: o.cells.clone(),
@@ -230,8 +230,10 @@ pub struct SeriesRow {
     pub count_rate_rel_rmse: Option<f64>,
 }
 
-/// Writes `map.json`, the PNG layers and `series.csv` (time, fraction at target, mean
-/// entropy, fraction done, count-rate error; a blank where not sampled) of a map to `dir`.
+/// Writes `map.json`, the PNG layers, `series.csv` (time, fraction at target, mean
+/// entropy, fraction done, count-rate error; a blank where not sampled), the map's records
+/// (`records.csv`) and the scenario they were taken under (`scenario.toml`) to `dir`, and
+/// returns the snapshot.
 pub fn write_snapshot(
     dir: &Path,
     s: &Scenario,
@@ -239,7 +241,7 @@ pub fn write_snapshot(
     found: &[radsurf_map::FoundSource],
     overlay: &Overlay,
     series: &[SeriesRow],
-) -> Result<()> {
+) -> Result<Snapshot> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let snap = Snapshot::new(&s.file.name, map, found.to_vec());
     let write = |name: &str, bytes: &[u8]| -> Result<()> {
@@ -247,6 +249,11 @@ pub fn write_snapshot(
         std::fs::write(&p, bytes).with_context(|| format!("cannot write {}", p.display()))
     };
     write("map.json", snap.to_json().as_bytes())?;
+    write(
+        "records.csv",
+        radsurf_map::records_to_csv(map.records()).as_bytes(),
+    )?;
+    write("scenario.toml", s.to_toml().as_bytes())?;
     for layer in Layer::ALL {
         write(&format!("{}.png", layer.name()), &snap.png(layer, overlay))?;
     }
@@ -264,7 +271,8 @@ pub fn write_snapshot(
             opt(r.count_rate_rel_rmse)
         ));
     }
-    write("series.csv", csv.as_bytes())
+    write("series.csv", csv.as_bytes())?;
+    Ok(snap)
 }
 
 /// Writes `joint.json` and one PNG per layer of the joint map to `dir`.
@@ -336,11 +344,15 @@ pub fn run(a: SimArgs) -> Result<()> {
     let start = Instant::now();
     let mut o = lockstep::run(&s, &opts)?;
     let wall = start.elapsed().as_secs_f64();
-    if let Some(dir) = &a.out {
-        write_out(dir, &s, &mut o)?;
-    }
+    let cell = match &a.out {
+        Some(dir) => Some(write_out(dir, &s, &mut o)?),
+        None => None,
+    };
     let mut v = summary_json(&mut o, wall);
     let snap = add_field_scores(&mut v, &s, &mut o, a.joint)?;
+    if let (Some(dir), Some(cell), true) = (&a.out, &cell, s.geo.is_some()) {
+        crate::gis_cmd::write_gis(dir, &s, &o.union, cell, &o.found, snap.as_ref())?;
+    }
     if let (Some(dir), Some(snap)) = (&a.out, &snap) {
         let overlay = Overlay {
             tracks: o.tracks.clone(),

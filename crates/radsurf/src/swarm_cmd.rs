@@ -536,14 +536,17 @@ pub fn run(a: RunArgs) -> Result<()> {
         ids,
         true_sources: s.sources.iter().map(|x| x.position).collect(),
     };
-    sim_cmd::write_snapshot(&a.out, &s, &mut obs.union, &found, &overlay, &obs.series)?;
-    let joint = if a.joint || s.file.map.model == radsurf_sim::MapModel::Joint {
+    let cell = sim_cmd::write_snapshot(&a.out, &s, &mut obs.union, &found, &overlay, &obs.series)?;
+    let (joint, joint_snap) = if a.joint || s.file.map.model == radsurf_sim::MapModel::Joint {
         let (snap, summary) = sim_cmd::joint_of(&s, &obs.union, &found)?;
         sim_cmd::write_joint(&a.out, &snap, &overlay)?;
-        Some(summary)
+        (Some(summary), Some(snap))
     } else {
-        None
+        (None, None)
     };
+    if s.geo.is_some() {
+        crate::gis_cmd::write_gis(&a.out, &s, &obs.union, &cell, &found, joint_snap.as_ref())?;
+    }
     let st = obs.union.stats();
     let distance: f64 = obs
         .union

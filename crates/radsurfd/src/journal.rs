@@ -28,6 +28,39 @@ fn check(payload: &[u8]) -> [u8; 4] {
     [h[0], h[1], h[2], h[3]]
 }
 
+/// The records of a journal's bytes, up to the first torn or corrupt entry, and where that
+/// entry starts (the length of the good part).
+fn parse(bytes: &[u8]) -> (Vec<SignedRecord>, usize) {
+    let mut records = Vec::new();
+    let mut at = 0usize;
+    while at + 8 <= bytes.len() {
+        let len = u32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes")) as usize;
+        let end = at + 8 + len;
+        if len == 0 || end > bytes.len() {
+            break;
+        }
+        let payload = &bytes[at + 8..end];
+        if check(payload) != bytes[at + 4..at + 8] {
+            break;
+        }
+        match decode::<SignedRecord>(payload) {
+            Ok(r) => records.push(r),
+            Err(_) => break,
+        }
+        at = end;
+    }
+    (records, at)
+}
+
+/// The records of the journal in `dir`, read without changing the file (a torn tail is left
+/// where it is), for tools that export a robot's records.
+pub fn read_records(dir: &Path) -> anyhow::Result<Vec<SignedRecord>> {
+    let path = dir.join("records.journal");
+    let bytes =
+        std::fs::read(&path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+    Ok(parse(&bytes).0)
+}
+
 impl Journal {
     /// Opens (creating) the journal in `dir` and returns it with the records it holds. A torn
     /// or corrupt tail is cut off and reported as the number of bytes dropped.
@@ -42,24 +75,7 @@ impl Journal {
             .open(&path)?;
         let mut bytes = Vec::new();
         file.read_to_end(&mut bytes)?;
-        let mut records = Vec::new();
-        let mut at = 0usize;
-        while at + 8 <= bytes.len() {
-            let len = u32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes")) as usize;
-            let end = at + 8 + len;
-            if len == 0 || end > bytes.len() {
-                break;
-            }
-            let payload = &bytes[at + 8..end];
-            if check(payload) != bytes[at + 4..at + 8] {
-                break;
-            }
-            match decode::<SignedRecord>(payload) {
-                Ok(r) => records.push(r),
-                Err(_) => break,
-            }
-            at = end;
-        }
+        let (records, at) = parse(&bytes);
         let dropped = (bytes.len() - at) as u64;
         if dropped > 0 {
             file.set_len(at as u64)?;
