@@ -96,6 +96,18 @@ fn signed_area(pts: &[Point]) -> f64 {
         / 2.0
 }
 
+/// `ring` without the vertices where it goes straight on.
+fn simplify(ring: Vec<(i64, i64)>) -> Vec<(i64, i64)> {
+    let n = ring.len();
+    (0..n)
+        .filter(|&k| {
+            let (a, b, c) = (ring[(k + n - 1) % n], ring[k], ring[(k + 1) % n]);
+            (b.0 - a.0) * (c.1 - b.1) - (b.1 - a.1) * (c.0 - b.0) != 0
+        })
+        .map(|k| ring[k])
+        .collect()
+}
+
 /// The boundary of a set of cells as polygons: each is an anticlockwise exterior ring and
 /// its clockwise holes, in grid corner coordinates `(i, j)`. Rings never cross; two cells
 /// that touch only at a corner are separate rings that share that vertex.
@@ -156,16 +168,25 @@ pub fn cell_polygons(nx: usize, ny: usize, cells: &[bool]) -> Vec<Vec<Vec<(i64, 
             prev = at;
             at = next;
         }
-        // Drop the vertices where the ring goes straight on.
-        let n = ring.len();
-        let simple: Vec<(i64, i64)> = (0..n)
-            .filter(|&k| {
-                let (a, b, c) = (ring[(k + n - 1) % n], ring[k], ring[(k + 1) % n]);
-                (b.0 - a.0) * (c.1 - b.1) - (b.1 - a.1) * (c.0 - b.0) != 0
-            })
-            .map(|k| ring[k])
-            .collect();
-        rings.push(simple);
+        // Where the boundary touches itself at a corner (two cells of this ring meeting
+        // diagonally), split it there: every ring is then simple, as OGC asks.
+        let mut stack: Vec<(i64, i64)> = Vec::with_capacity(ring.len());
+        let mut at_index: HashMap<(i64, i64), usize> = HashMap::new();
+        for v in ring {
+            if let Some(&k) = at_index.get(&v) {
+                let loop_: Vec<(i64, i64)> = stack.drain(k + 1..).collect();
+                for u in &loop_ {
+                    at_index.remove(u);
+                }
+                let mut closed = vec![v];
+                closed.extend(loop_);
+                rings.push(simplify(closed));
+            } else {
+                at_index.insert(v, stack.len());
+                stack.push(v);
+            }
+        }
+        rings.push(simplify(stack));
     }
     let area = |r: &[(i64, i64)]| {
         let n = r.len();
@@ -381,7 +402,18 @@ mod tests {
                     (state >> 33) % 3 != 0
                 })
                 .collect();
-            let total: i64 = cell_polygons(nx, ny, &cells)
+            let polys = cell_polygons(nx, ny, &cells);
+            for ring in polys.iter().flatten() {
+                let mut v = ring.clone();
+                v.sort();
+                v.dedup();
+                assert_eq!(
+                    v.len(),
+                    ring.len(),
+                    "a ring passes a vertex twice: {ring:?} in {cells:?}"
+                );
+            }
+            let total: i64 = polys
                 .iter()
                 .flat_map(|poly| poly.iter().map(|r| shoelace(r)))
                 .sum();
