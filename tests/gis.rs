@@ -453,7 +453,7 @@ fn parse_iso(s: &str) -> f64 {
 }
 
 #[test]
-fn malformed_n42_is_refused_naming_the_element_and_nothing_is_merged() {
+fn malformed_n42_and_geojson_are_refused_naming_the_element_and_nothing_is_merged() {
     let scratch = Scratch::new("gis-bad-n42");
     let good = std::fs::read_to_string(gis("measurements.n42")).unwrap();
     let cases = [
@@ -489,6 +489,37 @@ fn malformed_n42_is_refused_naming_the_element_and_nothing_is_merged() {
             "{name}: {err}"
         );
         assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!(!Path::new(&out).exists(), "{name}: {out} was written");
+    }
+    // Measurements of another instrument as GeoJSON points (at the found source), read
+    // and merged; malformed ones refused with the member named.
+    let (lon, lat, _, _) = found_source();
+    let fc = format!(
+        r#"{{"type": "FeatureCollection", "features": [
+  {{"type": "Feature", "geometry": {{"type": "Point", "coordinates": [{lon}, {lat}]}},
+   "properties": {{"counts": 500, "real_time_s": 1.0, "start_utc": "2026-12-14T09:30:00Z", "instrument": "handheld"}}}},
+  {{"type": "Feature", "geometry": {{"type": "Point", "coordinates": [{lon}, {lat}]}},
+   "properties": {{"counts": 480, "real_time_s": 1.0, "t_s": 1801.0, "instrument": "handheld"}}}}]}}"#
+    );
+    let good = scratch.join("handheld.geojson");
+    std::fs::write(&good, &fc).unwrap();
+    let o = radsurf(&["import", "geojson", &good, "--json"]);
+    assert!(o.status.success(), "{}", show(&o));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["records"], 2, "{v}");
+    for (name, text, what) in [
+        ("not-json", fc[..fc.len() - 3].to_string(), "not JSON"),
+        ("bad-counts", fc.replacen("\"counts\": 500", "\"counts\": \"many\"", 1), "features[0].properties.counts"),
+        ("no-time", fc.replacen("\"t_s\": 1801.0, ", "", 1), "features[1].properties"),
+        ("bad-point", fc.replacen(&format!("[{lon}, {lat}]"), "[\"x\", 1]", 1), "features[0].geometry.coordinates"),
+    ] {
+        let f = scratch.join(&format!("{name}.geojson"));
+        std::fs::write(&f, &text).unwrap();
+        let out = scratch.join(&format!("{name}-out"));
+        let o = radsurf(&["import", "geojson", &good, &f, "--out", &out]);
+        assert!(!o.status.success(), "{name}: {}", show(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(what) && err.contains("nothing was merged") && !err.contains("panicked"), "{name}: {err}");
         assert!(!Path::new(&out).exists(), "{name}: {out} was written");
     }
 }

@@ -15,10 +15,16 @@
 //!
 //! Coordinates are written to 1e-9 degrees (0.1 mm), so a point read back lands within a
 //! millimetre of where it was.
+//!
+//! Reading ([`import_measurements`]): measurements taken by other instruments, as Point
+//! features with the properties `counts` (a whole number), `real_time_s` (> 0) and either
+//! `start_utc` (RFC 3339) or `t_s` (seconds after the mission's start), optionally `instrument`
+//! (a name: one origin per name). Features of other geometry are skipped; a Point without
+//! these properties is an error, as is anything else malformed: nothing is returned then.
 
 use crate::frame::{Frame, FrameError};
-use radsurf_map::FoundSource;
-use radsurf_math::Point;
+use radsurf_map::{FoundSource, Record};
+use radsurf_math::{Calibration, Point};
 use serde_json::{json, Value};
 use std::collections::HashMap;
 
@@ -331,6 +337,123 @@ pub fn feature_collection(frame: &Frame, m: &Mission) -> Result<String, FrameErr
     Ok(json!({"type": "FeatureCollection", "name": m.name, "features": features}).to_string())
 }
 
+/// Why a GeoJSON file of measurements cannot be read; nothing is returned then.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GeoJsonError {
+    /// Not JSON.
+    #[error("not JSON: {0}")]
+    Json(String),
+    /// A member is missing or has a value that cannot be used.
+    #[error("{path}: {reason}")]
+    Member {
+        /// Where, e.g. `features[3].properties.counts`.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+fn member(path: impl Into<String>, reason: impl Into<String>) -> GeoJsonError {
+    GeoJsonError::Member {
+        path: path.into(),
+        reason: reason.into(),
+    }
+}
+
+/// First origin given to an instrument of an imported GeoJSON file (one per `instrument`
+/// name, in order of appearance).
+pub const GEOJSON_ORIGIN_BASE: u32 = 2_000_000;
+
+/// The measurements of a GeoJSON `FeatureCollection` as stationary records at their points,
+/// with `cal` as their calibration and `start_unix_s` as simulated time 0.
+pub fn import_measurements(
+    text: &str,
+    frame: &Frame,
+    start_unix_s: i64,
+    cal: Calibration,
+) -> Result<Vec<Record>, GeoJsonError> {
+    let v: Value = serde_json::from_str(text).map_err(|e| GeoJsonError::Json(e.to_string()))?;
+    if v["type"] != "FeatureCollection" {
+        return Err(member("type", "must be \"FeatureCollection\""));
+    }
+    let features = v["features"]
+        .as_array()
+        .ok_or_else(|| member("features", "must be an array"))?;
+    let mut instruments: Vec<String> = Vec::new();
+    let mut seqs: HashMap<u32, u64> = HashMap::new();
+    let mut out = Vec::new();
+    for (k, f) in features.iter().enumerate() {
+        let at = |m: &str| format!("features[{k}].{m}");
+        let g = &f["geometry"];
+        if g["type"] != "Point" {
+            continue;
+        }
+        let c = g["coordinates"]
+            .as_array()
+            .filter(|c| c.len() >= 2)
+            .ok_or_else(|| member(at("geometry.coordinates"), "must be [longitude, latitude]"))?;
+        let (lon, lat) = match (c[0].as_f64(), c[1].as_f64()) {
+            (Some(lon), Some(lat)) => (lon, lat),
+            _ => return Err(member(at("geometry.coordinates"), "must be numbers")),
+        };
+        let p = frame
+            .from_latlon(lat, lon)
+            .map_err(|e| member(at("geometry.coordinates"), e.to_string()))?;
+        let props = &f["properties"];
+        let counts = props["counts"]
+            .as_u64()
+            .ok_or_else(|| member(at("properties.counts"), "must be a whole number >= 0"))?;
+        let real = props["real_time_s"]
+            .as_f64()
+            .filter(|x| x.is_finite() && *x > 0.0)
+            .ok_or_else(|| member(at("properties.real_time_s"), "must be a number of seconds > 0"))?;
+        let t0 = match (&props["start_utc"], &props["t_s"]) {
+            (Value::String(s), _) => {
+                let (whole, frac) = radsurf_math::civil::parse_datetime(s)
+                    .map_err(|e| member(at("properties.start_utc"), e))?;
+                (whole - start_unix_s) as f64 + frac
+            }
+            (_, t) if t.is_number() => t.as_f64().unwrap_or(f64::NAN),
+            _ => {
+                return Err(member(
+                    at("properties"),
+                    "needs `start_utc` (RFC 3339) or `t_s` (seconds after the start)",
+                ))
+            }
+        };
+        let name = match &props["instrument"] {
+            Value::String(s) => s.clone(),
+            Value::Null => String::new(),
+            _ => return Err(member(at("properties.instrument"), "must be a string")),
+        };
+        let idx = match instruments.iter().position(|x| *x == name) {
+            Some(i) => i,
+            None => {
+                instruments.push(name);
+                instruments.len() - 1
+            }
+        };
+        let origin = GEOJSON_ORIGIN_BASE + idx as u32;
+        let seq = seqs.entry(origin).or_insert(0);
+        let r = Record {
+            origin,
+            seq: *seq,
+            t0,
+            t1: t0 + real,
+            p0: [p.x, p.y],
+            p1: [p.x, p.y],
+            counts,
+            chi: cal.chi,
+            standoff_m: cal.standoff_m,
+            background_cps: cal.background_cps,
+        };
+        r.validate().map_err(|e| member(format!("features[{k}]"), e.to_string()))?;
+        *seq += 1;
+        out.push(r);
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -354,6 +477,46 @@ mod tests {
         (0..n)
             .map(|k| r[k].0 * r[(k + 1) % n].1 - r[(k + 1) % n].0 * r[k].1)
             .sum::<i64>()
+    }
+
+    fn cal() -> Calibration {
+        Calibration {
+            chi: 1.0,
+            standoff_m: 0.5,
+            background_cps: 2.0,
+        }
+    }
+
+    #[test]
+    fn measurements_are_read_from_points_and_bad_ones_named() {
+        let f = Frame::new(35.0844, -106.6504, 90.0).unwrap();
+        let (lat, lon) = f.to_latlon(Point::new(20.0, 30.0)).unwrap();
+        let text = format!(
+            r#"{{"type":"FeatureCollection","features":[
+            {{"type":"Feature","geometry":{{"type":"Point","coordinates":[{lon},{lat}]}},"properties":{{"counts":7,"real_time_s":2.0,"t_s":5.0,"instrument":"a"}}}},
+            {{"type":"Feature","geometry":{{"type":"LineString","coordinates":[[0,0],[1,1]]}},"properties":{{}}}},
+            {{"type":"Feature","geometry":{{"type":"Point","coordinates":[{lon},{lat}]}},"properties":{{"counts":3,"real_time_s":1.0,"start_utc":"2000-01-01T00:00:10Z"}}}}]}}"#
+        );
+        let r = import_measurements(&text, &f, 946_684_800, cal()).unwrap();
+        assert_eq!(r.len(), 2);
+        assert_eq!((r[0].counts, r[0].t0, r[0].t1, r[0].origin), (7, 5.0, 7.0, GEOJSON_ORIGIN_BASE));
+        assert_eq!((r[1].t0, r[1].origin), (10.0, GEOJSON_ORIGIN_BASE + 1));
+        assert!((r[0].p0[0] - 20.0).abs() < 1e-6 && (r[0].p0[1] - 30.0).abs() < 1e-6);
+        for (from, to, path) in [
+            ("\"counts\":7", "\"counts\":-7", "features[0].properties.counts"),
+            ("\"real_time_s\":2.0", "\"real_time_s\":0", "features[0].properties.real_time_s"),
+            ("\"start_utc\":\"2000-01-01T00:00:10Z\"", "\"start_utc\":\"later\"", "features[2].properties.start_utc"),
+            ("\"t_s\":5.0,", "", "features[0].properties"),
+            ("FeatureCollection", "Feature", "type"),
+        ] {
+            let bad = text.replacen(from, to, 1);
+            let e = import_measurements(&bad, &f, 946_684_800, cal()).unwrap_err().to_string();
+            assert!(e.starts_with(path), "{path}: {e}");
+        }
+        assert!(matches!(
+            import_measurements("{", &f, 0, cal()),
+            Err(GeoJsonError::Json(_))
+        ));
     }
 
     #[test]

@@ -191,7 +191,10 @@ pub enum ExportCommand {
 #[derive(Debug, Subcommand)]
 pub enum ImportCommand {
     /// Replay N42 files (ours, or other instruments' with geographic positions) into a map.
-    N42(ImportN42Args),
+    N42(ImportArgs),
+    /// Replay measurements from GeoJSON Point features (`counts`, `real_time_s`, `start_utc`
+    /// or `t_s`, optional `instrument`) into a map.
+    Geojson(ImportArgs),
 }
 
 /// Where the records and the scenario come from.
@@ -232,10 +235,10 @@ pub struct ExportN42Args {
     out: PathBuf,
 }
 
-/// Arguments of `radsurf import n42`.
+/// Arguments of `radsurf import n42|geojson`.
 #[derive(Debug, Args)]
-pub struct ImportN42Args {
-    /// N42 files; their records are merged into one map.
+pub struct ImportArgs {
+    /// Files; their records are merged into one map.
     #[arg(required = true)]
     files: Vec<PathBuf>,
     /// Scenario file: region, cells, detector (the calibration of records without ours), and
@@ -375,19 +378,35 @@ pub fn export(cmd: ExportCommand) -> Result<()> {
     Ok(())
 }
 
+/// Origins of other instruments' records in the `k`-th file given to `import` are shifted by
+/// `k` times this, so that two files' instruments never share an origin.
+const FILE_ORIGIN_STRIDE: u32 = 10_000;
+
 /// Runs `radsurf import ...`.
 pub fn import(cmd: ImportCommand) -> Result<()> {
-    let ImportCommand::N42(a) = cmd;
+    let (a, geojson) = match cmd {
+        ImportCommand::N42(a) => (a, false),
+        ImportCommand::Geojson(a) => (a, true),
+    };
     let s = scenario_cmd::load(a.scenario.as_deref())?;
     let frame = frame_of(&s)?;
     let mut records: Vec<Record> = Vec::new();
     let mut seen = std::collections::HashMap::new();
-    for f in &a.files {
+    for (fi, f) in a.files.iter().enumerate() {
         let text =
             std::fs::read_to_string(f).with_context(|| format!("cannot read {}", f.display()))?;
-        let rs = n42::import(&text, &frame, start_of(&s), s.calibration())
-            .with_context(|| format!("{}: nothing was merged", f.display()))?;
-        for r in rs {
+        let rs = if geojson {
+            radsurf_geo::geojson::import_measurements(&text, &frame, start_of(&s), s.calibration())
+                .map_err(anyhow::Error::from)
+        } else {
+            n42::import(&text, &frame, start_of(&s), s.calibration()).map_err(anyhow::Error::from)
+        }
+        .with_context(|| format!("{}: nothing was merged", f.display()))?;
+        for mut r in rs {
+            // Other instruments' origins are numbered per file: give each file its own.
+            if r.origin >= n42::FOREIGN_ORIGIN_BASE {
+                r.origin += u32::try_from(fi).unwrap_or(u32::MAX / 2) * FILE_ORIGIN_STRIDE;
+            }
             if let Some(prev) = seen.insert(r.key(), f.clone()) {
                 if records.iter().any(|x| x.key() == r.key() && *x != r) {
                     bail!(
