@@ -509,9 +509,21 @@ fn malformed_n42_and_geojson_are_refused_naming_the_element_and_nothing_is_merge
     assert_eq!(v["records"], 2, "{v}");
     for (name, text, what) in [
         ("not-json", fc[..fc.len() - 3].to_string(), "not JSON"),
-        ("bad-counts", fc.replacen("\"counts\": 500", "\"counts\": \"many\"", 1), "features[0].properties.counts"),
-        ("no-time", fc.replacen("\"t_s\": 1801.0, ", "", 1), "features[1].properties"),
-        ("bad-point", fc.replacen(&format!("[{lon}, {lat}]"), "[\"x\", 1]", 1), "features[0].geometry.coordinates"),
+        (
+            "bad-counts",
+            fc.replacen("\"counts\": 500", "\"counts\": \"many\"", 1),
+            "features[0].properties.counts",
+        ),
+        (
+            "no-time",
+            fc.replacen("\"t_s\": 1801.0, ", "", 1),
+            "features[1].properties",
+        ),
+        (
+            "bad-point",
+            fc.replacen(&format!("[{lon}, {lat}]"), "[\"x\", 1]", 1),
+            "features[0].geometry.coordinates",
+        ),
     ] {
         let f = scratch.join(&format!("{name}.geojson"));
         std::fs::write(&f, &text).unwrap();
@@ -519,7 +531,10 @@ fn malformed_n42_and_geojson_are_refused_naming_the_element_and_nothing_is_merge
         let o = radsurf(&["import", "geojson", &good, &f, "--out", &out]);
         assert!(!o.status.success(), "{name}: {}", show(&o));
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains(what) && err.contains("nothing was merged") && !err.contains("panicked"), "{name}: {err}");
+        assert!(
+            err.contains(what) && err.contains("nothing was merged") && !err.contains("panicked"),
+            "{name}: {err}"
+        );
         assert!(!Path::new(&out).exists(), "{name}: {out} was written");
     }
 }

@@ -278,6 +278,27 @@ fn operator_commands_against_a_running_swarm() {
         let _ = child.wait();
     }
 
+    // retask with WGS 84 vertices (`--geo`, placed by the scenario's [geo]): the corners of
+    // the local rectangle (0, 0)-(30, 40), converted by GDAL's PROJ with the frame's
+    // definition (a transverse Mercator at the origin, +x east).
+    let corners = latlon_of(
+        "+proj=tmerc +lat_0=51.4779 +lon_0=-0.0015 +k=1 +x_0=0 +y_0=0 +datum=WGS84 +units=m",
+        &[(0.0, 0.0), (30.0, 0.0), (30.0, 40.0), (0.0, 40.0)],
+    );
+    let geo: Vec<String> = corners
+        .iter()
+        .map(|(la, lo)| format!("{la:.10},{lo:.10}"))
+        .collect();
+    let mut args = vec!["region", "--geo"];
+    args.extend(geo.iter().map(String::as_str));
+    let o = retask(&dir, &args);
+    assert!(o.status.success(), "retask {args:?}: {}", show(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("adopted by robot(s) [1, 2, 3]"),
+        "{}",
+        show(&o)
+    );
+
     // retask, every kind: each is confirmed by all three robots.
     let kinds: [&[&str]; 8] = [
         &["region", "0,0 30,0 30,40 0,40"],
@@ -351,6 +372,20 @@ fn operator_commands_against_a_running_swarm() {
         "{said}"
     );
     assert_snapshot_files(std::path::Path::new(&snap));
+    // ...with its GIS files, since the scenario has [geo].
+    for f in [
+        "activity.tif",
+        "mean.tif",
+        "mission.geojson",
+        "measurements.n42",
+    ] {
+        let p = std::path::Path::new(&snap).join("gis").join(f);
+        assert!(
+            std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0) > 0,
+            "{}",
+            p.display()
+        );
+    }
     // ...under the plan in force: the new region, target 3.5, released.
     let plan: serde_json::Value =
         serde_json::from_slice(&std::fs::read(format!("{snap}/plan.json")).unwrap()).unwrap();
@@ -419,4 +454,58 @@ fn operator_commands_against_a_running_swarm() {
     );
     let o = radsurf(&["snapshot", "--swarm-dir", &dir, "--out", &snap]);
     assert!(!o.status.success(), "{}", show(&o));
+
+    // A stopped robot's journal exports as N42, and imports back to the same map.
+    let n42 = scratch.join("robot-1.n42");
+    let journal = format!("{dir}/robot-1");
+    let quick = scenario("quick");
+    let o = radsurf(&[
+        "export",
+        "n42",
+        "--journal",
+        &journal,
+        "--scenario",
+        &quick,
+        "--out",
+        &n42,
+    ]);
+    assert!(o.status.success(), "{}", show(&o));
+    let said = String::from_utf8_lossy(&o.stdout).to_string();
+    let digest = said
+        .split("map digest ")
+        .nth(1)
+        .map(|d| d.trim_end_matches([')', '\n']).to_string());
+    let o = radsurf(&["import", "n42", &n42, "--scenario", &quick, "--json"]);
+    assert!(o.status.success(), "{}", show(&o));
+    let imp: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(imp["records"].as_u64().unwrap() > 0, "{imp}");
+    assert_eq!(imp["digest"].as_str(), digest.as_deref(), "{said} / {imp}");
+}
+
+/// WGS 84 (latitude, longitude) of local points of the projected CRS `proj`, by GDAL's
+/// `gdaltransform` (PROJ): an outside converter.
+fn latlon_of(proj: &str, pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    use std::io::Write;
+    let mut child = std::process::Command::new("gdaltransform")
+        .args(["-s_srs", proj, "-t_srs", "EPSG:4326", "-output_xy"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("gdaltransform (Debian's gdal-bin; .ci/run installs it)");
+    let input: String = pts.iter().map(|(x, y)| format!("{x} {y}\n")).collect();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", show(&o));
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            (v[1], v[0])
+        })
+        .collect()
 }

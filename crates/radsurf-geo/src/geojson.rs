@@ -406,7 +406,12 @@ pub fn import_measurements(
         let real = props["real_time_s"]
             .as_f64()
             .filter(|x| x.is_finite() && *x > 0.0)
-            .ok_or_else(|| member(at("properties.real_time_s"), "must be a number of seconds > 0"))?;
+            .ok_or_else(|| {
+                member(
+                    at("properties.real_time_s"),
+                    "must be a number of seconds > 0",
+                )
+            })?;
         let t0 = match (&props["start_utc"], &props["t_s"]) {
             (Value::String(s), _) => {
                 let (whole, frac) = radsurf_math::civil::parse_datetime(s)
@@ -447,7 +452,8 @@ pub fn import_measurements(
             standoff_m: cal.standoff_m,
             background_cps: cal.background_cps,
         };
-        r.validate().map_err(|e| member(format!("features[{k}]"), e.to_string()))?;
+        r.validate()
+            .map_err(|e| member(format!("features[{k}]"), e.to_string()))?;
         *seq += 1;
         out.push(r);
     }
@@ -499,18 +505,35 @@ mod tests {
         );
         let r = import_measurements(&text, &f, 946_684_800, cal()).unwrap();
         assert_eq!(r.len(), 2);
-        assert_eq!((r[0].counts, r[0].t0, r[0].t1, r[0].origin), (7, 5.0, 7.0, GEOJSON_ORIGIN_BASE));
+        assert_eq!(
+            (r[0].counts, r[0].t0, r[0].t1, r[0].origin),
+            (7, 5.0, 7.0, GEOJSON_ORIGIN_BASE)
+        );
         assert_eq!((r[1].t0, r[1].origin), (10.0, GEOJSON_ORIGIN_BASE + 1));
         assert!((r[0].p0[0] - 20.0).abs() < 1e-6 && (r[0].p0[1] - 30.0).abs() < 1e-6);
         for (from, to, path) in [
-            ("\"counts\":7", "\"counts\":-7", "features[0].properties.counts"),
-            ("\"real_time_s\":2.0", "\"real_time_s\":0", "features[0].properties.real_time_s"),
-            ("\"start_utc\":\"2000-01-01T00:00:10Z\"", "\"start_utc\":\"later\"", "features[2].properties.start_utc"),
+            (
+                "\"counts\":7",
+                "\"counts\":-7",
+                "features[0].properties.counts",
+            ),
+            (
+                "\"real_time_s\":2.0",
+                "\"real_time_s\":0",
+                "features[0].properties.real_time_s",
+            ),
+            (
+                "\"start_utc\":\"2000-01-01T00:00:10Z\"",
+                "\"start_utc\":\"later\"",
+                "features[2].properties.start_utc",
+            ),
             ("\"t_s\":5.0,", "", "features[0].properties"),
             ("FeatureCollection", "Feature", "type"),
         ] {
             let bad = text.replacen(from, to, 1);
-            let e = import_measurements(&bad, &f, 946_684_800, cal()).unwrap_err().to_string();
+            let e = import_measurements(&bad, &f, 946_684_800, cal())
+                .unwrap_err()
+                .to_string();
             assert!(e.starts_with(path), "{path}: {e}");
         }
         assert!(matches!(

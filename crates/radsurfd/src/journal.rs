@@ -156,6 +156,9 @@ mod tests {
         let full = bytes.len();
         bytes.truncate(full - 5);
         std::fs::write(&path, &bytes).unwrap();
+        // A reader sees what precedes the tear and leaves the file as it is.
+        assert_eq!(read_records(&dir).unwrap(), vec![rec(0), rec(1)]);
+        assert_eq!(std::fs::read(&path).unwrap(), bytes);
         let (mut j, rs, dropped) = Journal::open(&dir).unwrap();
         assert_eq!(rs, vec![rec(0), rec(1)]);
         assert!(dropped > 0);
