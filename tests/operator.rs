@@ -8,8 +8,8 @@ use radsurf_system_tests::{
 };
 use std::time::Duration;
 
-/// The map files every snapshot writes.
-const FILES: [&str; 7] = [
+/// The map files every snapshot writes (the GIS ones since the quick scenario has [geo]).
+const FILES: [&str; 12] = [
     "map.json",
     "mean.png",
     "std.png",
@@ -17,6 +17,11 @@ const FILES: [&str; 7] = [
     "information.png",
     "exposure.png",
     "series.csv",
+    "records.csv",
+    "scenario.toml",
+    "gis/mean.tif",
+    "gis/mission.geojson",
+    "gis/measurements.n42",
 ];
 
 fn assert_snapshot_files(dir: &std::path::Path) {

@@ -132,7 +132,7 @@ pub fn export(frame: &Frame, e: &Export) -> Result<String, N42Error> {
         // The schema asks for at least one detector.
         x.push_str("\t<RadDetectorInformation id=\"none\">\n\t\t<RadDetectorCategoryCode>Gamma</RadDetectorCategoryCode>\n\t\t<RadDetectorKindCode>Other</RadDetectorKindCode>\n\t</RadDetectorInformation>\n");
     }
-    x.push_str("\t<EnergyCalibration id=\"gross\">\n\t\t<Remark>One channel: gross counts over the detector's whole range.</Remark>\n\t\t<CoefficientValues>0 3000</CoefficientValues>\n\t</EnergyCalibration>\n");
+    x.push_str("\t<EnergyCalibration id=\"gross\">\n\t\t<Remark>One channel: gross counts over the detector's whole range.</Remark>\n\t\t<CoefficientValues>0 3000 0</CoefficientValues>\n\t</EnergyCalibration>\n");
     for r in &records {
         let mid = Point::new((r.p0[0] + r.p1[0]) / 2.0, (r.p0[1] + r.p1[1]) / 2.0);
         let (lat, lon) = frame.to_latlon(mid)?;

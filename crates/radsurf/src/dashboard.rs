@@ -679,9 +679,19 @@ fn snapshot_zip(
             Some(s) => s.found.clone(),
             None => locate(map, &LocateConfig::default()),
         };
-        sim_cmd::write_snapshot(&dir, scenario, map, &found, overlay, &[])?;
+        let cell = sim_cmd::write_snapshot(&dir, scenario, map, &found, overlay, &[])?;
         if let Some(s) = solved {
             sim_cmd::write_joint(&dir, &s.snap, overlay)?;
+        }
+        if scenario.geo.is_some() {
+            crate::gis_cmd::write_gis(
+                &dir,
+                scenario,
+                map,
+                &cell,
+                &found,
+                solved.map(|s| &*s.snap),
+            )?;
         }
         let plan_json = serde_json::json!({
             "version": plan.version,
@@ -692,15 +702,31 @@ fn snapshot_zip(
             "recalled": plan.recalled,
         });
         std::fs::write(dir.join("plan.json"), plan_json.to_string())?;
-        let mut names: Vec<std::path::PathBuf> = std::fs::read_dir(&dir)?
-            .map(|e| e.map(|e| e.path()))
-            .collect::<std::io::Result<_>>()?;
+        // The files, and those of gis/ under that name.
+        let mut names: Vec<(String, std::path::PathBuf)> = Vec::new();
+        for sub in ["", "gis"] {
+            let d = dir.join(sub);
+            if !d.is_dir() {
+                continue;
+            }
+            for e in std::fs::read_dir(&d)? {
+                let p = e?.path();
+                if p.is_file() {
+                    let file = p.file_name().and_then(|n| n.to_str()).unwrap_or("file");
+                    let name = if sub.is_empty() {
+                        file.to_string()
+                    } else {
+                        format!("{sub}/{file}")
+                    };
+                    names.push((name, p));
+                }
+            }
+        }
         names.sort();
         let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
         let opts = zip::write::SimpleFileOptions::default()
             .compression_method(zip::CompressionMethod::Stored);
-        for p in names {
-            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("file");
+        for (name, p) in names {
             zip.start_file(name, opts)?;
             zip.write_all(&std::fs::read(&p)?)?;
         }
@@ -1402,6 +1428,10 @@ mod tests {
             "activity.png",
             "cleared.png",
             "plan.json",
+            "records.csv",
+            "gis/activity.tif",
+            "gis/mission.geojson",
+            "gis/measurements.n42",
         ] {
             assert!(names.iter().any(|n| n == want), "{want} not in {names:?}");
         }
