@@ -440,18 +440,7 @@ pub fn import_measurements(
         };
         let origin = GEOJSON_ORIGIN_BASE + idx as u32;
         let seq = seqs.entry(origin).or_insert(0);
-        let r = Record {
-            origin,
-            seq: *seq,
-            t0,
-            t1: t0 + real,
-            p0: [p.x, p.y],
-            p1: [p.x, p.y],
-            counts,
-            chi: cal.chi,
-            standoff_m: cal.standoff_m,
-            background_cps: cal.background_cps,
-        };
+        let r = crate::stationary(origin, *seq, t0, real, p, counts, cal);
         r.validate()
             .map_err(|e| member(format!("features[{k}]"), e.to_string()))?;
         *seq += 1;

@@ -399,18 +399,7 @@ fn foreign(
     let origin = FOREIGN_ORIGIN_BASE + k;
     let seq = next_seq.entry(origin).or_insert(0);
     let t0 = (s - start_unix_s) as f64 + frac;
-    let r = Record {
-        origin,
-        seq: *seq,
-        t0,
-        t1: t0 + dur,
-        p0: [p.x, p.y],
-        p1: [p.x, p.y],
-        counts,
-        chi: cal.chi,
-        standoff_m: cal.standoff_m,
-        background_cps: cal.background_cps,
-    };
+    let r = crate::stationary(origin, *seq, t0, dur, p, counts, cal);
     *seq += 1;
     Ok(r)
 }
