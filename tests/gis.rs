@@ -538,3 +538,101 @@ fn malformed_n42_and_geojson_are_refused_naming_the_element_and_nothing_is_merge
         assert!(!Path::new(&out).exists(), "{name}: {out} was written");
     }
 }
+
+#[test]
+fn a_turned_frame_lands_every_point_in_its_pixel_too() {
+    // The quick scenario with local +x at bearing 30 degrees: the GeoTIFF's grid is turned
+    // (a ModelTransformation), and GDAL must still find each point's cell.
+    let scratch = Scratch::new("gis-turned");
+    let text = std::fs::read_to_string(radsurf_system_tests::scenario("quick"))
+        .unwrap()
+        .replace("x_bearing_deg = 90.0", "x_bearing_deg = 30.0");
+    assert!(text.contains("x_bearing_deg = 30.0"));
+    let file = scratch.join("turned.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = scratch.join("out");
+    let o = radsurf(&["sim", "--scenario", &file, "--out", &out, "--json"]);
+    assert!(o.status.success(), "{}", show(&o));
+    let tif = format!("{out}/gis/count_rate.tif");
+    let info: Value = serde_json::from_str(&stdout(&tool("gdalinfo", &["-json", &tif]))).unwrap();
+    let g: Vec<f64> = info["geoTransform"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    // One column (local +x, 1 m) goes 0.5 m east and 0.866 m north.
+    assert!(
+        (g[1] - 0.5).abs() < 1e-12 && (g[4] - 0.75f64.sqrt()).abs() < 1e-12,
+        "{g:?}"
+    );
+    let joint: Value =
+        serde_json::from_slice(&std::fs::read(format!("{out}/joint.json")).unwrap()).unwrap();
+    let ny = joint["ny"].as_i64().unwrap();
+    let fc: Value =
+        serde_json::from_slice(&std::fs::read(format!("{out}/gis/mission.geojson")).unwrap())
+            .unwrap();
+    // Each track vertex (at least a hundred of them) and the found source: the cell GDAL
+    // finds for its WGS 84 point is the cell of its local position.
+    let mut checked = 0;
+    for f in fc["features"].as_array().unwrap() {
+        let pts: Vec<(f64, f64, f64, f64)> = match f["properties"]["kind"].as_str().unwrap() {
+            "source" => {
+                let c = &f["geometry"]["coordinates"];
+                vec![(
+                    c[0].as_f64().unwrap(),
+                    c[1].as_f64().unwrap(),
+                    f["properties"]["x_m"].as_f64().unwrap(),
+                    f["properties"]["y_m"].as_f64().unwrap(),
+                )]
+            }
+            _ => continue,
+        };
+        for (lon, lat, x, y) in pts {
+            let loc = stdout(&tool(
+                "gdallocationinfo",
+                &["-wgs84", "-xml", &tif, &format!("{lon}"), &format!("{lat}")],
+            ));
+            let (i, j) = (x.floor() as i64, y.floor() as i64);
+            assert!(
+                loc.contains(&format!("pixel=\"{i}\" line=\"{}\"", ny - 1 - j)),
+                "({x}, {y}): {loc}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 1, "no source was found to check");
+    // The track vertices: all at once through gdaltransform into the file's projected metres,
+    // then turned back by the bearing to local metres, against the records.
+    let csv = std::fs::read_to_string(format!("{out}/records.csv")).unwrap();
+    let track = fc["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["properties"]["kind"] == "track")
+        .unwrap();
+    let lonlat: Vec<(f64, f64)> = track["geometry"]["coordinates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| (c[0].as_f64().unwrap(), c[1].as_f64().unwrap()))
+        .collect();
+    let projected = to_projected(&tif, &lonlat);
+    let (s, c) = (30f64.to_radians().sin(), 30f64.to_radians().cos());
+    let ends: Vec<(f64, f64)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            (v[6], v[7])
+        })
+        .collect();
+    assert!(projected.len() > 100 && projected.len() == ends.len() + 1);
+    for ((e, n), (x, y)) in projected[1..].iter().zip(&ends) {
+        let (lx, ly) = (e * s + n * c, -e * c + n * s);
+        assert!(
+            (lx - x).abs() < 0.01 && (ly - y).abs() < 0.01,
+            "({lx}, {ly}) vs ({x}, {y})"
+        );
+    }
+}
