@@ -186,45 +186,67 @@ fn build(
     region: &ConvexPolygon,
     reach: f64,
 ) -> (Vec<usize>, Columns) {
-    // Triplets (cell, record, value), cells of the region within reach of each record.
-    let mut trip: Vec<(u32, u32, f64)> = Vec::new();
-    for (ri, r) in records.iter().enumerate() {
+    // The cells of the region within reach of a record, in the grid's span order.
+    let visit = |r: &Record, f: &mut dyn FnMut(usize, Point, Point, Point)| {
         let p0 = Point::new(r.p0[0], r.p0[1]);
         let p1 = Point::new(r.p1[0], r.p1[1]);
         let c = Point::new(0.5 * (p0.x + p1.x), 0.5 * (p0.y + p1.y));
         let half = 0.5 * (p1 - p0).norm();
-        let dt = r.duration();
         grid.for_each_span(region, Some((c, reach + half)), |j, cols| {
             for i in cols {
                 let q = grid.center(i, j);
-                if distance_to_segment(q, p0, p1) > reach {
-                    continue;
-                }
-                let a = r.chi * segment_exposure(q, p0, p1, dt, r.standoff_m);
-                if a > 0.0 && a.is_finite() {
-                    trip.push(((j * grid.nx() + i) as u32, ri as u32, a));
+                if distance_to_segment(q, p0, p1) <= reach {
+                    f(j * grid.nx() + i, q, p0, p1);
                 }
             }
         });
-    }
-    // Grouped by cell with a counting sort (records stay in their canonical order within
-    // a cell).
+    };
+    // First the number of entries of each cell (geometry only), then the exposures written
+    // straight into their place: records stay in their canonical order within a cell, and
+    // the matrix needs no second copy while it is built (12 bytes an entry, not 28).
     let total = grid.nx() * grid.ny();
     let mut count = vec![0usize; total + 1];
-    for t in &trip {
-        count[t.0 as usize + 1] += 1;
+    for r in records {
+        visit(r, &mut |g, _, _, _| count[g + 1] += 1);
     }
     for g in 0..total {
         count[g + 1] += count[g];
     }
-    let mut rows = vec![0u32; trip.len()];
-    let mut vals = vec![0.0f64; trip.len()];
+    let n = count[total];
+    let mut rows = vec![0u32; n];
+    let mut vals = vec![0.0f64; n];
     let mut fill = count.clone();
-    for &(cell, r, a) in &trip {
-        let at = &mut fill[cell as usize];
-        rows[*at] = r;
-        vals[*at] = a;
-        *at += 1;
+    let mut degenerate = false;
+    for (ri, r) in records.iter().enumerate() {
+        let dt = r.duration();
+        visit(r, &mut |g, q, p0, p1| {
+            let a = r.chi * segment_exposure(q, p0, p1, dt, r.standoff_m);
+            degenerate |= !(a > 0.0 && a.is_finite());
+            let at = &mut fill[g];
+            rows[*at] = ri as u32;
+            vals[*at] = a;
+            *at += 1;
+        });
+    }
+    if degenerate {
+        // An exposure that underflowed or is not finite has no entry: squeeze those out,
+        // keeping every other entry where it is in its cell's order.
+        let (mut k, mut out) = (0usize, 0usize);
+        let mut kept = vec![0usize; total + 1];
+        for g in 0..total {
+            while k < count[g + 1] {
+                if vals[k] > 0.0 && vals[k].is_finite() {
+                    rows[out] = rows[k];
+                    vals[out] = vals[k];
+                    out += 1;
+                }
+                k += 1;
+            }
+            kept[g + 1] = out;
+        }
+        rows.truncate(out);
+        vals.truncate(out);
+        count = kept;
     }
     let mut cells = Vec::new();
     let mut start = Vec::new();
