@@ -14,12 +14,6 @@ mod swarm_cmd;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
-/// mimalloc instead of glibc's malloc: the dashboard's solves and page streams allocate from
-/// several threads, and glibc's per-thread arenas kept what they freed (the dashboard sat at
-/// 110-150 MB resident; see README's status table for the figure with mimalloc).
-#[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
 /// radsurf: radiation mapping with a team of mobile robots by information surfing.
 #[derive(Debug, Parser)]
 #[command(name = "radsurf", version, about)]
