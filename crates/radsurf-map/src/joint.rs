@@ -186,29 +186,31 @@ fn build(
     region: &ConvexPolygon,
     reach: f64,
 ) -> (Vec<usize>, Columns) {
-    // The cells of the region within reach of a record, in the grid's span order.
-    let visit = |r: &Record, f: &mut dyn FnMut(usize, Point, Point, Point)| {
+    // First each record's cells (the region's within reach, in the grid's span order) and
+    // each cell's number of entries; then the exposures written straight into place, so
+    // that records stay in their canonical order within a cell and the matrix is never held
+    // twice (4 + 12 bytes an entry while it is built, not 16 + 12).
+    let total = grid.nx() * grid.ny();
+    let mut count = vec![0usize; total + 1];
+    let mut cells_of: Vec<u32> = Vec::new();
+    let mut first = Vec::with_capacity(records.len() + 1);
+    for r in records {
+        first.push(cells_of.len());
         let p0 = Point::new(r.p0[0], r.p0[1]);
         let p1 = Point::new(r.p1[0], r.p1[1]);
         let c = Point::new(0.5 * (p0.x + p1.x), 0.5 * (p0.y + p1.y));
         let half = 0.5 * (p1 - p0).norm();
         grid.for_each_span(region, Some((c, reach + half)), |j, cols| {
             for i in cols {
-                let q = grid.center(i, j);
-                if distance_to_segment(q, p0, p1) <= reach {
-                    f(j * grid.nx() + i, q, p0, p1);
+                if distance_to_segment(grid.center(i, j), p0, p1) <= reach {
+                    let g = j * grid.nx() + i;
+                    cells_of.push(g as u32);
+                    count[g + 1] += 1;
                 }
             }
         });
-    };
-    // First the number of entries of each cell (geometry only), then the exposures written
-    // straight into their place: records stay in their canonical order within a cell, and
-    // the matrix needs no second copy while it is built (12 bytes an entry, not 28).
-    let total = grid.nx() * grid.ny();
-    let mut count = vec![0usize; total + 1];
-    for r in records {
-        visit(r, &mut |g, _, _, _| count[g + 1] += 1);
     }
+    first.push(cells_of.len());
     for g in 0..total {
         count[g + 1] += count[g];
     }
@@ -218,16 +220,21 @@ fn build(
     let mut fill = count.clone();
     let mut degenerate = false;
     for (ri, r) in records.iter().enumerate() {
+        let p0 = Point::new(r.p0[0], r.p0[1]);
+        let p1 = Point::new(r.p1[0], r.p1[1]);
         let dt = r.duration();
-        visit(r, &mut |g, q, p0, p1| {
+        for &g in &cells_of[first[ri]..first[ri + 1]] {
+            let g = g as usize;
+            let q = grid.center(g % grid.nx(), g / grid.nx());
             let a = r.chi * segment_exposure(q, p0, p1, dt, r.standoff_m);
             degenerate |= !(a > 0.0 && a.is_finite());
             let at = &mut fill[g];
             rows[*at] = ri as u32;
             vals[*at] = a;
             *at += 1;
-        });
+        }
     }
+    drop(cells_of);
     if degenerate {
         // An exposure that underflowed or is not finite has no entry: squeeze those out,
         // keeping every other entry where it is in its cell's order.
