@@ -106,10 +106,6 @@ pub fn write_gis(
     let mut cleared = None;
     let mut explained = None;
     if let Some(j) = joint {
-        anyhow::ensure!(
-            (j.origin, j.nx, j.ny) == (cell.origin, cell.nx, cell.ny),
-            "the joint map's grid differs from the per-cell map's"
-        );
         for layer in JointLayer::ALL {
             let v = measured(j.values(layer), &j.exposure);
             let r = Raster {
@@ -138,12 +134,14 @@ pub fn write_gis(
                 .collect::<Vec<_>>(),
         );
     }
-    fn grid<'v>(cell: &Snapshot, cells: &'v [bool]) -> CellGrid<'v> {
+    // The cleared cells are on the joint map's grid, which follows the plan's region (the
+    // per-cell map's may still be the scenario's).
+    fn grid<'v>(j: &JointSnapshot, cells: &'v [bool]) -> CellGrid<'v> {
         CellGrid {
-            origin: cell.origin,
-            cell_size_m: cell.cell_size_m,
-            nx: cell.nx,
-            ny: cell.ny,
+            origin: j.origin,
+            cell_size_m: j.cell_size_m,
+            nx: j.nx,
+            ny: j.ny,
             cells,
         }
     }
@@ -153,10 +151,10 @@ pub fn write_gis(
         region: s.region.vertices().to_vec(),
         tracks: tracks_of(map.records()),
         sources: found.to_vec(),
-        cleared: cleared
-            .as_deref()
-            .map(|c| (grid(cell, c), s.file.target.detection_limit_cps)),
-        explained: explained.as_deref().map(|c| grid(cell, c)),
+        cleared: joint
+            .zip(cleared.as_deref())
+            .map(|(j, c)| (grid(j, c), s.file.target.detection_limit_cps)),
+        explained: joint.zip(explained.as_deref()).map(|(j, c)| grid(j, c)),
         start_utc,
     };
     write(
