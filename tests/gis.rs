@@ -9,7 +9,7 @@ use radsurf_system_tests::{radsurf, show, Scratch};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 /// The finished run: its output directory and `sim --json`.
@@ -72,26 +72,21 @@ fn srs_of(tif: &str) -> String {
 
 /// WGS 84 (lon, lat) pairs to the file's projected metres, by GDAL's PROJ.
 fn to_projected(tif: &str, lonlat: &[(f64, f64)]) -> Vec<(f64, f64)> {
-    let mut child = Command::new("gdaltransform")
-        .args(["-s_srs", "EPSG:4326", "-t_srs", &srs_of(tif), "-output_xy"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("gdaltransform");
-    let input: String = lonlat
+    radsurf_system_tests::gdaltransform("EPSG:4326", &srs_of(tif), lonlat)
+}
+
+/// `gdalinfo -json` of a file.
+fn gdalinfo(tif: &str) -> Value {
+    serde_json::from_str(&stdout(&tool("gdalinfo", &["-json", tif]))).expect("gdalinfo -json")
+}
+
+/// GDAL's geotransform of a raster.
+fn geotransform(info: &Value) -> Vec<f64> {
+    info["geoTransform"]
+        .as_array()
+        .expect("a geotransform")
         .iter()
-        .map(|(lo, la)| format!("{lo:.12} {la:.12}\n"))
-        .collect();
-    std::io::Write::write_all(child.stdin.as_mut().unwrap(), input.as_bytes()).unwrap();
-    drop(child.stdin.take());
-    let o = child.wait_with_output().unwrap();
-    assert!(o.status.success(), "{}", show(&o));
-    stdout(&o)
-        .lines()
-        .map(|l| {
-            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
-            (v[0], v[1])
-        })
+        .map(|x| x.as_f64().expect("a number"))
         .collect()
 }
 
@@ -134,19 +129,13 @@ fn every_geotiff_opens_in_gdal_with_its_crs_grid_and_every_value_of_the_json() {
     ];
     for (name, file, key) in LAYERS {
         let tif = gis(&format!("{name}.tif"));
-        let info: Value =
-            serde_json::from_str(&stdout(&tool("gdalinfo", &["-json", &tif]))).unwrap();
+        let info = gdalinfo(&tif);
         assert_eq!(info["size"], serde_json::json!([nx, ny]), "{name}");
         let wkt = info["coordinateSystem"]["wkt"].as_str().unwrap();
         for want in ["Transverse Mercator", "WGS 84", "35.0844", "-106.6504"] {
             assert!(wkt.contains(want), "{name}: {want} not in {wkt}");
         }
-        let g: Vec<f64> = info["geoTransform"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
+        let g = geotransform(&info);
         assert_eq!(
             g,
             vec![origin[0], cs, 0.0, origin[1] + ny as f64 * cs, 0.0, -cs],
@@ -554,13 +543,8 @@ fn a_turned_frame_lands_every_point_in_its_pixel_too() {
     let o = radsurf(&["sim", "--scenario", &file, "--out", &out, "--json"]);
     assert!(o.status.success(), "{}", show(&o));
     let tif = format!("{out}/gis/count_rate.tif");
-    let info: Value = serde_json::from_str(&stdout(&tool("gdalinfo", &["-json", &tif]))).unwrap();
-    let g: Vec<f64> = info["geoTransform"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let info = gdalinfo(&tif);
+    let g = geotransform(&info);
     // One column (local +x, 1 m) goes 0.5 m east and 0.866 m north.
     assert!(
         (g[1] - 0.5).abs() < 1e-12 && (g[4] - 0.75f64.sqrt()).abs() < 1e-12,

@@ -488,29 +488,10 @@ fn operator_commands_against_a_running_swarm() {
 }
 
 /// WGS 84 (latitude, longitude) of local points of the projected CRS `proj`, by GDAL's
-/// `gdaltransform` (PROJ): an outside converter.
+/// PROJ: an outside converter.
 fn latlon_of(proj: &str, pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
-    use std::io::Write;
-    let mut child = std::process::Command::new("gdaltransform")
-        .args(["-s_srs", proj, "-t_srs", "EPSG:4326", "-output_xy"])
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .expect("gdaltransform (Debian's gdal-bin; .ci/run installs it)");
-    let input: String = pts.iter().map(|(x, y)| format!("{x} {y}\n")).collect();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
-    let o = child.wait_with_output().unwrap();
-    assert!(o.status.success(), "{}", show(&o));
-    String::from_utf8_lossy(&o.stdout)
-        .lines()
-        .map(|l| {
-            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
-            (v[1], v[0])
-        })
+    radsurf_system_tests::gdaltransform(proj, "EPSG:4326", pts)
+        .into_iter()
+        .map(|(lon, lat)| (lat, lon))
         .collect()
 }

@@ -121,6 +121,41 @@ pub fn wait_until<T>(
     }
 }
 
+/// Points `(x, y)` from CRS `from` to CRS `to` (PROJ strings, `EPSG:` codes or WKT) by
+/// GDAL's `gdaltransform`: an outside converter (Debian's gdal-bin; `.ci/run` installs it).
+/// Geographic coordinates are (longitude, latitude), as GDAL's tools take them.
+pub fn gdaltransform(from: &str, to: &str, pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    use std::io::Write;
+    let mut child = Command::new("gdaltransform")
+        .args(["-s_srs", from, "-t_srs", to, "-output_xy"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("gdaltransform (Debian's gdal-bin; .ci/run installs it)");
+    let input: String = pts
+        .iter()
+        .map(|(x, y)| format!("{x:.12} {y:.12}\n"))
+        .collect();
+    child
+        .stdin
+        .take()
+        .expect("piped stdin")
+        .write_all(input.as_bytes())
+        .expect("write to gdaltransform");
+    let o = child.wait_with_output().expect("gdaltransform ran");
+    assert!(o.status.success(), "{}", show(&o));
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| {
+            let v: Vec<f64> = l
+                .split_whitespace()
+                .map(|x| x.parse().expect("a number"))
+                .collect();
+            (v[0], v[1])
+        })
+        .collect()
+}
+
 /// Stdout and stderr of a finished command, for failure messages.
 pub fn show(o: &Output) -> String {
     format!(

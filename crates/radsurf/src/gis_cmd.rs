@@ -388,8 +388,9 @@ pub fn import(cmd: ImportCommand) -> Result<()> {
     };
     let s = scenario_cmd::load(a.scenario.as_deref())?;
     let frame = frame_of(&s)?;
-    let mut records: Vec<Record> = Vec::new();
-    let mut seen = std::collections::HashMap::new();
+    // Every record by its key, with the file it first came from: the same record in two
+    // files is merged once, two different ones under one key refuse the import.
+    let mut held: BTreeMap<radsurf_map::RecordKey, (Record, usize)> = BTreeMap::new();
     for (fi, f) in a.files.iter().enumerate() {
         let text =
             std::fs::read_to_string(f).with_context(|| format!("cannot read {}", f.display()))?;
@@ -405,21 +406,22 @@ pub fn import(cmd: ImportCommand) -> Result<()> {
             if r.origin >= n42::FOREIGN_ORIGIN_BASE {
                 r.origin += u32::try_from(fi).unwrap_or(u32::MAX / 2) * FILE_ORIGIN_STRIDE;
             }
-            if let Some(prev) = seen.insert(r.key(), f.clone()) {
-                if records.iter().any(|x| x.key() == r.key() && *x != r) {
-                    bail!(
-                        "{}: origin {} sequence {} differs from the one in {}: nothing was merged",
-                        f.display(),
-                        r.origin,
-                        r.seq,
-                        prev.display()
-                    );
+            match held.get(&r.key()) {
+                Some((x, from)) if *x != r => bail!(
+                    "{}: origin {} sequence {} differs from the one in {}: nothing was merged",
+                    f.display(),
+                    r.origin,
+                    r.seq,
+                    a.files[*from].display()
+                ),
+                Some(_) => {}
+                None => {
+                    held.insert(r.key(), (r, fi));
                 }
-                continue;
             }
-            records.push(r);
         }
     }
+    let records: Vec<Record> = held.into_values().map(|(r, _)| r).collect();
     let (digest, joint_digest, found) = match &a.out {
         Some(out) => {
             let (map, found, d) = snapshot_of(&s, &records, out)?;
