@@ -2,7 +2,11 @@
 //! (DESIGN.md's scoring keys `phantom_activity_fraction`, `count_rate_rel_rmse`, `areas`).
 
 use crate::HarnessError;
-use radsurf_map::{ActivityField, JointConfig, Map, Reconstruction, Record};
+use radsurf_map::tracker::ATTRIBUTION_RADIUS_M;
+use radsurf_map::{
+    locate_seeded, ActivityField, FoundSource, JointConfig, LocateConfig, Map, Reconstruction,
+    Record,
+};
 use radsurf_math::Point;
 use radsurf_sim::Scenario;
 use serde::Serialize;
@@ -52,10 +56,36 @@ pub fn solve_and_score(
     Ok((r, sc, solve_s))
 }
 
+/// The seeds a joint map gives the source fit: its clusters (cells within
+/// [`ATTRIBUTION_RADIUS_M`] of the strongest untaken one) of at least half the scenario's
+/// detection limit, strongest first.
+pub fn seeds(s: &Scenario, field: &ActivityField) -> Vec<(Point, f64)> {
+    field
+        .peaks(
+            ATTRIBUTION_RADIUS_M,
+            0.5 * s.file.target.detection_limit_cps,
+        )
+        .into_iter()
+        .map(|p| (p.position, p.activity))
+        .collect()
+}
+
+/// The sources of `map`'s records: the point-source fit started from the peaks of the joint
+/// map `joint` when there is one (then from the per-cell map's maxima), else from the
+/// per-cell map's alone.
+pub fn find_sources(
+    s: &Scenario,
+    map: &mut Map,
+    joint: Option<&ActivityField>,
+) -> Vec<FoundSource> {
+    let seeds = joint.map(|f| seeds(s, f)).unwrap_or_default();
+    locate_seeded(map, &LocateConfig::default(), &seeds)
+}
+
 /// The positions of the found sources localised to the scenario's target standard
 /// deviations (`target.position_sd_m` in x and y, `target.activity_rel_sd`): the sources
 /// whose surroundings the joint map's `cleared` layer counts as explained.
-pub fn localised(s: &Scenario, found: &[radsurf_map::FoundSource]) -> Vec<Point> {
+pub fn localised(s: &Scenario, found: &[FoundSource]) -> Vec<Point> {
     let t = &s.file.target;
     found
         .iter()

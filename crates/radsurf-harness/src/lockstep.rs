@@ -10,14 +10,15 @@
 use crate::config::{self, SimHardware};
 use crate::HarnessError;
 use radsurf_map::{
-    locate, score, ActivityField, FootprintCache, FoundSource, LocateConfig, Map, RowCache, Score,
+    score, ActivityField, FootprintCache, FoundSource, Map, Reconstruction, Record, RowCache,
+    Score, Tracker,
 };
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::{Point, Reading, Strategy};
 use radsurf_proto::trust::{plan_version, SignedPlan};
 use radsurf_proto::{encode, Command, Mode};
 use radsurf_robot::{Destination, Outgoing, Robot};
-use radsurf_sim::{DriveBase, DriveCommand, Radio, Scenario};
+use radsurf_sim::{DriveBase, DriveCommand, MapModel, Radio, Scenario};
 
 /// The lockstep simulator's swarm name (its signatures cover it).
 pub const SIM_SWARM: &str = "sim";
@@ -44,6 +45,18 @@ pub struct Options {
     /// also score the first live robot's map against the truth (its count-rate error; not
     /// counted in the mission's wall time). 0: never.
     pub score_every_s: f64,
+    /// Solve the canonical joint map of every record at the end even when the robots run
+    /// the per-cell model (with the joint model it is always solved).
+    pub joint: bool,
+}
+
+/// The canonical joint map of a run's records.
+#[derive(Debug)]
+pub struct JointSolve {
+    /// The reconstruction.
+    pub map: Reconstruction,
+    /// Wall seconds the solve took (not deterministic, reported only).
+    pub solve_s: f64,
 }
 
 /// One point of the time series.
@@ -113,6 +126,9 @@ pub struct Outcome {
     /// (DESIGN.md's `t_sources_s`), from the looks every `sources_every_s` and the final
     /// fit; `None` if the final fit does not pass.
     pub t_sources_s: Option<f64>,
+    /// The canonical joint map of the union's records, when the robots ran the joint model
+    /// or [`Options::joint`] asked for it; the final source fit starts from its peaks.
+    pub joint: Option<JointSolve>,
 }
 
 /// Whether `found` matches every true source within 1 m with no false one.
@@ -179,14 +195,19 @@ fn deliver(
 }
 
 /// The count-rate error of a robot's own map against the scenario's truth.
+/// A tracker's (a robot's own joint map's) activities as a field.
+fn tracker_field(s: &Scenario, t: &Tracker) -> ActivityField {
+    ActivityField::new(
+        *t.grid(),
+        t.activities(),
+        s.calibration(),
+        t.config().joint.reach_m,
+    )
+}
+
 fn robot_field_rmse(s: &Scenario, brain: &mut Robot) -> Result<f64, HarnessError> {
     let field = match brain.tracker() {
-        Some(t) => ActivityField::new(
-            *t.grid(),
-            t.activities(),
-            s.calibration(),
-            t.config().joint.reach_m,
-        ),
+        Some(t) => tracker_field(s, t),
         None => crate::joint::cell_field(s, brain.map_mut())?,
     };
     Ok(crate::joint::score(s, &field).count_rate_rel_rmse)
@@ -340,7 +361,13 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         }
         if opts.sources_every_s > 0.0 && t + 1e-9 >= next_look {
             let clock = std::time::Instant::now();
-            let found = locate(&mut union, &LocateConfig::default());
+            // Seeded by the first live robot's own joint map, if it keeps one.
+            let field = units
+                .iter()
+                .find(|u| u.alive)
+                .and_then(|u| u.brain.tracker())
+                .map(|t| tracker_field(s, t));
+            let found = crate::joint::find_sources(s, &mut union, field.as_ref());
             look_wall += clock.elapsed().as_secs_f64();
             if sources_right(&found, &truth) {
                 right_since.get_or_insert(t);
@@ -412,7 +439,19 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         deliver(&mut units, outbox, &radio, &mut msg_counter, t);
     }
     let t = mission_end;
-    let found = locate(&mut union, &LocateConfig::default());
+    let joint = if opts.joint || f.map.model == MapModel::Joint {
+        let clock = std::time::Instant::now();
+        let records: Vec<Record> = union.records().copied().collect();
+        let map = crate::joint::reconstruct_with(s, &records, &crate::joint::joint_config(s)?)?;
+        Some(JointSolve {
+            map,
+            solve_s: clock.elapsed().as_secs_f64(),
+        })
+    } else {
+        None
+    };
+    let field = joint.as_ref().map(|j| j.map.field());
+    let found = crate::joint::find_sources(s, &mut union, field.as_ref());
     let t_sources_s = if sources_right(&found, &truth) {
         Some(right_since.unwrap_or(t))
     } else {
@@ -451,6 +490,7 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         tick_us,
         mission_wall_s,
         t_sources_s,
+        joint,
     })
 }
 
@@ -474,6 +514,21 @@ mod tests {
         assert_eq!(o.score.recall, 1.0, "{:?}", o.score);
         assert!(o.score.mean_position_error_m < 1.0, "{:?}", o.score);
         assert!(o.digests_agree, "{:?}", o.digests);
+    }
+
+    #[test]
+    fn a_weak_source_beside_a_strong_one_is_found_from_the_joint_maps_peaks() {
+        // The lawnmower on weak_strong: the per-cell map smears the 1500 cps source over
+        // tens of metres, and its local maxima gave the fit no candidate at the 40 cps one
+        // (recall 0.5 with seed 1 before the fit took the joint map's peaks).
+        let mut s = scenario("weak_strong").with_strategy(Strategy::Lawnmower);
+        s.file.seed = 1;
+        let o = run(&s, &Options::default()).unwrap();
+        assert!(o.joint.is_some());
+        let truth: Vec<(Point, f64)> = s.sources.iter().map(|x| (x.position, x.activity)).collect();
+        let sc = score(&o.found, &truth, 1.0);
+        assert_eq!((sc.recall, sc.precision), (1.0, 1.0), "{:?}", o.found);
+        assert!(sc.mean_position_error_m < 0.5, "{sc:?}");
     }
 
     #[test]

@@ -138,9 +138,98 @@ impl ActivityField {
     }
 }
 
+/// A cluster of cells holding activity: what a point source would look like on the grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peak {
+    /// Grid index (`j * nx + i`) of the cluster's strongest cell.
+    pub seed: usize,
+    /// Activity-weighted centroid of the cluster's cells.
+    pub position: Point,
+    /// Total activity of the cluster, cps at 1 m.
+    pub activity: f64,
+}
+
+/// The clusters of `cells` (`(grid index, activity)`, activities positive): the strongest
+/// cell not yet taken gathers every untaken cell whose centre lies within `radius` of its
+/// own, strongest first (ties by index, so the result depends on the set of cells only).
+/// Clusters of less than `min_total` are dropped; the rest come strongest seed first.
+pub fn peaks(grid: &Grid, cells: &[(usize, f64)], radius: f64, min_total: f64) -> Vec<Peak> {
+    let nx = grid.nx();
+    let mut active: Vec<(usize, f64)> = cells.to_vec();
+    active.sort_by(|x, y| y.1.total_cmp(&x.1).then(x.0.cmp(&y.0)));
+    let centre = |g: usize| grid.center(g % nx, g / nx);
+    let mut taken = vec![false; active.len()];
+    let mut out = Vec::new();
+    let r2 = radius * radius;
+    for s in 0..active.len() {
+        if taken[s] {
+            continue;
+        }
+        let ps = centre(active[s].0);
+        let (mut total, mut cx, mut cy) = (0.0, 0.0, 0.0);
+        for (t, &(g, a)) in active.iter().enumerate() {
+            let q = centre(g);
+            if !taken[t] && (q - ps).norm_squared() <= r2 {
+                taken[t] = true;
+                total += a;
+                cx += a * q.x;
+                cy += a * q.y;
+            }
+        }
+        if total >= min_total && total > 0.0 {
+            out.push(Peak {
+                seed: active[s].0,
+                position: Point::new(cx / total, cy / total),
+                activity: total,
+            });
+        }
+    }
+    out
+}
+
+impl ActivityField {
+    /// The field's [`peaks`]: its clusters within `radius` of at least `min_total`.
+    pub fn peaks(&self, radius: f64, min_total: f64) -> Vec<Peak> {
+        let cells: Vec<(usize, f64)> = self
+            .values
+            .iter()
+            .enumerate()
+            .filter(|(_, a)| **a > 0.0)
+            .map(|(g, a)| (g, *a))
+            .collect();
+        peaks(&self.grid, &cells, radius, min_total)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn peaks_gather_the_cells_around_each_maximum() {
+        let grid = Grid::new(Point::origin(), 1.0, 30, 30).unwrap();
+        let cal = Calibration {
+            chi: 1.0,
+            standoff_m: 0.5,
+            background_cps: 2.0,
+        };
+        // A source split over two cells, a weak one 15 m away, and a speck below the floor.
+        let f = ActivityField::new(
+            grid,
+            [(5, 5, 60.0), (6, 5, 20.0), (20, 5, 30.0), (25, 25, 1.0)],
+            cal,
+            8.0,
+        );
+        let p = f.peaks(3.0, 5.0);
+        assert_eq!(p.len(), 2);
+        assert_eq!(p[0].seed, 5 * 30 + 5);
+        assert_eq!(p[0].activity, 80.0);
+        // Centroid: (60 * 5.5 + 20 * 6.5) / 80 = 5.75.
+        assert!((p[0].position.x - 5.75).abs() < 1e-12);
+        assert!((p[0].position.y - 5.5).abs() < 1e-12);
+        assert_eq!(p[1].activity, 30.0);
+        assert_eq!(p[1].position, Point::new(20.5, 5.5));
+    }
 
     #[test]
     fn count_rates_and_neighbourhoods_follow_the_cells() {

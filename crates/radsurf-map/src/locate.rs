@@ -351,14 +351,48 @@ fn significant(obs: &[Obs], ps: &Params, min_z: f64) -> bool {
     })
 }
 
-/// Finds the sources in `map` from its records.
+/// Finds the sources in `map` from its records, the candidates taken from the per-cell map.
 pub fn locate(map: &mut Map, cfg: &LocateConfig) -> Vec<FoundSource> {
+    locate_seeded(map, cfg, &[])
+}
+
+/// Candidates closer than this to a seed are the seed's.
+const SEED_SPACING_M: f64 = 2.0;
+
+/// Finds the sources in `map` from its records, the candidates taken first from `seeds`
+/// (`(position, activity)`, strongest first: the peaks of a joint reconstruction, which
+/// keeps a weak source metres from a strong one apart where the per-cell map smears both
+/// into one blob), then from the per-cell map's local maxima not within 2 m of a seed, at
+/// most [`LocateConfig::max_candidates`] in all. Each candidate only proposes a source:
+/// the likelihood-ratio and Wald tests decide, as without seeds.
+pub fn locate_seeded(
+    map: &mut Map,
+    cfg: &LocateConfig,
+    seeds: &[(Point, f64)],
+) -> Vec<FoundSource> {
     map.refresh();
     let obs: Vec<Obs> = map.records().map(Obs::from).collect();
     if obs.is_empty() {
         return Vec::new();
     }
-    let cands = candidates(map, cfg);
+    let mut cands: Vec<(Point, f64)> = seeds
+        .iter()
+        .filter(|(p, v)| p.x.is_finite() && p.y.is_finite() && v.is_finite())
+        .copied()
+        .take(cfg.max_candidates)
+        .collect();
+    let held = cands.len();
+    for c in candidates(map, cfg) {
+        if cands.len() >= cfg.max_candidates {
+            break;
+        }
+        if cands[..held]
+            .iter()
+            .all(|(p, _)| (p - c.0).norm() >= SEED_SPACING_M)
+        {
+            cands.push(c);
+        }
+    }
     let region = map.config().region.clone();
     let reach = map.config().performance.range();
     let mut ps: Params = Vec::new();

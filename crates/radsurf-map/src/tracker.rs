@@ -599,45 +599,32 @@ impl Tracker {
     }
 
     fn find_sources(&self) -> Vec<TrackedSource> {
-        let nx = self.grid.nx();
-        let mut active: Vec<usize> = (0..self.a.len()).filter(|&g| self.a[g] > 0.0).collect();
-        active.sort_by(|&x, &y| self.a[y].total_cmp(&self.a[x]).then(x.cmp(&y)));
-        let mut taken = vec![false; active.len()];
-        let mut out = Vec::new();
-        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
-        for s in 0..active.len() {
-            if taken[s] {
-                continue;
-            }
-            let seed = active[s];
-            let ps = self.grid.center(seed % nx, seed / nx);
-            let (mut total, mut cx, mut cy) = (0.0, 0.0, 0.0);
-            for (t, &g) in active.iter().enumerate() {
-                let q = self.grid.center(g % nx, g / nx);
-                if !taken[t] && (q - ps).norm_squared() <= r2 {
-                    taken[t] = true;
-                    total += self.a[g];
-                    cx += self.a[g] * q.x;
-                    cy += self.a[g] * q.y;
-                }
-            }
-            if total < self.cfg.detection_limit {
-                continue;
-            }
-            let p = Point::new(cx / total, cy / total);
-            let (position_sd, activity_sd) = self.point_precision(seed, p, total);
+        let active: Vec<(usize, f64)> = (0..self.a.len())
+            .filter(|&g| self.a[g] > 0.0)
+            .map(|g| (g, self.a[g]))
+            .collect();
+        crate::field::peaks(
+            &self.grid,
+            &active,
+            ATTRIBUTION_RADIUS_M,
+            self.cfg.detection_limit,
+        )
+        .into_iter()
+        .map(|pk| {
+            let (position_sd, activity_sd) =
+                self.point_precision(pk.seed, pk.position, pk.activity);
             let localised = position_sd[0] <= self.cfg.position_sd_m
                 && position_sd[1] <= self.cfg.position_sd_m
-                && activity_sd <= self.cfg.activity_rel_sd * total;
-            out.push(TrackedSource {
-                position: p,
-                activity: total,
+                && activity_sd <= self.cfg.activity_rel_sd * pk.activity;
+            TrackedSource {
+                position: pk.position,
+                activity: pk.activity,
                 position_sd,
                 activity_sd,
                 localised,
-            });
-        }
-        out
+            }
+        })
+        .collect()
     }
 
     /// Standard deviations of `(x, y)` and of the activity of a point source of activity

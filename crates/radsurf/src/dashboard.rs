@@ -1074,8 +1074,8 @@ fn solve_once(view: &Shared) -> Result<()> {
         (v.scenario.clone(), v.map.clone())
     };
     let start = Instant::now();
-    let found = locate(&mut map, &LocateConfig::default());
-    let (snap, summary) = sim_cmd::joint_of(&scenario, &map, &found)?;
+    let (found, joint) = sim_cmd::sources_and_joint(&scenario, &mut map, true)?;
+    let (snap, summary) = joint.context("the joint map was asked for")?;
     let mut v = lock(view);
     v.solves += 1;
     let t = v.sim_time();

@@ -7,10 +7,7 @@ use clap::{Args, Subcommand};
 use radsurf_geo::geojson::{CellGrid, Mission, Track};
 use radsurf_geo::geotiff::{geotiff, Raster};
 use radsurf_geo::{n42, Frame};
-use radsurf_map::{
-    locate, FoundSource, JointLayer, JointSnapshot, Layer, LocateConfig, Map, Overlay, Record,
-    Snapshot,
-};
+use radsurf_map::{FoundSource, JointLayer, JointSnapshot, Layer, Map, Overlay, Record, Snapshot};
 use radsurf_math::civil::format_utc;
 use radsurf_math::Point;
 use radsurf_sim::Scenario;
@@ -311,7 +308,8 @@ fn snapshot_of(
     out: &Path,
 ) -> Result<(Map, Vec<FoundSource>, String)> {
     let mut map = map_of(s, records)?;
-    let found = locate(&mut map, &LocateConfig::default());
+    let (found, joint) = sim_cmd::sources_and_joint(s, &mut map, true)?;
+    let (snap, _) = joint.context("the joint map was asked for")?;
     let overlay = Overlay {
         tracks: tracks_of(map.records())
             .into_iter()
@@ -320,7 +318,6 @@ fn snapshot_of(
         ..Overlay::default()
     };
     let cell = sim_cmd::write_snapshot(out, s, &mut map, &found, &overlay, &[])?;
-    let (snap, _) = sim_cmd::joint_of(s, &map, &found)?;
     sim_cmd::write_joint(out, &snap, &overlay)?;
     if s.geo.is_some() {
         write_gis(out, s, &map, &cell, &found, Some(&snap))?;
@@ -348,7 +345,9 @@ pub fn export(cmd: ExportCommand) -> Result<()> {
             let (s, records) = load(&a.from)?;
             let frame = frame_of(&s)?;
             let mut map = map_of(&s, &records)?;
-            let found = locate(&mut map, &LocateConfig::default());
+            // Found as `export gis` finds them (from the joint map's peaks), so that both
+            // files of one run name the same sources.
+            let (found, _) = sim_cmd::sources_and_joint(&s, &mut map, true)?;
             let doc = n42::export(
                 &frame,
                 &n42::Export {
@@ -429,7 +428,9 @@ pub fn import(cmd: ImportCommand) -> Result<()> {
         }
         None => {
             let mut map = map_of(&s, &records)?;
-            let found = locate(&mut map, &LocateConfig::default());
+            // Found as `export gis` finds them (from the joint map's peaks), so that both
+            // files of one run name the same sources.
+            let (found, _) = sim_cmd::sources_and_joint(&s, &mut map, true)?;
             (map.digest_short(), None, found)
         }
     };

@@ -10,7 +10,7 @@ use crate::sim_cmd;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
 use radsurf_harness::map_config;
-use radsurf_map::{locate, LocateConfig, Map, Overlay};
+use radsurf_map::{Map, Overlay};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_proto::keys::Keys;
 use radsurf_proto::trust::{plan_version, Identity, SignedRoster};
@@ -678,7 +678,12 @@ pub fn snapshot(dir: SwarmDir, out: PathBuf, joint: bool) -> Result<()> {
     for r in &records {
         let _ = map.merge(&radsurf_robot::from_wire(&r.record));
     }
-    let found = locate(&mut map, &LocateConfig::default());
+    let (found, joint_snap) = sim_cmd::sources_and_joint(
+        &scenario,
+        &mut map,
+        joint || scenario.file.map.model == radsurf_sim::MapModel::Joint,
+    )?;
+    let joint_snap = joint_snap.map(|(snap, _)| snap);
     let overlay = Overlay {
         true_sources: scenario.sources.iter().map(|x| x.position).collect(),
         ..Overlay::default()
@@ -703,17 +708,14 @@ pub fn snapshot(dir: SwarmDir, out: PathBuf, joint: bool) -> Result<()> {
         .with_context(|| format!("cannot write {}", out.join("plan.json").display()))?;
     let st = map.stats();
     println!("snapshot of robot {from}'s map under {plan_words_in_force}: {} verified records, {:.1}% at target, {} source(s) found; written to {}", st.records, 100.0 * st.fraction_at_target, found.len(), out.display());
-    let mut joint_snap = None;
-    if joint || scenario.file.map.model == radsurf_sim::MapModel::Joint {
-        let (snap, _) = sim_cmd::joint_of(&scenario, &map, &found)?;
-        sim_cmd::write_joint(&out, &snap, &overlay)?;
+    if let Some(snap) = &joint_snap {
+        sim_cmd::write_joint(&out, snap, &overlay)?;
         println!(
             "joint map: {:.1}% of the region cleared at {} cps; layers digest {}",
             100.0 * snap.cleared_fraction,
             snap.detection_limit_cps,
             &snap.digest[..16]
         );
-        joint_snap = Some(snap);
     }
     if scenario.geo.is_some() {
         let gis =

@@ -5,7 +5,7 @@ use crate::scenario_cmd;
 use anyhow::{Context, Result};
 use clap::Args;
 use radsurf_harness::joint;
-use radsurf_harness::lockstep::{self, Options, Outcome};
+use radsurf_harness::lockstep::{self, JointSolve, Options, Outcome};
 use radsurf_map::{JointLayer, JointSnapshot, Layer, Overlay, Snapshot};
 use radsurf_sim::{MapModel, Scenario, Strategy};
 use std::io::IsTerminal;
@@ -117,7 +117,11 @@ fn add_field_scores(
     v["count_rate_rel_rmse"] = cell.count_rate_rel_rmse.into();
     v["areas"] = serde_json::to_value(&cell.areas)?;
     if joint || model == MapModel::Joint {
-        let (snap, summary) = joint_of(s, &o.union, &o.found)?;
+        let solved = o
+            .joint
+            .as_ref()
+            .context("the run solved no joint map (lockstep Options::joint was not set)")?;
+        let (snap, summary) = joint_of(s, solved, &o.found)?;
         if model == MapModel::Joint {
             // The robots' map is the joint one: its scores are the run's, and the per-cell
             // map of the same records is reported beside them.
@@ -138,18 +142,48 @@ fn add_field_scores(
     Ok(None)
 }
 
-/// The joint map of every record `map` holds, its layers, and a JSON summary of it scored
-/// against the scenario's truth.
+/// The canonical joint solve of every record `map` holds, timed.
+pub fn solve_joint(s: &Scenario, map: &radsurf_map::Map) -> Result<JointSolve> {
+    let clock = Instant::now();
+    let records: Vec<radsurf_map::Record> = map.records().copied().collect();
+    let r = joint::reconstruct_with(s, &records, &joint::joint_config(s)?)?;
+    Ok(JointSolve {
+        map: r,
+        solve_s: clock.elapsed().as_secs_f64(),
+    })
+}
+
+/// A joint map's layers and its JSON summary (see [`joint_of`]).
+pub type JointOf = (JointSnapshot, serde_json::Value);
+
+/// The sources of `map`'s records and, with `joint`, its joint map's layers and summary
+/// (as [`joint_of`]): the source fit then starts from the joint map's peaks.
+pub fn sources_and_joint(
+    s: &Scenario,
+    map: &mut radsurf_map::Map,
+    joint: bool,
+) -> Result<(Vec<radsurf_map::FoundSource>, Option<JointOf>)> {
+    if !joint {
+        return Ok((joint::find_sources(s, map, None), None));
+    }
+    let j = solve_joint(s, map)?;
+    let found = joint::find_sources(s, map, Some(&j.map.field()));
+    let snap = joint_of(s, &j, &found)?;
+    Ok((found, Some(snap)))
+}
+
+/// The layers of the joint map `j`, and a JSON summary of it scored against the scenario's
+/// truth, with `found` the sources whose surroundings count as explained.
 pub fn joint_of(
     s: &Scenario,
-    map: &radsurf_map::Map,
+    j: &JointSolve,
     found: &[radsurf_map::FoundSource],
 ) -> Result<(JointSnapshot, serde_json::Value)> {
-    let records: Vec<radsurf_map::Record> = map.records().copied().collect();
-    let (r, sc, solve_s) = joint::solve_and_score(s, &records, &joint::joint_config(s)?)?;
+    let (r, solve_s) = (&j.map, j.solve_s);
+    let sc = joint::score(s, &r.field());
     let snap = JointSnapshot::new(
         &s.file.name,
-        &r,
+        r,
         &s.region,
         s.file.target.detection_limit_cps,
         &joint::localised(s, found),
@@ -339,6 +373,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         sources_every_s: a.sources_every,
         score_every_s: a.score_every,
         progress: show.then_some(progress as fn(f64, f64, f64)),
+        joint: a.joint,
         ..Options::default()
     };
     let start = Instant::now();
@@ -457,9 +492,12 @@ struct FieldTally {
 impl FieldTally {
     fn add(&mut self, s: &Scenario, o: &mut Outcome) -> Result<()> {
         let cell = joint::score(s, &joint::cell_field(s, &mut o.union)?);
-        let records: Vec<radsurf_map::Record> = o.union.records().copied().collect();
-        let (_, j, solve_s) = joint::solve_and_score(s, &records, &joint::joint_config(s)?)?;
-        self.solve_s += solve_s;
+        let solved = o
+            .joint
+            .as_ref()
+            .context("a run scored without its joint map")?;
+        let j = joint::score(s, &solved.map.field());
+        self.solve_s += solved.solve_s;
         self.runs += 1;
         self.cell_phantom += cell.phantom_activity_fraction;
         self.cell_rmse += cell.count_rate_rel_rmse;
@@ -584,12 +622,10 @@ impl Tally {
             self.mean_rmse += m;
             self.rmse_runs += 1;
         }
-        let field = match s.file.map.model {
-            MapModel::Cell => joint::cell_field(s, &mut o.union)?,
-            MapModel::Joint => {
-                let records: Vec<radsurf_map::Record> = o.union.records().copied().collect();
-                joint::reconstruct_with(s, &records, &joint::joint_config(s)?)?.field()
-            }
+        let field = match (s.file.map.model, &o.joint) {
+            (MapModel::Cell, _) => joint::cell_field(s, &mut o.union)?,
+            (MapModel::Joint, Some(j)) => j.map.field(),
+            (MapModel::Joint, None) => anyhow::bail!("a joint run without its joint map"),
         };
         let sc = joint::score(s, &field);
         self.phantom += sc.phantom_activity_fraction;
@@ -684,6 +720,7 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
                             series_every_s: 30.0,
                             sources_every_s: a.sources_every,
                             score_every_s: a.score_every,
+                            joint: a.joint,
                             ..Options::default()
                         },
                     )?;

@@ -7,7 +7,7 @@ use crate::sim_cmd::{self, prepare};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use radsurf_harness::map_config;
-use radsurf_map::{locate, score, LocateConfig, Map, Overlay};
+use radsurf_map::{score, Map, Overlay};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::Point;
 use radsurf_proto::keys::Keys;
@@ -499,7 +499,11 @@ pub fn run(a: RunArgs) -> Result<()> {
     if show {
         eprintln!();
     }
-    let found = locate(&mut obs.union, &LocateConfig::default());
+    let (found, joint) = sim_cmd::sources_and_joint(
+        &s,
+        &mut obs.union,
+        a.joint || s.file.map.model == radsurf_sim::MapModel::Joint,
+    )?;
     let truth: Vec<(Point, f64)> = s.sources.iter().map(|x| (x.position, x.activity)).collect();
     let sc = score(&found, &truth, 3.0);
     let digests: Vec<&[u8; 32]> = obs.states.values().map(|st| &st.digest).collect();
@@ -537,12 +541,12 @@ pub fn run(a: RunArgs) -> Result<()> {
         true_sources: s.sources.iter().map(|x| x.position).collect(),
     };
     let cell = sim_cmd::write_snapshot(&a.out, &s, &mut obs.union, &found, &overlay, &obs.series)?;
-    let (joint, joint_snap) = if a.joint || s.file.map.model == radsurf_sim::MapModel::Joint {
-        let (snap, summary) = sim_cmd::joint_of(&s, &obs.union, &found)?;
-        sim_cmd::write_joint(&a.out, &snap, &overlay)?;
-        (Some(summary), Some(snap))
-    } else {
-        (None, None)
+    let (joint, joint_snap) = match joint {
+        Some((snap, summary)) => {
+            sim_cmd::write_joint(&a.out, &snap, &overlay)?;
+            (Some(summary), Some(snap))
+        }
+        None => (None, None),
     };
     if s.geo.is_some() {
         crate::gis_cmd::write_gis(&a.out, &s, &obs.union, &cell, &found, joint_snap.as_ref())?;
