@@ -4,8 +4,8 @@
 use crate::HarnessError;
 use radsurf_map::tracker::ATTRIBUTION_RADIUS_M;
 use radsurf_map::{
-    locate_seeded, ActivityField, FoundSource, JointConfig, LocateConfig, Map, Reconstruction,
-    Record,
+    locate_seeded, ActivityField, FoundSource, JointConfig, KnownSource, LocateConfig, Map,
+    Reconstruction, Record,
 };
 use radsurf_math::Point;
 use radsurf_sim::Scenario;
@@ -39,6 +39,62 @@ pub fn reconstruct_with(
         cfg,
         s.file.target.detection_limit_cps,
     )?)
+}
+
+/// The canonical joint map of a set of records, and the sources found on the way.
+#[derive(Debug)]
+pub struct Canonical {
+    /// The reconstruction, its found sources held as points ([`Reconstruction::solve_then`]).
+    pub map: Reconstruction,
+    /// The sources found: the point-source fit of the records, started from the peaks of
+    /// the first stage's map.
+    pub found: Vec<FoundSource>,
+    /// Wall seconds of the whole (both stages and the source fit between): not
+    /// deterministic, reported only.
+    pub solve_s: f64,
+}
+
+/// The canonical joint map of every record `map` holds (the per-cell map `map` gives the
+/// source fit its records and its second set of candidates), with settings `cfg` (usually
+/// [`joint_config`]'s): the same records give the same bits, whatever their order.
+pub fn canonical_with(
+    s: &Scenario,
+    map: &mut Map,
+    cfg: &JointConfig,
+) -> Result<Canonical, HarnessError> {
+    let clock = std::time::Instant::now();
+    let grid = crate::config::map_config(s)?.grid()?;
+    let mut sorted: Vec<Record> = map.records().copied().collect();
+    sorted.sort_by_key(Record::key);
+    let mut found = Vec::new();
+    let r = Reconstruction::solve_then(
+        &sorted,
+        &grid,
+        &s.region,
+        cfg,
+        s.file.target.detection_limit_cps,
+        |first| {
+            found = find_sources(s, map, Some(&first.field()));
+            found
+                .iter()
+                .map(|f| KnownSource {
+                    position: Point::new(f.position[0], f.position[1]),
+                    activity: f.activity,
+                    activity_sd: f.activity_sd,
+                })
+                .collect()
+        },
+    )?;
+    Ok(Canonical {
+        map: r,
+        found,
+        solve_s: clock.elapsed().as_secs_f64(),
+    })
+}
+
+/// [`canonical_with`] the scenario's own settings.
+pub fn canonical(s: &Scenario, map: &mut Map) -> Result<Canonical, HarnessError> {
+    canonical_with(s, map, &joint_config(s)?)
 }
 
 /// A canonical joint solve of `records` with settings `cfg`, its score against the truth and
@@ -177,7 +233,22 @@ pub fn score(s: &Scenario, f: &ActivityField) -> JointScore {
     let true_total: f64 = s.sources.iter().map(|x| x.activity).sum::<f64>()
         + s.areas.iter().map(|a| a.total()).sum::<f64>();
     let mut phantom = 0.0;
-    for (i, j, a) in f.cells() {
+    // The field's points count as activity of the cells that hold them.
+    let mut held = std::collections::BTreeMap::<(usize, usize), f64>::new();
+    for &(p, a) in f.points() {
+        match g.cell_of(p) {
+            Some(c) => *held.entry(c).or_default() += a,
+            None => phantom += a,
+        }
+    }
+    let at = |i: usize, j: usize| f.at(i, j) + held.get(&(i, j)).copied().unwrap_or(0.0);
+    let cells = f
+        .cells()
+        .map(|(i, j, _)| (i, j))
+        .chain(held.keys().copied())
+        .collect::<std::collections::BTreeSet<_>>();
+    for (i, j) in cells {
+        let a = at(i, j);
         let q = g.center(i, j);
         let near_source = s.sources.iter().any(|x| (x.position - q).norm() <= 3.0);
         let near_area = (0..s.areas.len()).any(|k| dist_to_area(q, k) <= 3.0);
@@ -222,7 +293,7 @@ pub fn score(s: &Scenario, f: &ActivityField) -> JointScore {
             g.for_each_span(&s.region, None, |j, cols| {
                 for i in cols {
                     let q = g.center(i, j);
-                    let act = f.at(i, j);
+                    let act = at(i, j);
                     if dist_to_area(q, k) <= half_cell {
                         est += act;
                     }

@@ -10,8 +10,7 @@
 use crate::config::{self, SimHardware};
 use crate::HarnessError;
 use radsurf_map::{
-    score, ActivityField, FootprintCache, FoundSource, Map, Reconstruction, Record, RowCache,
-    Score, Tracker,
+    score, ActivityField, FootprintCache, FoundSource, Map, RowCache, Score, Tracker,
 };
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::{Point, Reading, Strategy};
@@ -48,15 +47,6 @@ pub struct Options {
     /// Solve the canonical joint map of every record at the end even when the robots run
     /// the per-cell model (with the joint model it is always solved).
     pub joint: bool,
-}
-
-/// The canonical joint map of a run's records.
-#[derive(Debug)]
-pub struct JointSolve {
-    /// The reconstruction.
-    pub map: Reconstruction,
-    /// Wall seconds the solve took (not deterministic, reported only).
-    pub solve_s: f64,
 }
 
 /// One point of the time series.
@@ -128,7 +118,7 @@ pub struct Outcome {
     pub t_sources_s: Option<f64>,
     /// The canonical joint map of the union's records, when the robots ran the joint model
     /// or [`Options::joint`] asked for it; the final source fit starts from its peaks.
-    pub joint: Option<JointSolve>,
+    pub joint: Option<crate::joint::Canonical>,
 }
 
 /// Whether `found` matches every true source within 1 m with no false one.
@@ -440,18 +430,14 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     }
     let t = mission_end;
     let joint = if opts.joint || f.map.model == MapModel::Joint {
-        let clock = std::time::Instant::now();
-        let records: Vec<Record> = union.records().copied().collect();
-        let map = crate::joint::reconstruct_with(s, &records, &crate::joint::joint_config(s)?)?;
-        Some(JointSolve {
-            map,
-            solve_s: clock.elapsed().as_secs_f64(),
-        })
+        Some(crate::joint::canonical(s, &mut union)?)
     } else {
         None
     };
-    let field = joint.as_ref().map(|j| j.map.field());
-    let found = crate::joint::find_sources(s, &mut union, field.as_ref());
+    let found = match &joint {
+        Some(j) => j.found.clone(),
+        None => crate::joint::find_sources(s, &mut union, None),
+    };
     let t_sources_s = if sources_right(&found, &truth) {
         Some(right_since.unwrap_or(t))
     } else {

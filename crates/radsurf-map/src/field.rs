@@ -20,6 +20,8 @@ pub struct ActivityField {
     /// The cells holding activity, `(centre, activity)`, when there are at most
     /// [`EXACT_CELLS`] of them.
     sparse: Option<Vec<(Point, f64)>>,
+    /// Point sources beside the cells, `(position, activity)`: read at any distance.
+    points: Vec<(Point, f64)>,
 }
 
 /// Up to this many cells with activity, a count rate sums them all (no reach); beyond, the
@@ -57,7 +59,23 @@ impl ActivityField {
             cal,
             reach_m,
             sparse,
+            points: Vec::new(),
         }
+    }
+
+    /// The field with point sources `points` (`(position, activity)`; non-finite or
+    /// non-positive ones are left out) beside its cells.
+    pub fn with_points(mut self, points: impl IntoIterator<Item = (Point, f64)>) -> Self {
+        self.points = points
+            .into_iter()
+            .filter(|(p, a)| p.x.is_finite() && p.y.is_finite() && a.is_finite() && *a > 0.0)
+            .collect();
+        self
+    }
+
+    /// The point sources beside the cells.
+    pub fn points(&self) -> &[(Point, f64)] {
+        &self.points
     }
 
     /// The grid.
@@ -84,9 +102,9 @@ impl ActivityField {
             .map(move |(g, a)| (g % nx, g / nx, *a))
     }
 
-    /// Total activity.
+    /// Total activity, cells and points.
     pub fn total(&self) -> f64 {
-        self.values.iter().sum()
+        self.values.iter().sum::<f64>() + self.points.iter().map(|p| p.1).sum::<f64>()
     }
 
     /// The cells within `radius` of `p`: `(i, j, activity)`.
@@ -101,17 +119,29 @@ impl ActivityField {
             .filter(|c| c.2 > 0.0)
     }
 
-    /// The estimated activity within `radius` metres of `p`.
-    pub fn activity_within(&self, p: Point, radius: f64) -> f64 {
-        self.near(p, radius).map(|c| c.2).sum()
+    /// The points within `radius` of `p`.
+    fn points_near(&self, p: Point, radius: f64) -> impl Iterator<Item = (Point, f64)> + '_ {
+        self.points
+            .iter()
+            .copied()
+            .filter(move |(q, _)| (*q - p).norm_squared() <= radius * radius)
     }
 
-    /// The activity-weighted centroid of the cells within `radius` of `p`, if any holds
-    /// activity.
+    /// The estimated activity within `radius` metres of `p` (cells by their centres, and
+    /// points).
+    pub fn activity_within(&self, p: Point, radius: f64) -> f64 {
+        self.near(p, radius).map(|c| c.2).sum::<f64>()
+            + self.points_near(p, radius).map(|q| q.1).sum::<f64>()
+    }
+
+    /// The activity-weighted centroid of the cells and points within `radius` of `p`, if
+    /// any holds activity.
     pub fn centroid_within(&self, p: Point, radius: f64) -> Option<Point> {
         let (mut w, mut x, mut y) = (0.0, 0.0, 0.0);
-        for (i, j, a) in self.near(p, radius) {
-            let q = self.grid.center(i, j);
+        let cells = self
+            .near(p, radius)
+            .map(|(i, j, a)| (self.grid.center(i, j), a));
+        for (q, a) in cells.chain(self.points_near(p, radius)) {
             w += a;
             x += a * q.x;
             y += a * q.y;
@@ -121,7 +151,7 @@ impl ActivityField {
 
     /// The count rate the forward model predicts for the detector at rest at `q`: its
     /// background plus `chi a / (d^2 + standoff^2)` of every cell (within the reach when
-    /// the field holds more than [`EXACT_CELLS`]).
+    /// the field holds more than [`EXACT_CELLS`]) and of every point.
     pub fn count_rate(&self, q: Point) -> f64 {
         let h2 = self.cal.standoff_m * self.cal.standoff_m;
         let from_cells: f64 = match &self.sparse {
@@ -134,7 +164,12 @@ impl ActivityField {
                 .map(|(i, j, a)| a / ((self.grid.center(i, j) - q).norm_squared() + h2))
                 .sum(),
         };
-        self.cal.background_cps + self.cal.chi * from_cells
+        let from_points: f64 = self
+            .points
+            .iter()
+            .map(|(c, a)| a / ((c - q).norm_squared() + h2))
+            .sum();
+        self.cal.background_cps + self.cal.chi * (from_cells + from_points)
     }
 }
 

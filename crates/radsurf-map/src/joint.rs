@@ -60,6 +60,14 @@ pub struct JointConfig {
     pub nu: f64,
     /// Scale of the sparsity prior, cps at 1 m: activities below it cost almost nothing.
     pub eps: f64,
+    /// The prior's spike at zero, nats: what any activity at all costs a cell, on top of
+    /// the `nu` term (the prior odds of a cell holding activity are `e^-spike`). Without it
+    /// the penalty's slope at zero, `nu / eps`, is all a cell's noise must beat, and a
+    /// well-measured cell of empty ground beats it often: of 6 000 cells of the weak_strong
+    /// triangle, 112 held 1-5 cps specks, 70 cps of phantom activity whose count rates were
+    /// most of the map's count-rate error. The look-elsewhere effect sets the size: a cell's
+    /// best noise gain is about half a chi-square(1), which exceeds 8 nats once in 16 000.
+    pub spike: f64,
     /// Upper end of the prior's interval (the scenario's `alpha_max`), cps at 1 m.
     pub alpha_max: f64,
     /// At most this many sweeps over the cells.
@@ -92,6 +100,7 @@ impl JointConfig {
             reach_m: Self::reach_for(alpha_max, chi, standoff_m, background_cps),
             nu: 4.0,
             eps: 1.0,
+            spike: 8.0,
             alpha_max,
             max_sweeps: 60,
             tolerance: 1e-4,
@@ -122,6 +131,9 @@ impl JointConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(JointError::Parameter(name, v));
             }
+        }
+        if !(self.spike.is_finite() && self.spike >= 0.0) {
+            return Err(JointError::Parameter("spike", self.spike));
         }
         Ok(())
     }
@@ -168,6 +180,20 @@ pub struct Reconstruction {
     chi: f64,
     /// Background rate used for count rates.
     background_cps: f64,
+    /// Point sources held fixed in the forward model (position, activity, its standard
+    /// deviation): the cells explain what they leave (see [`Reconstruction::solve_then`]).
+    sources: Vec<KnownSource>,
+}
+
+/// A point source the forward model holds fixed beside the cells.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KnownSource {
+    /// Position, metres.
+    pub position: Point,
+    /// Activity, cps at 1 m.
+    pub activity: f64,
+    /// Standard deviation of the activity.
+    pub activity_sd: f64,
 }
 
 /// The model matrix by cell: for each unknown, `(record, A_rj)` in record order.
@@ -362,6 +388,26 @@ impl Reconstruction {
         cfg: &JointConfig,
         detection_limit: f64,
     ) -> Result<Self, JointError> {
+        Self::solve_then(records, grid, region, cfg, detection_limit, |_| Vec::new())
+    }
+
+    /// The canonical solve in two stages: the cells alone as [`solve`](Self::solve), then
+    /// `find` names point sources from that map (the source fit, started from its peaks),
+    /// and the cells are solved again, from the same fixed start, with those sources held
+    /// in the forward model at their exact positions (the records' exposure to each, no
+    /// reach). A grid cannot hold a point source between cell centres (a source on a cell
+    /// corner read as one cell overstates the count rate above that cell threefold), nor its
+    /// counts beyond the reach; the sources can. The cells then hold what the sources do not
+    /// explain: areas, sources too weak to fit, noise. With no sources named, the first
+    /// stage is the result.
+    pub fn solve_then(
+        records: &[Record],
+        grid: &Grid,
+        region: &ConvexPolygon,
+        cfg: &JointConfig,
+        detection_limit: f64,
+        find: impl FnOnce(&Reconstruction) -> Vec<KnownSource>,
+    ) -> Result<Self, JointError> {
         cfg.validate()?;
         if !(detection_limit.is_finite() && detection_limit > 0.0) {
             return Err(JointError::Parameter("detection_limit", detection_limit));
@@ -372,6 +418,63 @@ impl Reconstruction {
             .collect::<Result<Vec<f64>, _>>()?;
         let k: Vec<f64> = records.iter().map(|r| r.counts as f64).collect();
         let (cells, cols) = build(records, grid, region, cfg.reach_m);
+        let first = Self::solve_cells(
+            records,
+            grid,
+            cfg,
+            detection_limit,
+            &k,
+            base.clone(),
+            (cells.clone(), &cols),
+            Vec::new(),
+        );
+        let sources: Vec<KnownSource> = find(&first)
+            .into_iter()
+            .filter(|s| {
+                s.position.x.is_finite()
+                    && s.position.y.is_finite()
+                    && s.activity.is_finite()
+                    && s.activity > 0.0
+            })
+            .collect();
+        if sources.is_empty() {
+            return Ok(first);
+        }
+        drop(first);
+        let mut base = base;
+        for (b, r) in base.iter_mut().zip(records) {
+            let (p0, p1) = (Point::new(r.p0[0], r.p0[1]), Point::new(r.p1[0], r.p1[1]));
+            for s in &sources {
+                *b += s.activity
+                    * r.chi
+                    * segment_exposure(s.position, p0, p1, r.duration(), r.standoff_m);
+            }
+        }
+        Ok(Self::solve_cells(
+            records,
+            grid,
+            cfg,
+            detection_limit,
+            &k,
+            base,
+            (cells, &cols),
+            sources,
+        ))
+    }
+
+    /// The cells' solve over the model `cols` of unknowns `cells`, each record expecting
+    /// `base` counts besides the cells' (its background, and any known sources').
+    #[allow(clippy::too_many_arguments)]
+    fn solve_cells(
+        records: &[Record],
+        grid: &Grid,
+        cfg: &JointConfig,
+        detection_limit: f64,
+        k: &[f64],
+        base: Vec<f64>,
+        (cells, cols): (Vec<usize>, &Columns),
+        sources: Vec<KnownSource>,
+    ) -> Self {
         let n = cells.len();
         let mu = base;
         let col = |j: usize| {
@@ -386,7 +489,7 @@ impl Reconstruction {
         let mut order: Vec<usize> = (0..n).collect();
         let score: Vec<f64> = (0..n)
             .map(|j| {
-                let (g, h) = derivatives(col(j), &mu, &k, 0.0, 0.0);
+                let (g, h) = derivatives(col(j), &mu, k, 0.0, 0.0);
                 if g > 0.0 && h > 0.0 {
                     g * g / h
                 } else {
@@ -399,8 +502,8 @@ impl Reconstruction {
         let mut state = Solver {
             a: vec![0.0; n],
             mu,
-            k: &k,
-            cols: &cols,
+            k,
+            cols,
             sums: (0..n).map(|j| col(j).1.iter().sum()).collect(),
             eps,
             amax,
@@ -412,16 +515,17 @@ impl Reconstruction {
         // where a source sits is decided by all the data before the sparsity prior makes each
         // cell's choice sticky.
         while sweeps < CONTINUATION.min(cfg.max_sweeps) {
-            let nu = cfg.nu * (sweeps as f64 / CONTINUATION as f64).min(1.0);
+            let w = (sweeps as f64 / CONTINUATION as f64).min(1.0);
+            let (nu, spike) = (cfg.nu * w, cfg.spike * w);
             sweeps += 1;
             for &j in &order {
-                state.update(j, nu);
+                state.update(j, nu, spike);
             }
         }
         // Then active-set sweeps: the cells holding activity until they settle, and a full
         // sweep to see whether any other cell wants activity, until a full sweep changes
         // less than the tolerance (or the budget of full sweeps is spent).
-        let nu = cfg.nu;
+        let (nu, spike) = (cfg.nu, cfg.spike);
         while sweeps < cfg.max_sweeps {
             for _ in 0..ACTIVE_SWEEPS {
                 let active: Vec<usize> = order
@@ -431,7 +535,7 @@ impl Reconstruction {
                     .collect();
                 let mut change = 0.0;
                 for &j in &active {
-                    change += state.update(j, nu);
+                    change += state.update(j, nu, spike);
                 }
                 let total: f64 = state.a.iter().sum();
                 if change <= cfg.tolerance * total.max(eps) {
@@ -442,11 +546,11 @@ impl Reconstruction {
             // cells that split one (each cell's choice is sticky under the sparsity prior):
             // moves of a whole cell's activity to a neighbour do, where they raise the
             // posterior.
-            let moved = state.gather_pass(&order, &neighbours, nu);
+            let moved = state.gather_pass(&order, &neighbours, nu, spike);
             sweeps += 1;
             let mut change = 0.0;
             for &j in &order {
-                change += state.update(j, nu);
+                change += state.update(j, nu, spike);
             }
             let total: f64 = state.a.iter().sum();
             if moved == 0 && change <= cfg.tolerance * total.max(eps) {
@@ -458,13 +562,13 @@ impl Reconstruction {
         let posterior = (0..n)
             .map(|j| {
                 let c = col(j);
-                let (g, h, t) = derivatives3(c, &mu, &k);
+                let (g, h, t) = derivatives3(c, &mu, k);
                 let s: f64 = c.1.iter().sum();
                 cell_posterior(a[j], DataTerm::fit(a[j], g, h, t, s), cfg, detection_limit)
             })
             .collect();
         let first = records.first();
-        Ok(Self {
+        Self {
             grid: *grid,
             nonzeros: cols.rows.len(),
             cells,
@@ -475,7 +579,8 @@ impl Reconstruction {
             standoff_m: first.map_or(0.5, |r| r.standoff_m),
             chi: first.map_or(1.0, |r| r.chi),
             background_cps: first.map_or(0.0, |r| r.background_cps),
-        })
+            sources,
+        }
     }
 
     /// The grid.
@@ -506,13 +611,20 @@ impl Reconstruction {
             .map(|k| &self.posterior[k])
     }
 
-    /// Total estimated activity.
+    /// Total estimated activity, the cells' and the known sources'.
     pub fn total_activity(&self) -> f64 {
-        self.posterior.iter().map(|p| p.activity).sum()
+        self.posterior.iter().map(|p| p.activity).sum::<f64>()
+            + self.sources.iter().map(|s| s.activity).sum::<f64>()
+    }
+
+    /// The point sources held fixed in the second stage of [`solve_then`](Self::solve_then)
+    /// (none after [`solve`](Self::solve)).
+    pub fn sources(&self) -> &[KnownSource] {
+        &self.sources
     }
 
     /// The estimates as an activity field, read by the records' detector out to the
-    /// model's reach.
+    /// model's reach (the known sources at any distance).
     pub fn field(&self) -> ActivityField {
         let cal = Calibration {
             chi: self.chi,
@@ -525,6 +637,7 @@ impl Reconstruction {
             cal,
             self.cfg.reach_m,
         )
+        .with_points(self.sources.iter().map(|s| (s.position, s.activity)))
     }
 }
 
@@ -581,13 +694,14 @@ struct Solver<'a> {
 }
 
 impl Solver<'_> {
-    /// Sets unknown `j` to its best value given the others, with prior strength `nu`;
-    /// returns how much it moved.
-    fn update(&mut self, j: usize, nu: f64) -> f64 {
+    /// Sets unknown `j` to its best value given the others, with prior strength `nu` and
+    /// spike `spike`; returns how much it moved.
+    fn update(&mut self, j: usize, nu: f64, spike: f64) -> f64 {
         let (s, e) = (self.cols.start[j], self.cols.start[j + 1]);
         let col = (&self.cols.rows[s..e], &self.cols.vals[s..e]);
         let prior = SparsityPrior {
             nu,
+            spike,
             eps: self.eps,
             amax: self.amax,
         };
@@ -599,15 +713,22 @@ impl Solver<'_> {
 
     /// One pass in `order` over the cells holding activity or next to one: each tries
     /// gathering into itself all the activity of its `neighbours`, and keeps it where that
-    /// raises the posterior (likelihood plus prior strength `nu`). A gather into an empty cell
+    /// raises the posterior (likelihood plus prior strength `nu` and spike `spike`: a gather
+    /// that empties cells saves their spikes). A gather into an empty cell
     /// from one side moves a source by a cell; from two sides it joins a source split around
     /// its cell. Returns the gathers made.
-    fn gather_pass(&mut self, order: &[usize], neighbours: &[Vec<usize>], nu: f64) -> usize {
+    fn gather_pass(
+        &mut self,
+        order: &[usize],
+        neighbours: &[Vec<usize>],
+        nu: f64,
+        spike: f64,
+    ) -> usize {
         let mut gathers = 0;
         let mut delta = vec![0.0; self.mu.len()];
         for &c in order {
             if neighbours[c].iter().any(|&q| self.a[q] > 0.0)
-                && self.try_gather(c, &neighbours[c], nu, &mut delta)
+                && self.try_gather(c, &neighbours[c], nu, spike, &mut delta)
             {
                 gathers += 1;
             }
@@ -617,7 +738,14 @@ impl Solver<'_> {
 
     /// Gathers the activity of `from` into unknown `c` if that raises the posterior; whether
     /// it did. `delta` is scratch, one zero per record (left zero).
-    fn try_gather(&mut self, c: usize, from: &[usize], nu: f64, delta: &mut [f64]) -> bool {
+    fn try_gather(
+        &mut self,
+        c: usize,
+        from: &[usize],
+        nu: f64,
+        spike: f64,
+        delta: &mut [f64],
+    ) -> bool {
         let moved: Vec<(usize, f64)> = from
             .iter()
             .filter(|&&q| self.a[q] > 0.0)
@@ -659,6 +787,9 @@ impl Solver<'_> {
         }
         let lp = |v: f64| (v / self.eps).ln_1p();
         gain += nu * (lp(self.a[c]) + moved.iter().map(|m| lp(m.1)).sum::<f64>() - lp(total));
+        // Cells holding activity before, against the one after.
+        let held = moved.len() + usize::from(self.a[c] > 0.0);
+        gain += spike * (held as f64 - 1.0);
         let keep = feasible && gain > 1e-9;
         for &r in &touched {
             if keep {
@@ -696,6 +827,8 @@ pub(crate) fn expected_background(r: &Record) -> Result<f64, JointError> {
 pub(crate) struct SparsityPrior {
     /// Strength, nats (0 during the graduated start).
     pub nu: f64,
+    /// Spike at zero, nats (as `nu` during the graduated start).
+    pub spike: f64,
     /// Scale, cps at 1 m.
     pub eps: f64,
     /// Upper bound, cps at 1 m.
@@ -713,7 +846,12 @@ pub(crate) fn coordinate_update<V: Copy + Into<f64>>(
     sum: f64,
     prior: &SparsityPrior,
 ) -> f64 {
-    let SparsityPrior { nu, eps, amax } = *prior;
+    let SparsityPrior {
+        nu,
+        spike,
+        eps,
+        amax,
+    } = *prior;
     let c = col;
     // At zero: if the data term falls from there, zero is the optimum (the prior falls too).
     // Most cells hold nothing and the data would not have them hold anything: one pass for
@@ -744,7 +882,7 @@ pub(crate) fn coordinate_update<V: Copy + Into<f64>>(
                 break;
             }
         }
-        let gain = data_gain(c, mu, k, now, x) - nu * (x / eps).ln_1p();
+        let gain = data_gain(c, mu, k, now, x) - nu * (x / eps).ln_1p() - spike;
         if gain > 0.0 {
             best = x;
         }
@@ -949,6 +1087,70 @@ mod tests {
     }
 
     #[test]
+    fn a_known_point_source_is_held_where_it_is_and_the_cells_hold_the_rest() {
+        // A source on a cell corner, which no cell can hold, and a weak one on a cell centre;
+        // the first's counts reach past the model's 5 m reach (a 300 cps source 8 m away
+        // still adds 4.7 cps to a 2 cps background).
+        let (grid, region) = square(30.0);
+        let truth = [
+            (Point::new(15.0, 15.0), 300.0),
+            (Point::new(6.5, 22.5), 60.0),
+        ];
+        let rs = lanes(30.0, 2.0, |p0, p1| {
+            expected(&truth, p0, p1, 1.0).round() as u64
+        });
+        let mut cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
+        cfg.reach_m = 5.0;
+        let mut first_total = 0.0;
+        let r = Reconstruction::solve_then(&rs, &grid, &region, &cfg, 20.0, |first| {
+            assert!(first.sources().is_empty());
+            first_total = first.total_activity();
+            vec![KnownSource {
+                position: truth[0].0,
+                activity: truth[0].1,
+                activity_sd: 4.0,
+            }]
+        })
+        .unwrap();
+        assert_eq!(r.sources().len(), 1);
+        let f = r.field();
+        // The cells alone had to explain the strong source's far counts with more activity.
+        assert!(first_total > 1.1 * 360.0, "first stage total {first_total}");
+        // Nothing is left by the known source, the weak one is whole in its cell, and the
+        // total is the truth's within 2% (the counts are rounded).
+        let cells_near = |p: Point| -> f64 {
+            f.cells()
+                .filter(|&(i, j, _)| (grid.center(i, j) - p).norm() <= 3.0)
+                .map(|c| c.2)
+                .sum()
+        };
+        assert!(
+            cells_near(truth[0].0) < 0.02 * 300.0,
+            "{}",
+            cells_near(truth[0].0)
+        );
+        assert_relative_eq!(cells_near(truth[1].0), 60.0, max_relative = 0.05);
+        assert_relative_eq!(r.total_activity(), 360.0, max_relative = 0.02);
+        // The count rate it predicts is the truth's within 2% at every cell centre.
+        let cal = Calibration {
+            chi: 1.0,
+            standoff_m: 0.5,
+            background_cps: 2.0,
+        };
+        for j in 0..30 {
+            for i in 0..30 {
+                let q = grid.center(i, j);
+                let want = cal.background_cps
+                    + truth
+                        .iter()
+                        .map(|(p, a)| a / ((*p - q).norm_squared() + 0.25))
+                        .sum::<f64>();
+                assert_relative_eq!(f.count_rate(q), want, max_relative = 0.02);
+            }
+        }
+    }
+
+    #[test]
     fn a_noiseless_point_source_between_lanes_is_found_on_the_right_side() {
         let (grid, region) = square(40.0);
         let truth = [(Point::new(20.5, 22.5), 400.0)];
@@ -967,8 +1169,9 @@ mod tests {
         );
     }
 
-    /// The log posterior `sum_r (k_r ln mu_r - mu_r) - nu sum_j ln(1 + a_j / eps)`, computed
-    /// from scratch (not from the solver's running expected counts).
+    /// The log posterior `sum_r (k_r ln mu_r - mu_r) - sum_j (nu ln(1 + a_j / eps) + spike
+    /// [a_j > 0])`, with `eps = 1` and the default spike, computed from scratch (not from the
+    /// solver's running expected counts).
     fn log_posterior(rs: &[Record], cells: &[usize], grid: &Grid, a: &[f64], nu: f64) -> f64 {
         let data: f64 = rs
             .iter()
@@ -987,7 +1190,11 @@ mod tests {
             })
             .sum();
         data - nu * a.iter().map(|x| x.ln_1p()).sum::<f64>()
+            - SPIKE * a.iter().filter(|&&x| x > 0.0).count() as f64
     }
+
+    /// The default spike.
+    const SPIKE: f64 = 8.0;
 
     #[test]
     fn a_source_split_around_its_cell_or_one_cell_off_is_gathered_whole() {
@@ -1036,7 +1243,10 @@ mod tests {
                 amax: 1000.0,
             };
             let order: Vec<usize> = (0..n).collect();
-            assert!(state.gather_pass(&order, &neighbours, nu) >= 1, "{start:?}");
+            assert!(
+                state.gather_pass(&order, &neighbours, nu, SPIKE) >= 1,
+                "{start:?}"
+            );
             let after = log_posterior(&rs, &cells, &grid, &state.a, nu);
             assert!(after > before, "{start:?}: {before} -> {after}");
             // All of it is in the source's cell, and the running expected counts are right.
@@ -1056,7 +1266,11 @@ mod tests {
                 assert_relative_eq!(m, exact, max_relative = 1e-9);
             }
             // No further move raises it.
-            assert_eq!(state.gather_pass(&order, &neighbours, nu), 0, "{start:?}");
+            assert_eq!(
+                state.gather_pass(&order, &neighbours, nu, SPIKE),
+                0,
+                "{start:?}"
+            );
         }
     }
 

@@ -118,6 +118,13 @@ impl JointSnapshot {
     ///
     /// `sources` are the positions of the sources found and localised to the target's
     /// standard deviations: cells within [`ATTRIBUTION_RADIUS_M`] of one are explained by it.
+    ///
+    /// The reconstruction's known point sources ([`Reconstruction::sources`]) are drawn
+    /// into the cells that hold them (`activity` gains the source's activity, `upper95` its
+    /// upper bound, activity + 1.645 sd) and counted at their exact positions in
+    /// `count_rate`. Cells within [`ATTRIBUTION_RADIUS_M`] of one are never cleared by
+    /// themselves (their posteriors hold the source fixed): explained when a localised
+    /// source is near, else not cleared.
     pub fn new(
         name: &str,
         r: &Reconstruction,
@@ -127,6 +134,11 @@ impl JointSnapshot {
     ) -> Self {
         let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
         let near = |q: Point| sources.iter().any(|p| (*p - q).norm_squared() <= r2);
+        let near_known = |q: Point| {
+            r.sources()
+                .iter()
+                .any(|s| (s.position - q).norm_squared() <= r2)
+        };
         let mut explained_cells = 0usize;
         let g = *r.grid();
         let field = r.field();
@@ -148,7 +160,7 @@ impl JointSnapshot {
                     Some(c) => {
                         activity[k] = Some(c.activity);
                         upper[k] = Some(c.upper95);
-                        let ok = c.p_above < 0.05;
+                        let ok = c.p_above < 0.05 && !near_known(g.center(i, j));
                         let why = !ok && near(g.center(i, j));
                         cleared_cells += usize::from(ok || why);
                         explained_cells += usize::from(why);
@@ -171,6 +183,15 @@ impl JointSnapshot {
                 }
             }
         });
+        for s in r.sources() {
+            if let Some((i, j)) = g.cell_of(s.position) {
+                let k = j * g.nx() + i;
+                if let (Some(a), Some(u)) = (&mut activity[k], &mut upper[k]) {
+                    *a += s.activity;
+                    *u += s.activity + 1.645 * s.activity_sd.max(0.0);
+                }
+            }
+        }
         let mut h = Sha256::new();
         for layer in [&activity, &upper, &rate, &cleared, &exposure] {
             for v in layer.iter() {

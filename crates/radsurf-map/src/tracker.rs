@@ -369,6 +369,8 @@ impl Tracker {
     fn prior(&self) -> SparsityPrior {
         SparsityPrior {
             nu: self.cfg.joint.nu,
+            // Without the canonical solve's spike: see the module's documentation.
+            spike: 0.0,
             eps: self.cfg.joint.eps,
             amax: self.cfg.joint.alpha_max,
         }
@@ -837,7 +839,7 @@ fn wants_activity(g: f64, h: f64, prior: &SparsityPrior) -> bool {
     }
     let (gain, y) = (g * g / (2.0 * h), g / (h * prior.eps));
     // ln(1 + y) >= y / (1 + y): most cells fail this bound without a logarithm.
-    gain > prior.nu * y / (1.0 + y) && gain > prior.nu * y.ln_1p()
+    gain > prior.spike + prior.nu * y / (1.0 + y) && gain > prior.spike + prior.nu * y.ln_1p()
 }
 
 #[cfg(test)]

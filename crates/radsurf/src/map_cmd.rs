@@ -49,6 +49,14 @@ pub struct ReconstructArgs {
     /// The sparsity prior's scale, cps at 1 m (default: the model's).
     #[arg(long)]
     eps: Option<f64>,
+    /// The prior's spike at zero, nats: what any activity costs a cell (default: the
+    /// model's).
+    #[arg(long)]
+    spike: Option<f64>,
+    /// Solve the cells alone: the canonical map's first stage, without the source fit and
+    /// the second stage that holds the found sources as points.
+    #[arg(long)]
+    cells_only: bool,
 }
 
 /// Arguments of `radsurf map survey`.
@@ -105,12 +113,30 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let mut cfg = joint::joint_config(&s)?;
     cfg.nu = a.nu.unwrap_or(cfg.nu);
     cfg.eps = a.eps.unwrap_or(cfg.eps);
-    let (r, sc, solve_s) = joint::solve_and_score(&s, &records, &cfg)?;
+    cfg.spike = a.spike.unwrap_or(cfg.spike);
+    let (r, found, solve_s) = if a.cells_only {
+        let clock = Instant::now();
+        let r = joint::reconstruct_with(&s, &records, &cfg)?;
+        (r, Vec::new(), clock.elapsed().as_secs_f64())
+    } else {
+        let mut map = Map::new(radsurf_harness::config::map_config(&s)?)?;
+        for r in &records {
+            map.merge(r)
+                .with_context(|| format!("record ({}, {})", r.origin, r.seq))?;
+        }
+        let c = joint::canonical_with(&s, &mut map, &cfg)?;
+        (c.map, c.found, c.solve_s)
+    };
+    let sc = joint::score(&s, &r.field());
     let limit = s.file.target.detection_limit_cps;
     let cleared = r.cells().filter(|c| c.2.p_above < 0.05).count();
-    // No source fit here (the comparison with the MLEM baseline times the solve alone): the
-    // `cleared` layer holds the cells cleared by their own posterior.
-    let snap = JointSnapshot::new(&s.file.name, &r, &s.region, limit, &[]);
+    let snap = JointSnapshot::new(
+        &s.file.name,
+        &r,
+        &s.region,
+        limit,
+        &joint::localised(&s, &found),
+    );
     if let Some(dir) = &a.out {
         let overlay = Overlay {
             true_sources: s.sources.iter().map(|x| x.position).collect(),
@@ -128,6 +154,8 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         "sweeps": r.sweeps,
         "converged": r.converged,
         "solve_s": solve_s,
+        "stages": if a.cells_only { 1 } else { 2 },
+        "found": found,
         "total_activity": r.total_activity(),
         "cleared_cells": cleared,
         "cleared_fraction": snap.cleared_fraction,

@@ -5,7 +5,8 @@ use crate::scenario_cmd;
 use anyhow::{Context, Result};
 use clap::Args;
 use radsurf_harness::joint;
-use radsurf_harness::lockstep::{self, JointSolve, Options, Outcome};
+use radsurf_harness::joint::Canonical;
+use radsurf_harness::lockstep::{self, Options, Outcome};
 use radsurf_map::{JointLayer, JointSnapshot, Layer, Overlay, Snapshot};
 use radsurf_sim::{MapModel, Scenario, Strategy};
 use std::io::IsTerminal;
@@ -142,17 +143,6 @@ fn add_field_scores(
     Ok(None)
 }
 
-/// The canonical joint solve of every record `map` holds, timed.
-pub fn solve_joint(s: &Scenario, map: &radsurf_map::Map) -> Result<JointSolve> {
-    let clock = Instant::now();
-    let records: Vec<radsurf_map::Record> = map.records().copied().collect();
-    let r = joint::reconstruct_with(s, &records, &joint::joint_config(s)?)?;
-    Ok(JointSolve {
-        map: r,
-        solve_s: clock.elapsed().as_secs_f64(),
-    })
-}
-
 /// A joint map's layers and its JSON summary (see [`joint_of`]).
 pub type JointOf = (JointSnapshot, serde_json::Value);
 
@@ -166,17 +156,16 @@ pub fn sources_and_joint(
     if !joint {
         return Ok((joint::find_sources(s, map, None), None));
     }
-    let j = solve_joint(s, map)?;
-    let found = joint::find_sources(s, map, Some(&j.map.field()));
-    let snap = joint_of(s, &j, &found)?;
-    Ok((found, Some(snap)))
+    let j = joint::canonical(s, map)?;
+    let snap = joint_of(s, &j, &j.found)?;
+    Ok((j.found, Some(snap)))
 }
 
 /// The layers of the joint map `j`, and a JSON summary of it scored against the scenario's
 /// truth, with `found` the sources whose surroundings count as explained.
 pub fn joint_of(
     s: &Scenario,
-    j: &JointSolve,
+    j: &Canonical,
     found: &[radsurf_map::FoundSource],
 ) -> Result<(JointSnapshot, serde_json::Value)> {
     let (r, solve_s) = (&j.map, j.solve_s);

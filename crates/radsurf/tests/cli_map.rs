@@ -131,15 +131,27 @@ fn reconstruct_reads_the_peers_csv_and_scores_the_joint_map() {
         assert_eq!(&png[..4], b"\x89PNG", "{key}");
     }
     assert_eq!(layers["digest"], v["layers_digest"]);
-    // Ground far from the source is cleared; the cell that holds the source (at the corner
-    // of four cells) is not.
+    // Ground far from the source is cleared; the four cells around the source (at their
+    // common corner) are not cleared by themselves: the found source explains them (0.5)
+    // or, not localised, leaves them open (0).
     let cleared = layers["cleared"].as_array().unwrap();
     assert_eq!(cleared[2 * 40 + 2], 1.0);
     let around = [14 * 40 + 24, 14 * 40 + 25, 15 * 40 + 24, 15 * 40 + 25];
     assert!(
-        around.iter().any(|&k| cleared[k] == 0.0),
-        "the source's cells are all cleared"
+        around
+            .iter()
+            .all(|&k| cleared[k] == 0.5 || cleared[k] == 0.0),
+        "a cell next to the source is cleared"
     );
+    // The source is held as a point: found, and its activity drawn into the cell that
+    // holds it.
+    assert_eq!(v["found"].as_array().map(Vec::len), Some(1), "{v}");
+    let activity = layers["activity"].as_array().unwrap();
+    let most = around
+        .iter()
+        .map(|&k| activity[k].as_f64().unwrap())
+        .fold(0.0, f64::max);
+    assert!((most - 150.0).abs() < 20.0, "{most}");
     // Bad input: a clear error naming the line, and nothing written.
     std::fs::write(
         &csv,
