@@ -97,21 +97,6 @@ pub fn canonical(s: &Scenario, map: &mut Map) -> Result<Canonical, HarnessError>
     canonical_with(s, map, &joint_config(s)?)
 }
 
-/// A canonical joint solve of `records` with settings `cfg`, its score against the truth and
-/// the wall seconds it took (the part that depends on the records only: the score is not
-/// timed).
-pub fn solve_and_score(
-    s: &Scenario,
-    records: &[Record],
-    cfg: &JointConfig,
-) -> Result<(Reconstruction, JointScore, f64), HarnessError> {
-    let clock = std::time::Instant::now();
-    let r = reconstruct_with(s, records, cfg)?;
-    let solve_s = clock.elapsed().as_secs_f64();
-    let sc = score(s, &r.field());
-    Ok((r, sc, solve_s))
-}
-
 /// The seeds a joint map gives the source fit: its clusters (cells within
 /// [`ATTRIBUTION_RADIUS_M`] of the strongest untaken one) of at least half the scenario's
 /// detection limit, strongest first.
