@@ -21,7 +21,7 @@ pub use field::{peaks, ActivityField, Peak};
 pub use footprint::{Footprint, FootprintCache};
 pub use joint::{CellPosterior, JointConfig, JointError, KnownSource, Reconstruction};
 pub use joint_export::{JointLayer, JointSnapshot};
-pub use locate::{locate, locate_seeded, score, FoundSource, LocateConfig, Score};
+pub use locate::{diffuse, locate, locate_seeded, score, FoundSource, LocateConfig, Score};
 pub use map::{CellCursor, CellState, Map, MapConfig, MapError, MapStats, Merged};
 pub use record::{Record, RecordError, RecordKey};
 pub use tracker::{RowCache, TrackedCell, TrackedSource, Tracker, TrackerConfig};

@@ -465,6 +465,105 @@ pub fn locate_seeded(
         .collect()
 }
 
+/// Records farther than this from a source do not take part in [`diffuse`]'s comparison.
+const DIFFUSE_REACH_M: f64 = 15.0;
+
+/// How much better, nats, the square must explain the records for [`diffuse`]: seen only
+/// from afar, a point and a square are alike, and a real source must not be lost to noise.
+const DIFFUSE_MARGIN: f64 = 1.0;
+
+/// Sub-points per side of the square [`diffuse`] spreads a source over.
+const DIFFUSE_NODES: usize = 8;
+
+/// The best activity of one source whose records expect `o` besides it and `e` per unit of
+/// it, with counts `k` (Newton on the one-dimensional Poisson likelihood, from the moment
+/// estimate), and the log-likelihood there (up to a constant).
+fn profile(near: &[(f64, f64, f64)]) -> (f64, f64) {
+    let (mut num, mut den) = (0.0, 0.0);
+    for &(k, o, e) in near {
+        num += k - o;
+        den += e;
+    }
+    let mut a = if den > 0.0 {
+        (num / den).max(1e-3)
+    } else {
+        1e-3
+    };
+    for _ in 0..30 {
+        let (mut g, mut h) = (0.0, 0.0);
+        for &(k, o, e) in near {
+            let mu = (o + a * e).max(1e-300);
+            g += e * (k / mu - 1.0);
+            h += k * e * e / (mu * mu);
+        }
+        if h <= 0.0 {
+            break;
+        }
+        let next = (a + g / h).max(0.1 * a).max(1e-6);
+        let done = (next - a).abs() <= 1e-10 * a.max(1e-6);
+        a = next;
+        if done {
+            break;
+        }
+    }
+    let ll = near
+        .iter()
+        .map(|&(k, o, e)| {
+            let mu = (o + a * e).max(1e-300);
+            k * mu.ln() - mu
+        })
+        .sum();
+    (a, ll)
+}
+
+/// For each of `found` (fitted to `map`'s records), whether the same activity spread evenly
+/// over a square of side `side_m` centred on it explains the records within 15 m better than
+/// the point does, by 2 nats (each with its own best activity, the other sources held): a
+/// stretch of contaminated ground that the fit took for a point. A point source seen from a
+/// metre or two is far better explained as a point (hundreds of nats for a 400 cps source).
+pub fn diffuse(map: &Map, found: &[FoundSource], side_m: f64) -> Vec<bool> {
+    let obs: Vec<Obs> = map.records().map(Obs::from).collect();
+    let at = |f: &FoundSource| Point::new(f.position[0], f.position[1]);
+    found
+        .iter()
+        .enumerate()
+        .map(|(s, f)| {
+            let c = at(f);
+            let mut point = Vec::new();
+            let mut square = Vec::new();
+            for o in &obs {
+                if radsurf_math::exposure::distance_to_segment(c, o.p0, o.p1) > DIFFUSE_REACH_M {
+                    continue;
+                }
+                let others: f64 = found
+                    .iter()
+                    .enumerate()
+                    .filter(|&(t, _)| t != s)
+                    .map(|(_, g)| g.activity * o.exposure(at(g)))
+                    .sum();
+                let offset = o.background + others;
+                point.push((o.k, offset, o.exposure(c)));
+                let step = side_m / DIFFUSE_NODES as f64;
+                let mut e = 0.0;
+                for a in 0..DIFFUSE_NODES {
+                    for b in 0..DIFFUSE_NODES {
+                        let q = Point::new(
+                            c.x - 0.5 * side_m + (a as f64 + 0.5) * step,
+                            c.y - 0.5 * side_m + (b as f64 + 0.5) * step,
+                        );
+                        e += o.exposure(q);
+                    }
+                }
+                square.push((o.k, offset, e / (DIFFUSE_NODES * DIFFUSE_NODES) as f64));
+            }
+            if point.is_empty() {
+                return false;
+            }
+            profile(&square).1 > profile(&point).1 + DIFFUSE_MARGIN
+        })
+        .collect()
+}
+
 /// How well found sources match the truth.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Score {

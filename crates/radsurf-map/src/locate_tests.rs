@@ -118,3 +118,28 @@ fn scoring_matches_greedily() {
     assert!((s.mean_position_error_m - 0.5).abs() < 1e-12);
     assert!((s.mean_activity_error_pct - 10.0).abs() < 1e-9);
 }
+
+#[test]
+fn a_point_source_is_a_point_and_a_strip_of_ground_is_not() {
+    let truth = [(23.3, 31.7, 400.0)];
+    let mut map = survey(60.0, &truth, 5.0, 3);
+    let found = locate(&mut map, &LocateConfig::default());
+    assert_eq!(found.len(), 1, "{found:?}");
+    assert_eq!(crate::locate::diffuse(&map, &found, 6.0), [false]);
+    // A strip 40 m x 4 m of 3 cps per square metre, as sources every half metre.
+    let mut strip = Vec::new();
+    for a in 0..80 {
+        for b in 0..8 {
+            strip.push((10.25 + 0.5 * f64::from(a), 28.25 + 0.5 * f64::from(b), 0.75));
+        }
+    }
+    let mut map = survey(60.0, &strip, 5.0, 4);
+    let found = locate(&mut map, &LocateConfig::default());
+    // The fit takes the strip for a row of points about 9 m apart. With its neighbours held,
+    // a point between two others is explained about as well by a square as by a point, so
+    // the test catches only some of them (here one of five; on road_spill six of eight):
+    // it is a guard against the plainest cases, not a model of areas.
+    let flags = crate::locate::diffuse(&map, &found, 6.0);
+    assert!(found.len() >= 3, "{found:?}");
+    assert!(flags.iter().any(|&d| d), "{flags:?} of {found:?}");
+}
