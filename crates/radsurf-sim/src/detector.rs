@@ -37,9 +37,13 @@ impl Detector for SimDetector {
     }
 
     fn integrate(&mut self, reported: Segment, actual: Segment) -> Reading {
-        let mean =
-            self.world
-                .expected_counts(actual.p0, actual.p1, actual.duration(), self.calibration);
+        let mean = self.world.expected_counts_over(
+            actual.p0,
+            actual.p1,
+            actual.t0,
+            actual.t1,
+            self.calibration,
+        );
         let counts = if mean > 0.0 {
             Poisson::new(mean)
                 .map(|p| p.sample(&mut self.rng) as u64)

@@ -21,4 +21,4 @@ pub use hardware::{
 pub use radio::Radio;
 pub use radsurf_math::Strategy;
 pub use scenario::{Geo, MapModel, Scenario, ScenarioError, DEFAULT_SCENARIO};
-pub use world::{Area, Source, World};
+pub use world::{Area, Source, Timeline, World};

@@ -2,7 +2,7 @@
 //! plain data ([`ScenarioFile`]) and validated into a [`Scenario`] whose every field is known
 //! to be usable. Errors name the field and what is wrong.
 
-use crate::world::{Area, Source};
+use crate::world::{Area, Source, Timeline};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::{Point, Prior, Strategy};
 use serde::{Deserialize, Serialize};
@@ -170,10 +170,20 @@ pub struct ControlSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SourceSpec {
-    /// Position on the ground.
+    /// Position on the ground (until the path's first waypoint, if it has a path).
     pub position: [f64; 2],
     /// Activity, counts/s at 1 m for `chi = 1`.
     pub activity: f64,
+    /// Absent before this simulated time, s (default: there from the start).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub appear_s: Option<f64>,
+    /// Absent from this simulated time on, s (default: never removed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub remove_s: Option<f64>,
+    /// Timed waypoints `[t, x, y]`, times increasing, the first at `position`: the source
+    /// moves linearly between them (default: it does not move).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub path: Vec<[f64; 3]>,
 }
 
 /// `[[areas]]`: ground truth of extended contamination.
@@ -184,6 +194,12 @@ pub struct AreaSpec {
     pub vertices: Vec<[f64; 2]>,
     /// Surface activity, cps at 1 m per square metre.
     pub surface_activity: f64,
+    /// Absent before this simulated time, s (default: there from the start).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub appear_s: Option<f64>,
+    /// Absent from this simulated time on, s (default: never removed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub remove_s: Option<f64>,
 }
 
 /// Which map the robots build (`[map] model`).
@@ -369,6 +385,10 @@ pub struct Scenario {
     pub sources: Vec<Source>,
     /// Ground-truth areas.
     pub areas: Vec<Area>,
+    /// When each of `sources` is there and where (static ones: the default timeline).
+    pub source_timelines: Vec<Timeline>,
+    /// When each of `areas` is there.
+    pub area_timelines: Vec<Timeline>,
     /// The robots, in file order.
     pub robots: Vec<RobotStart>,
     /// The rally point, inside the region.
@@ -402,6 +422,38 @@ pub fn parse_utc(text: &str) -> Result<i64, String> {
             "`{text}` has a fraction of a second; give whole seconds"
         )),
     }
+}
+
+/// The presence of `what` (`sources[i]` or `areas[i]`): `appear_s` and `remove_s` finite,
+/// at least 0, removal after appearance.
+fn timing(
+    what: &str,
+    appear_s: Option<f64>,
+    remove_s: Option<f64>,
+) -> Result<Timeline, ScenarioError> {
+    for (name, v) in [("appear_s", appear_s), ("remove_s", remove_s)] {
+        if let Some(v) = v {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(
+                    format!("{what}.{name}"),
+                    format!("must be a finite number of seconds >= 0, got {v}"),
+                ));
+            }
+        }
+    }
+    if let (Some(a), Some(r)) = (appear_s, remove_s) {
+        if r <= a {
+            return Err(invalid(
+                format!("{what}.remove_s"),
+                format!("{r} s is not after appear_s ({a} s)"),
+            ));
+        }
+    }
+    Ok(Timeline {
+        appear_s,
+        remove_s,
+        path: Vec::new(),
+    })
 }
 
 fn validate_geo(g: &GeoSpec) -> Result<Geo, ScenarioError> {
@@ -565,19 +617,44 @@ impl Scenario {
         finite_positive("control.request_period_s", c.request_period_s)?;
         let rally = point_in(&region, "control.rally", file.control.rally)?;
         let mut sources = Vec::with_capacity(file.sources.len());
+        let mut source_timelines = Vec::with_capacity(file.sources.len());
         for (i, src) in file.sources.iter().enumerate() {
             let position = point_in(&region, &format!("sources[{i}].position"), src.position)?;
             finite_positive(&format!("sources[{i}].activity"), src.activity)?;
+            let mut tl = timing(&format!("sources[{i}]"), src.appear_s, src.remove_s)?;
+            let field = format!("sources[{i}].path");
+            for (k, w) in src.path.iter().enumerate() {
+                let [t, x, y] = *w;
+                if !(t.is_finite() && t >= 0.0) {
+                    return Err(invalid(
+                        &field,
+                        format!("waypoint {k}: time {t} must be a finite number of seconds >= 0"),
+                    ));
+                }
+                if let Some(&(prev, _)) = tl.path.last() {
+                    if t <= prev {
+                        return Err(invalid(&field, format!("waypoint {k}: time {t} s is not after the previous waypoint's {prev} s")));
+                    }
+                }
+                let p = point_in(&region, &format!("{field}[{k}]"), [x, y])?;
+                if k == 0 && (p - position).norm() > 1e-9 {
+                    return Err(invalid(&field, format!("the first waypoint ({x}, {y}) must be the source's position ({}, {}): a source does not jump", position.x, position.y)));
+                }
+                tl.path.push((t, p));
+            }
             sources.push(Source {
                 position,
                 activity: src.activity,
             });
+            source_timelines.push(tl);
         }
         let mut areas = Vec::with_capacity(file.areas.len());
+        let mut area_timelines = Vec::with_capacity(file.areas.len());
         for (i, a) in file.areas.iter().enumerate() {
             let polygon = ConvexPolygon::from_xy(&a.vertices)
                 .map_err(|e| invalid(format!("areas[{i}].vertices"), e.to_string()))?;
             finite_positive(&format!("areas[{i}].surface_activity"), a.surface_activity)?;
+            area_timelines.push(timing(&format!("areas[{i}]"), a.appear_s, a.remove_s)?);
             areas.push(Area {
                 polygon,
                 surface_activity: a.surface_activity,
@@ -607,6 +684,8 @@ impl Scenario {
             prior,
             sources,
             areas,
+            source_timelines,
+            area_timelines,
             robots,
             rally,
             geo,
@@ -685,6 +764,7 @@ impl Scenario {
             self.areas.clone(),
             self.file.sensor.background_cps,
         )
+        .with_timelines(&self.source_timelines, &self.area_timelines)
     }
 
     /// The scenario written back as TOML.
@@ -727,6 +807,66 @@ mod tests {
             Err(ScenarioError::Invalid { field, .. }) => field,
             other => panic!("expected an invalid field, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn timed_sources_and_areas_are_validated_by_name() {
+        let timed = |extra: &'static str| {
+            with(move |t: &mut String| {
+                *t = t.replacen(
+                    "activity = 400.0\n",
+                    &format!("activity = 400.0\n{extra}\n"),
+                    1,
+                );
+            })
+        };
+        let ok = timed("appear_s = 1200.0\nremove_s = 3000.0\npath = [[1200.0, 30.0, 70.0], [2400.0, 80.0, 70.0]]").unwrap();
+        let tl = &ok.source_timelines[0];
+        assert_eq!((tl.appear_s, tl.remove_s), (Some(1200.0), Some(3000.0)));
+        assert_eq!(
+            tl.path,
+            [
+                (1200.0, Point::new(30.0, 70.0)),
+                (2400.0, Point::new(80.0, 70.0))
+            ]
+        );
+        assert!(ok.world().changes());
+        assert!(!Scenario::default_scenario().world().changes());
+        for (extra, field) in [
+            ("appear_s = -1.0", "sources[0].appear_s"),
+            ("remove_s = nan", "sources[0].remove_s"),
+            ("appear_s = 100.0\nremove_s = 100.0", "sources[0].remove_s"),
+            (
+                "path = [[10.0, 30.0, 70.0], [5.0, 40.0, 70.0]]",
+                "sources[0].path",
+            ),
+            (
+                "path = [[10.0, 31.0, 70.0], [20.0, 40.0, 70.0]]",
+                "sources[0].path",
+            ),
+            (
+                "path = [[10.0, 30.0, 70.0], [20.0, 140.0, 70.0]]",
+                "sources[0].path[1]",
+            ),
+            ("path = [[-3.0, 30.0, 70.0]]", "sources[0].path"),
+        ] {
+            assert_eq!(field_of(timed(extra)), field, "{extra}");
+        }
+        let area = |extra: &'static str| {
+            with(move |t: &mut String| {
+                t.push_str(&format!("\n[[areas]]\nvertices = [[10.0, 10.0], [20.0, 10.0], [20.0, 14.0], [10.0, 14.0]]\nsurface_activity = 2.0\n{extra}\n"));
+            })
+        };
+        assert_eq!(
+            area("remove_s = 600.0").unwrap().area_timelines[0].remove_s,
+            Some(600.0)
+        );
+        assert_eq!(
+            field_of(area("appear_s = 50.0\nremove_s = 10.0")),
+            "areas[0].remove_s"
+        );
+        // An area has no path.
+        assert!(area("path = [[1.0, 10.0, 10.0]]").is_err());
     }
 
     #[test]

@@ -59,11 +59,81 @@ pub struct Source {
     pub activity: f64,
 }
 
+/// When a source (or an area) is there and where (DESIGN.md's `appear_s`, `remove_s`,
+/// `path`): present from `appear_s` (inclusive) until `remove_s` (exclusive); at its file
+/// position until the path's first waypoint, then moving linearly from waypoint to waypoint,
+/// and at the last one after it.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Timeline {
+    /// Absent before this simulated time, s (`None`: from the start).
+    pub appear_s: Option<f64>,
+    /// Absent from this simulated time on, s (`None`: never removed).
+    pub remove_s: Option<f64>,
+    /// Waypoints `(t, position)`, times strictly increasing (empty: it does not move).
+    pub path: Vec<(f64, Point)>,
+}
+
+impl Timeline {
+    /// Whether nothing about it changes in time.
+    pub fn is_static(&self) -> bool {
+        self.appear_s.is_none() && self.remove_s.is_none() && self.path.len() < 2
+    }
+
+    /// Whether it is there at time `t`.
+    pub fn present(&self, t: f64) -> bool {
+        self.appear_s.is_none_or(|a| t >= a) && self.remove_s.is_none_or(|r| t < r)
+    }
+
+    /// Where a source of this timeline whose file position is `home` is at time `t`.
+    pub fn position(&self, home: Point, t: f64) -> Point {
+        let Some(&(t0, p0)) = self.path.first() else {
+            return home;
+        };
+        if t < t0 {
+            return home;
+        }
+        for w in self.path.windows(2) {
+            let ((ta, pa), (tb, pb)) = (w[0], w[1]);
+            if t < tb {
+                let f = (t - ta) / (tb - ta);
+                return pa + (pb - pa) * f;
+            }
+        }
+        self.path.last().map_or(p0, |w| w.1)
+    }
+
+    /// The times in `(t0, t1)` at which it appears, is removed or turns at a waypoint.
+    fn breaks(&self, t0: f64, t1: f64) -> Vec<f64> {
+        let mut out: Vec<f64> = self
+            .appear_s
+            .into_iter()
+            .chain(self.remove_s)
+            .chain(self.path.iter().map(|w| w.0))
+            .filter(|&t| t > t0 && t < t1)
+            .collect();
+        out.sort_by(f64::total_cmp);
+        out
+    }
+
+    /// Whether it moves at some time in `(t0, t1)`.
+    fn moves_within(&self, t0: f64, t1: f64) -> bool {
+        self.path
+            .windows(2)
+            .any(|w| w[0].0 < t1 && w[1].0 > t0 && w[0].1 != w[1].1)
+    }
+}
+
+/// Pieces a record is cut into while a source moves across it, per second of record.
+const MOVING_PIECES_PER_S: f64 = 8.0;
+
 /// Point sources, areas of extended contamination and a uniform background.
 #[derive(Debug, Clone, PartialEq)]
 pub struct World {
     /// The sources, and each area's quadrature points as sources.
     sources: Vec<Source>,
+    /// Per entry of `sources` that changes in time: its index and timeline (the quadrature
+    /// points of an area share the area's).
+    timed: Vec<(usize, Timeline)>,
     /// How many of `sources` are true point sources (the rest are area quadrature).
     points: usize,
     /// The areas.
@@ -91,10 +161,143 @@ impl World {
         }
         Self {
             sources: all,
+            timed: Vec::new(),
             points,
             areas,
             background_cps,
         }
+    }
+
+    /// The world with timelines: `sources[i]` follows `sources[i]` of `source_timelines`,
+    /// and every quadrature point of area `k` follows `area_timelines[k]` (missing entries
+    /// and static timelines change nothing).
+    pub fn with_timelines(
+        mut self,
+        source_timelines: &[Timeline],
+        area_timelines: &[Timeline],
+    ) -> Self {
+        let mut timed = Vec::new();
+        for (i, t) in source_timelines.iter().enumerate().take(self.points) {
+            if !t.is_static() {
+                timed.push((i, t.clone()));
+            }
+        }
+        let mut at = self.points;
+        for (k, a) in self.areas.iter().enumerate() {
+            let n = a.quadrature().len();
+            if let Some(t) = area_timelines.get(k).filter(|t| !t.is_static()) {
+                // Areas do not move: only their presence changes.
+                let t = Timeline {
+                    path: Vec::new(),
+                    ..t.clone()
+                };
+                timed.extend((at..at + n).map(|i| (i, t.clone())));
+            }
+            at += n;
+        }
+        self.timed = timed;
+        self
+    }
+
+    /// Whether anything in it changes in time.
+    pub fn changes(&self) -> bool {
+        !self.timed.is_empty()
+    }
+
+    /// The point sources present at time `t`, where they are then.
+    pub fn sources_at(&self, t: f64) -> Vec<Source> {
+        (0..self.points)
+            .filter_map(|i| {
+                let s = self.sources[i];
+                match self.timed.iter().find(|(j, _)| *j == i) {
+                    None => Some(s),
+                    Some((_, tl)) => tl.present(t).then(|| Source {
+                        position: tl.position(s.position, t),
+                        activity: s.activity,
+                    }),
+                }
+            })
+            .collect()
+    }
+
+    /// Expected count rate of a detector at rest at `p` at time `t`.
+    pub fn rate_at(&self, p: Point, t: f64, cal: Calibration) -> f64 {
+        if self.timed.is_empty() {
+            return self.rate(p, cal);
+        }
+        let h2 = cal.standoff_m * cal.standoff_m;
+        let mut timed = self.timed.iter().peekable();
+        let mut sum = 0.0;
+        for (i, s) in self.sources.iter().enumerate() {
+            let (q, present) = match timed.peek() {
+                Some((j, tl)) if *j == i => {
+                    timed.next();
+                    (tl.position(s.position, t), tl.present(t))
+                }
+                _ => (s.position, true),
+            };
+            if present {
+                sum += s.activity / ((p - q).norm_squared() + h2);
+            }
+        }
+        self.background_cps + cal.chi * sum
+    }
+
+    /// Expected counts of a detector moving from `p0` at `t0` to `p1` at `t1` at constant
+    /// speed: background plus each source's exposure while it is there. A source that
+    /// appears, is removed or turns within the interval is integrated piecewise between
+    /// those times, and one that moves, over pieces of at most 1/8 s with the source at each
+    /// piece's midpoint position.
+    pub fn expected_counts_over(
+        &self,
+        p0: Point,
+        p1: Point,
+        t0: f64,
+        t1: f64,
+        cal: Calibration,
+    ) -> f64 {
+        let dt = t1 - t0;
+        if self.timed.is_empty() || dt <= 0.0 {
+            return self.expected_counts(p0, p1, dt.max(0.0), cal);
+        }
+        let at = |t: f64| p0 + (p1 - p0) * ((t - t0) / dt);
+        let mut timed = self.timed.iter().peekable();
+        let mut sum = 0.0;
+        for (i, s) in self.sources.iter().enumerate() {
+            let tl = match timed.peek() {
+                Some((j, tl)) if *j == i => {
+                    timed.next();
+                    tl
+                }
+                _ => {
+                    sum += s.activity * segment_exposure(s.position, p0, p1, dt, cal.standoff_m);
+                    continue;
+                }
+            };
+            let mut cuts = vec![t0];
+            cuts.extend(tl.breaks(t0, t1));
+            cuts.push(t1);
+            for w in cuts.windows(2) {
+                let (a, b) = (w[0], w[1]);
+                let mid = 0.5 * (a + b);
+                if b <= a || !tl.present(mid) {
+                    continue;
+                }
+                let pieces = if tl.moves_within(a, b) {
+                    ((b - a) * MOVING_PIECES_PER_S).ceil().max(1.0) as usize
+                } else {
+                    1
+                };
+                let step = (b - a) / pieces as f64;
+                for k in 0..pieces {
+                    let (ta, tb) = (a + step * k as f64, a + step * (k + 1) as f64);
+                    let q = tl.position(s.position, 0.5 * (ta + tb));
+                    sum +=
+                        s.activity * segment_exposure(q, at(ta), at(tb), tb - ta, cal.standoff_m);
+                }
+            }
+        }
+        self.background_cps * dt + cal.chi * sum
     }
 
     /// The areas.
@@ -177,6 +380,58 @@ mod tests {
             w.rate(Point::new(12.0, 11.0), cal),
             exact,
             max_relative = 0.01
+        );
+    }
+
+    #[test]
+    fn a_timed_source_counts_only_while_it_is_there_and_where_it_is() {
+        let cal = Calibration {
+            chi: 0.8,
+            standoff_m: 0.5,
+            background_cps: 0.0,
+        };
+        let src = Source {
+            position: Point::new(3.0, 4.0),
+            activity: 100.0,
+        };
+        let tl = Timeline {
+            appear_s: Some(10.3),
+            remove_s: Some(40.0),
+            path: vec![
+                (12.0, Point::new(3.0, 4.0)),
+                (20.0, Point::new(7.0, 0.0)),
+                (30.0, Point::new(7.0, 6.0)),
+            ],
+        };
+        assert!(!tl.present(10.0) && tl.present(10.3) && tl.present(39.9) && !tl.present(40.0));
+        assert_eq!(tl.position(src.position, 5.0), Point::new(3.0, 4.0));
+        assert_eq!(tl.position(src.position, 16.0), Point::new(5.0, 2.0));
+        assert_eq!(tl.position(src.position, 25.0), Point::new(7.0, 3.0));
+        assert_eq!(tl.position(src.position, 99.0), Point::new(7.0, 6.0));
+        let w = World::new(vec![src], 2.0).with_timelines(&[tl], &[]);
+        assert!(w.changes());
+        assert!(w.sources_at(5.0).is_empty());
+        assert_eq!(w.sources_at(16.0)[0].position, Point::new(5.0, 2.0));
+        // A detector driving past while the source appears and moves: the counts are the
+        // integral of the rate at each instant, by a fine midpoint rule over time.
+        let (p0, p1, t0, t1) = (Point::new(0.0, 1.0), Point::new(9.0, 2.0), 9.0, 24.0);
+        let n = 200_000;
+        let mut want = 0.0;
+        for k in 0..n {
+            let t = t0 + (t1 - t0) * (k as f64 + 0.5) / n as f64;
+            let p = p0 + (p1 - p0) * ((t - t0) / (t1 - t0));
+            want += w.rate_at(p, t, cal) * (t1 - t0) / n as f64;
+        }
+        assert_relative_eq!(
+            w.expected_counts_over(p0, p1, t0, t1, cal),
+            want,
+            max_relative = 2e-3
+        );
+        // A static world reads as before, to the bit.
+        let still = World::new(vec![src], 2.0);
+        assert_eq!(
+            still.expected_counts_over(p0, p1, t0, t1, cal),
+            still.expected_counts(p0, p1, t1 - t0, cal)
         );
     }
 
