@@ -52,6 +52,9 @@ pub struct Canonical {
     /// Wall seconds of the whole (both stages and the source fit between): not
     /// deterministic, reported only.
     pub solve_s: f64,
+    /// The end of the latest record, simulated s: the time the map describes (and is
+    /// scored at).
+    pub t_s: f64,
 }
 
 /// The canonical joint map of every record `map` holds (the per-cell map `map` gives the
@@ -89,6 +92,7 @@ pub fn canonical_with(
         map: r,
         found,
         solve_s: clock.elapsed().as_secs_f64(),
+        t_s: sorted.iter().map(|r| r.t1).fold(0.0, f64::max),
     })
 }
 
@@ -221,14 +225,25 @@ pub fn cell_field(s: &Scenario, map: &mut Map) -> Result<ActivityField, HarnessE
 /// larger regions).
 const RATE_SAMPLES: usize = 10_000;
 
-/// Scores field `f` against scenario `s`'s truth.
+/// Scores field `f` against scenario `s`'s truth after every change of its world (the
+/// world at the end of time; for a world that does not change, the world).
 pub fn score(s: &Scenario, f: &ActivityField) -> JointScore {
+    score_at(s, f, f64::INFINITY)
+}
+
+/// Scores field `f` against scenario `s`'s truth as it is at simulated time `t`: the sources
+/// there then, where they are then, the areas there then.
+pub fn score_at(s: &Scenario, f: &ActivityField, t: f64) -> JointScore {
     let g = *f.grid();
     let world = s.world();
     let cal = s.calibration();
+    let truth = world.sources_at(t);
+    let areas: Vec<usize> = (0..s.areas.len())
+        .filter(|&k| s.area_timelines.get(k).is_none_or(|tl| tl.present(t)))
+        .collect();
     let dist_to_area = |q: Point, k: usize| (s.areas[k].polygon.project(q) - q).norm();
-    let true_total: f64 = s.sources.iter().map(|x| x.activity).sum::<f64>()
-        + s.areas.iter().map(|a| a.total()).sum::<f64>();
+    let true_total: f64 = truth.iter().map(|x| x.activity).sum::<f64>()
+        + areas.iter().map(|&k| s.areas[k].total()).sum::<f64>();
     let mut phantom = 0.0;
     // The field's points count as activity of the cells that hold them.
     let mut held = std::collections::BTreeMap::<(usize, usize), f64>::new();
@@ -247,8 +262,8 @@ pub fn score(s: &Scenario, f: &ActivityField) -> JointScore {
     for (i, j) in cells {
         let a = at(i, j);
         let q = g.center(i, j);
-        let near_source = s.sources.iter().any(|x| (x.position - q).norm() <= 3.0);
-        let near_area = (0..s.areas.len()).any(|k| dist_to_area(q, k) <= 3.0);
+        let near_source = truth.iter().any(|x| (x.position - q).norm() <= 3.0);
+        let near_area = areas.iter().any(|&k| dist_to_area(q, k) <= 3.0);
         if !near_source && !near_area {
             phantom += a;
         }
@@ -262,14 +277,13 @@ pub fn score(s: &Scenario, f: &ActivityField) -> JointScore {
         }
         for i in cols.filter(|i| i % stride == 0) {
             let q = g.center(i, j);
-            let t = world.rate(q, cal);
-            let e = (f.count_rate(q) - t) / t;
+            let want = world.rate_at(q, t, cal);
+            let e = (f.count_rate(q) - want) / want;
             se += e * e;
             n += 1;
         }
     });
-    let sources = s
-        .sources
+    let sources = truth
         .iter()
         .map(|x| SourceScore {
             position: [x.position.x, x.position.y],
@@ -281,7 +295,8 @@ pub fn score(s: &Scenario, f: &ActivityField) -> JointScore {
         })
         .collect();
     let half_cell = 0.5 * g.cell();
-    let areas = (0..s.areas.len())
+    let areas = areas
+        .into_iter()
         .map(|k| {
             let a = &s.areas[k];
             let per_cell = a.surface_activity * g.cell_area();
@@ -295,7 +310,7 @@ pub fn score(s: &Scenario, f: &ActivityField) -> JointScore {
                         est += act;
                     }
                     let inside = a.polygon.contains(q);
-                    let away = s.sources.iter().all(|x| (x.position - q).norm() > 3.0);
+                    let away = truth.iter().all(|x| (x.position - q).norm() > 3.0);
                     let above = away && act >= 0.5 * per_cell;
                     inter += usize::from(inside && above);
                     union += usize::from(inside || above);

@@ -119,9 +119,86 @@ pub struct Outcome {
     /// The canonical joint map of the union's records, when the robots ran the joint model
     /// or [`Options::joint`] asked for it; the final source fit starts from its peaks.
     pub joint: Option<crate::joint::Canonical>,
+    /// The world's changes and when the found sources showed them (empty for a world that
+    /// does not change).
+    pub events: Vec<Event>,
 }
 
 /// Whether `found` matches every true source within 1 m with no false one.
+/// A change in the world (DESIGN.md's `events`), and when the found sources showed it.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Event {
+    /// `appear`, `move` or `remove`.
+    pub kind: &'static str,
+    /// Which of the scenario's sources.
+    pub source: usize,
+    /// When it happened in the world, simulated s.
+    pub t_world_s: f64,
+    /// How long after it the found sources first reflected it within 1 m (appear, move: a
+    /// found source within 1 m of where the source then was; remove: none within 1 m of
+    /// where it had been), from the looks every `sources_every_s` and the final fit; `None`
+    /// if they never did.
+    pub t_detect_s: Option<f64>,
+}
+
+/// The events of the scenario's timelines, not yet detected.
+fn events_of(s: &Scenario) -> Vec<Event> {
+    let mut out = Vec::new();
+    for (i, tl) in s.source_timelines.iter().enumerate() {
+        let mut push = |kind, t| {
+            out.push(Event {
+                kind,
+                source: i,
+                t_world_s: t,
+                t_detect_s: None,
+            })
+        };
+        if let Some(a) = tl.appear_s.filter(|&a| a > 0.0) {
+            push("appear", a);
+        }
+        if let Some(w) = tl.path.windows(2).find(|w| w[0].1 != w[1].1) {
+            push("move", w[0].0);
+        }
+        if let Some(r) = tl.remove_s {
+            push("remove", r);
+        }
+    }
+    out
+}
+
+/// Marks the events of `events` that `found` at time `t` reflects.
+fn detect(events: &mut [Event], s: &Scenario, found: &[FoundSource], t: f64) {
+    let near = |p: Point| {
+        found
+            .iter()
+            .any(|f| (Point::new(f.position[0], f.position[1]) - p).norm() <= 1.0)
+    };
+    for e in events.iter_mut() {
+        if e.t_detect_s.is_some() || t < e.t_world_s {
+            continue;
+        }
+        let home = s.sources[e.source].position;
+        let tl = &s.source_timelines[e.source];
+        let seen = match e.kind {
+            "remove" => !near(tl.position(home, e.t_world_s)),
+            // Still there and moving (or moved): found where it is now.
+            _ => tl.present(t) && near(tl.position(home, t)),
+        };
+        if seen {
+            e.t_detect_s = Some(t - e.t_world_s);
+        }
+    }
+}
+
+/// The true point sources at time `t`, as scoring wants them.
+fn truth_at(world: &radsurf_sim::World, t: f64) -> Vec<(Point, f64)> {
+    world
+        .sources_at(t)
+        .iter()
+        .map(|x| (x.position, x.activity))
+        .collect()
+}
+
 fn sources_right(found: &[FoundSource], truth: &[(Point, f64)]) -> bool {
     let sc = score(found, truth, 1.0);
     sc.matched == truth.len() && sc.found == truth.len()
@@ -195,12 +272,12 @@ fn tracker_field(s: &Scenario, t: &Tracker) -> ActivityField {
     )
 }
 
-fn robot_field_rmse(s: &Scenario, brain: &mut Robot) -> Result<f64, HarnessError> {
+fn robot_field_rmse(s: &Scenario, brain: &mut Robot, t: f64) -> Result<f64, HarnessError> {
     let field = match brain.tracker() {
         Some(t) => tracker_field(s, t),
         None => crate::joint::cell_field(s, brain.map_mut())?,
     };
-    Ok(crate::joint::score(s, &field).count_rate_rel_rmse)
+    Ok(crate::joint::score_at(s, &field, t).count_rate_rel_rmse)
 }
 
 /// Runs the scenario to completion or its time limit.
@@ -252,7 +329,8 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     let mut retask = opts.retask.clone();
     let mut complete = false;
     let mut tick_us: Vec<f64> = Vec::new();
-    let truth: Vec<(Point, f64)> = s.sources.iter().map(|x| (x.position, x.activity)).collect();
+    let world = s.world();
+    let mut events = events_of(s);
     // Since when the sources have been right at every look (None: wrong at the last look).
     let mut right_since: Option<f64> = None;
     let mut next_look = opts.sources_every_s;
@@ -331,7 +409,7 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
                     let done = u.brain.fraction_done();
                     let rmse = if opts.score_every_s > 0.0 && t + 1e-9 >= next_score {
                         next_score += opts.score_every_s;
-                        Some(robot_field_rmse(s, &mut u.brain)?)
+                        Some(robot_field_rmse(s, &mut u.brain, t)?)
                     } else {
                         None
                     };
@@ -359,7 +437,8 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
                 .map(|t| tracker_field(s, t));
             let found = crate::joint::find_sources(s, &mut union, field.as_ref());
             look_wall += clock.elapsed().as_secs_f64();
-            if sources_right(&found, &truth) {
+            detect(&mut events, s, &found, t);
+            if sources_right(&found, &truth_at(&world, t)) {
                 right_since.get_or_insert(t);
             } else {
                 right_since = None;
@@ -438,6 +517,8 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         Some(j) => j.found.clone(),
         None => crate::joint::find_sources(s, &mut union, None),
     };
+    detect(&mut events, s, &found, t);
+    let truth = truth_at(&world, t);
     let t_sources_s = if sources_right(&found, &truth) {
         Some(right_since.unwrap_or(t))
     } else {
@@ -477,6 +558,7 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         mission_wall_s,
         t_sources_s,
         joint,
+        events,
     })
 }
 
@@ -515,6 +597,38 @@ mod tests {
         let sc = score(&o.found, &truth, 1.0);
         assert_eq!((sc.recall, sc.precision), (1.0, 1.0), "{:?}", o.found);
         assert!(sc.mean_position_error_m < 0.5, "{sc:?}");
+    }
+
+    #[test]
+    fn a_source_that_appears_mid_mission_is_an_event_the_looks_time() {
+        let text = std::fs::read_to_string(format!(
+            "{}/../../deploy/scenarios/quick.toml",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap()
+        .replacen(
+            "[[robots]]",
+            "[[sources]]\nposition = [10.5, 32.5]\nactivity = 200.0\nappear_s = 60.0\n\n[[robots]]",
+            1,
+        );
+        let s = Scenario::from_toml(&text).unwrap();
+        assert!(s.world().changes());
+        let o = run(
+            &s,
+            &Options {
+                sources_every_s: 30.0,
+                ..Options::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(o.events.len(), 1, "{:?}", o.events);
+        let e = o.events[0];
+        assert_eq!((e.kind, e.source, e.t_world_s), ("appear", 1, 60.0));
+        let delay = e.t_detect_s.expect("the new source was found");
+        // Found at a look, after it appeared: looks fall every 30 s.
+        assert!(delay >= 0.0 && (e.t_world_s + delay) % 30.0 == 0.0, "{e:?}");
+        assert!(o.complete, "{}", o.sim_time_s);
+        assert_eq!((o.score.truth, o.score.recall), (2, 1.0), "{:?}", o.score);
     }
 
     #[test]

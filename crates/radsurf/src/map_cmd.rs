@@ -127,7 +127,8 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         let c = joint::canonical_with(&s, &mut map, &cfg)?;
         (c.map, c.found, c.solve_s)
     };
-    let sc = joint::score(&s, &r.field());
+    let latest = records.iter().map(|r| r.t1).fold(0.0, f64::max);
+    let sc = joint::score_at(&s, &r.field(), latest);
     let limit = s.file.target.detection_limit_cps;
     let cleared = r.cells().filter(|c| c.2.p_above < 0.05).count();
     let snap = JointSnapshot::new(

@@ -97,6 +97,7 @@ pub fn summary_json(o: &mut Outcome, wall_s: f64) -> serde_json::Value {
         "mission_wall_s": o.mission_wall_s,
         "t_complete_s": if o.complete { Some(o.sim_time_s) } else { None },
         "t_sources_s": o.t_sources_s,
+        "events": o.events,
         "mean_count_rate_rel_rmse": mean_rmse(&o.series),
         "sim_s_per_wall_s": o.sim_time_s / o.mission_wall_s.max(1e-9),
     })
@@ -113,7 +114,7 @@ fn add_field_scores(
 ) -> Result<Option<JointSnapshot>> {
     let model = s.file.map.model;
     v["model"] = model.name().into();
-    let cell = joint::score(s, &joint::cell_field(s, &mut o.union)?);
+    let cell = joint::score_at(s, &joint::cell_field(s, &mut o.union)?, o.sim_time_s);
     v["phantom_activity_fraction"] = cell.phantom_activity_fraction.into();
     v["count_rate_rel_rmse"] = cell.count_rate_rel_rmse.into();
     v["areas"] = serde_json::to_value(&cell.areas)?;
@@ -169,7 +170,7 @@ pub fn joint_of(
     found: &[radsurf_map::FoundSource],
 ) -> Result<(JointSnapshot, serde_json::Value)> {
     let (r, solve_s) = (&j.map, j.solve_s);
-    let sc = joint::score(s, &r.field());
+    let sc = joint::score_at(s, &r.field(), j.t_s);
     let snap = JointSnapshot::new(
         &s.file.name,
         r,
@@ -480,12 +481,12 @@ struct FieldTally {
 
 impl FieldTally {
     fn add(&mut self, s: &Scenario, o: &mut Outcome) -> Result<()> {
-        let cell = joint::score(s, &joint::cell_field(s, &mut o.union)?);
+        let cell = joint::score_at(s, &joint::cell_field(s, &mut o.union)?, o.sim_time_s);
         let solved = o
             .joint
             .as_ref()
             .context("a run scored without its joint map")?;
-        let j = joint::score(s, &solved.map.field());
+        let j = joint::score_at(s, &solved.map.field(), o.sim_time_s);
         self.solve_s += solved.solve_s;
         self.runs += 1;
         self.cell_phantom += cell.phantom_activity_fraction;
@@ -616,7 +617,7 @@ impl Tally {
             (MapModel::Joint, Some(j)) => j.map.field(),
             (MapModel::Joint, None) => anyhow::bail!("a joint run without its joint map"),
         };
-        let sc = joint::score(s, &field);
+        let sc = joint::score_at(s, &field, o.sim_time_s);
         self.phantom += sc.phantom_activity_fraction;
         self.final_rmse += sc.count_rate_rel_rmse;
         Ok(())
