@@ -179,10 +179,15 @@ fn detect(events: &mut [Event], s: &Scenario, found: &[FoundSource], t: f64) {
         }
         let home = s.sources[e.source].position;
         let tl = &s.source_timelines[e.source];
+        let now = tl.position(home, t);
         let seen = match e.kind {
             "remove" => !near(tl.position(home, e.t_world_s)),
-            // Still there and moving (or moved): found where it is now.
-            _ => tl.present(t) && near(tl.position(home, t)),
+            // Found where it is now, once it is more than a metre from where it set out.
+            "move" => {
+                let from = tl.position(home, e.t_world_s);
+                tl.present(t) && (now - from).norm() > 1.0 && near(now)
+            }
+            _ => tl.present(t) && near(now),
         };
         if seen {
             e.t_detect_s = Some(t - e.t_world_s);
@@ -629,6 +634,33 @@ mod tests {
         assert!(delay >= 0.0 && (e.t_world_s + delay) % 30.0 == 0.0, "{e:?}");
         assert!(o.complete, "{}", o.sim_time_s);
         assert_eq!((o.score.truth, o.score.recall), (2, 1.0), "{:?}", o.score);
+    }
+
+    #[test]
+    fn a_move_is_detected_where_the_source_went_not_where_it_set_out() {
+        let text = std::fs::read_to_string(format!(
+            "{}/../../deploy/scenarios/carried.toml",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap();
+        let s = Scenario::from_toml(&text).unwrap();
+        let mut events = events_of(&s);
+        assert_eq!(events.len(), 1);
+        assert_eq!((events[0].kind, events[0].t_world_s), ("move", 600.0));
+        let at = |x: f64, y: f64| FoundSource {
+            position: [x, y],
+            activity: 200.0,
+            position_sd: [0.1; 2],
+            activity_sd: 5.0,
+        };
+        // Before it moves, and at its start once it has gone: not detected.
+        detect(&mut events, &s, &[at(10.0, 50.0)], 590.0);
+        detect(&mut events, &s, &[at(10.0, 50.0)], 600.0);
+        detect(&mut events, &s, &[at(10.0, 50.0)], 700.0);
+        assert_eq!(events[0].t_detect_s, None);
+        // Found within a metre of where it stopped (90, 50), 100 s after it set out.
+        detect(&mut events, &s, &[at(89.5, 50.4)], 700.0);
+        assert_eq!(events[0].t_detect_s, Some(100.0));
     }
 
     #[test]
