@@ -11,7 +11,7 @@
 use crate::map::Map;
 use crate::record::Record;
 use nalgebra::{DMatrix, DVector};
-use radsurf_math::exposure::segment_exposure;
+use radsurf_math::exposure::{segment_exposure, segment_exposure_grad};
 use radsurf_math::Point;
 use serde::Serialize;
 
@@ -86,6 +86,12 @@ impl Obs {
     fn exposure(&self, x: Point) -> f64 {
         self.chi * segment_exposure(x, self.p0, self.p1, self.dt, self.standoff)
     }
+    /// The exposure and its gradient in the source's position.
+    #[inline]
+    fn exposure_grad(&self, x: Point) -> (f64, [f64; 2]) {
+        let (e, g) = segment_exposure_grad(x, self.p0, self.p1, self.dt, self.standoff);
+        (self.chi * e, [self.chi * g[0], self.chi * g[1]])
+    }
 }
 
 /// Parameters: per source `(x, y, ln alpha)`.
@@ -108,9 +114,6 @@ fn nll(obs: &[Obs], ps: &Params) -> f64 {
         .sum()
 }
 
-/// Finite-difference step for the position derivatives, metres.
-const H: f64 = 1e-4;
-
 /// Gradient and Fisher information of the NLL.
 fn fisher(obs: &[Obs], ps: &Params) -> (DVector<f64>, DMatrix<f64>) {
     let n = 3 * ps.len();
@@ -122,14 +125,8 @@ fn fisher(obs: &[Obs], ps: &Params) -> (DVector<f64>, DMatrix<f64>) {
         for (s, p) in ps.iter().enumerate() {
             let a = p[2].exp();
             let x = Point::new(p[0], p[1]);
-            let e = o.exposure(x);
+            let (e, [ex, ey]) = o.exposure_grad(x);
             mu += a * e;
-            let ex = (o.exposure(Point::new(p[0] + H, p[1]))
-                - o.exposure(Point::new(p[0] - H, p[1])))
-                / (2.0 * H);
-            let ey = (o.exposure(Point::new(p[0], p[1] + H))
-                - o.exposure(Point::new(p[0], p[1] - H)))
-                / (2.0 * H);
             jac[3 * s] = a * ex;
             jac[3 * s + 1] = a * ey;
             jac[3 * s + 2] = a * e;

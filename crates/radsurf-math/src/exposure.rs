@@ -42,6 +42,59 @@ pub fn segment_exposure(q: Point, p0: Point, p1: Point, duration: f64, standoff:
     duration / (len * b) * angle
 }
 
+/// [`segment_exposure`] and its gradient with respect to `q`, from the same arctangent: along
+/// the segment, `dF/dl0 = 1/(l0^2 + b^2) - 1/((L - l0)^2 + b^2)`, and across it
+/// `dF/dh = -2 h I2` with `I2 = ∫ du / (u^2 + b^2)^2` in closed form (`F` the integral
+/// over the segment's length, `E = T F / L`). One arctangent instead of the five a central
+/// difference needs.
+#[inline]
+pub fn segment_exposure_grad(
+    q: Point,
+    p0: Point,
+    p1: Point,
+    duration: f64,
+    standoff: f64,
+) -> (f64, [f64; 2]) {
+    let d = p1 - p0;
+    let w = q - p0;
+    let len2 = d.norm_squared();
+    let s2 = standoff * standoff;
+    if len2 == 0.0 {
+        let r2 = w.norm_squared() + s2;
+        let e = duration / r2;
+        let k = -2.0 * e / r2;
+        return (e, [k * w.x, k * w.y]);
+    }
+    let len = len2.sqrt();
+    let (ux, uy) = (d.x / len, d.y / len);
+    // As segment_exposure computes them, so that the value is the same to the bit.
+    let l0 = w.dot(&d) / len;
+    let h = (d.x * w.y - d.y * w.x) / len;
+    let b2 = h * h + s2;
+    if b2 == 0.0 {
+        // On the segment's line with no standoff: no finite gradient to speak of.
+        let e = segment_exposure(q, p0, p1, duration, standoff);
+        return (e, [f64::NAN; 2]);
+    }
+    let b = b2.sqrt();
+    let x = (len - l0) / b;
+    let y = -l0 / b;
+    let angle = f64::atan2(len / b, 1.0 + x * y);
+    let (a0, a1) = (l0 * l0 + b2, (len - l0) * (len - l0) + b2);
+    let df_dl0 = 1.0 / a0 - 1.0 / a1;
+    let i2 = ((len - l0) / a1 + l0 / a0) / (2.0 * b2) + angle / (2.0 * b2 * b);
+    let df_dh = -2.0 * h * i2;
+    let k = duration / len;
+    // dl0/dq = u, dh/dq = (-uy, ux).
+    (
+        duration / (len * b) * angle,
+        [
+            k * (df_dl0 * ux - df_dh * uy),
+            k * (df_dl0 * uy + df_dh * ux),
+        ],
+    )
+}
+
 /// Distance from `q` to the segment `[p0, p1]`.
 #[inline]
 pub fn distance_to_segment(q: Point, p0: Point, p1: Point) -> f64 {
@@ -58,6 +111,32 @@ pub fn distance_to_segment(q: Point, p0: Point, p1: Point) -> f64 {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    proptest::proptest! {
+        #[test]
+        fn the_gradient_is_the_central_difference(
+            qx in -20.0f64..20.0, qy in -20.0f64..20.0,
+            x0 in -10.0f64..10.0, y0 in -10.0f64..10.0,
+            dx in -3.0f64..3.0, dy in -3.0f64..3.0,
+            standoff in 0.2f64..2.0, still in proptest::bool::weighted(0.2),
+        ) {
+            let (p0, q) = (Point::new(x0, y0), Point::new(qx, qy));
+            let p1 = if still { p0 } else { Point::new(x0 + dx, y0 + dy) };
+            let (e, g) = segment_exposure_grad(q, p0, p1, 1.3, standoff);
+            proptest::prop_assert_eq!(e, segment_exposure(q, p0, p1, 1.3, standoff));
+            // Central differences with a step small against every length in play, in
+            // higher precision than the gradient needs.
+            let hstep = 1e-5;
+            let fd = |ex: f64, ey: f64| {
+                (segment_exposure(Point::new(qx + ex, qy + ey), p0, p1, 1.3, standoff)
+                    - segment_exposure(Point::new(qx - ex, qy - ey), p0, p1, 1.3, standoff))
+                    / (2.0 * hstep)
+            };
+            let scale = g[0].abs().max(g[1].abs()).max(e);
+            proptest::prop_assert!((g[0] - fd(hstep, 0.0)).abs() <= 1e-6 * scale, "{:?} vs {}", g, fd(hstep, 0.0));
+            proptest::prop_assert!((g[1] - fd(0.0, hstep)).abs() <= 1e-6 * scale, "{:?} vs {}", g, fd(0.0, hstep));
+        }
+    }
 
     /// Composite Simpson's rule on the time integral, independent of the closed form.
     fn numeric(q: Point, p0: Point, p1: Point, t: f64, s: f64) -> f64 {
