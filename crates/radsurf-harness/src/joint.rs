@@ -4,8 +4,8 @@
 use crate::HarnessError;
 use radsurf_map::tracker::ATTRIBUTION_RADIUS_M;
 use radsurf_map::{
-    diffuse, locate_seeded, ActivityField, FoundSource, JointConfig, KnownSource, LocateConfig,
-    Map, Reconstruction, Record,
+    locate_seeded, ActivityField, FoundSource, JointConfig, KnownSource, LocateConfig, Map,
+    Reconstruction, Record,
 };
 use radsurf_math::Point;
 use radsurf_sim::Scenario;
@@ -117,27 +117,18 @@ pub fn seeds(s: &Scenario, field: &ActivityField) -> Vec<(Point, f64)> {
 
 /// The sources of `map`'s records: the point-source fit started from the peaks of the joint
 /// map `joint` when there is one (then from the per-cell map's maxima), else from the
-/// per-cell map's alone. Sources that a square of [`DIFFUSE_SIDE_M`] explains better are
-/// dropped: the cells map them.
+/// per-cell map's alone.
 pub fn find_sources(
     s: &Scenario,
     map: &mut Map,
     joint: Option<&ActivityField>,
 ) -> Vec<FoundSource> {
     let seeds = joint.map(|f| seeds(s, f)).unwrap_or_default();
-    let found = locate_seeded(map, &LocateConfig::default(), &seeds);
-    let spread = diffuse(map, &found, DIFFUSE_SIDE_M);
-    found
-        .into_iter()
-        .zip(spread)
-        .filter(|(_, d)| !d)
-        .map(|(f, _)| f)
-        .collect()
+    // Not filtered by `radsurf_map::diffuse`: on patch_and_source (lawnmower, seed 1) it took
+    // the real 300 cps source, seen from lanes metres away, for spread ground. A false source
+    // on contaminated ground costs less than a lost one.
+    locate_seeded(map, &LocateConfig::default(), &seeds)
 }
-
-/// A found source that activity spread over a square of this side explains better is
-/// contaminated ground, not a point source ([`diffuse`]).
-pub const DIFFUSE_SIDE_M: f64 = 6.0;
 
 /// The positions of the found sources localised to the scenario's target standard
 /// deviations (`target.position_sd_m` in x and y, `target.activity_rel_sd`): the sources

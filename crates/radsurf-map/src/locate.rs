@@ -518,6 +518,10 @@ fn profile(near: &[(f64, f64, f64)]) -> (f64, f64) {
 /// the point does, by 2 nats (each with its own best activity, the other sources held): a
 /// stretch of contaminated ground that the fit took for a point. A point source seen from a
 /// metre or two is far better explained as a point (hundreds of nats for a 400 cps source).
+///
+/// Not part of the source finding: seen only from lanes metres away, a real source can pass
+/// for a square by more than the margin (patch_and_source's 300 cps source, lawnmower seed
+/// 1), and losing a source is worse than a false one on contaminated ground.
 pub fn diffuse(map: &Map, found: &[FoundSource], side_m: f64) -> Vec<bool> {
     let obs: Vec<Obs> = map.records().map(Obs::from).collect();
     let at = |f: &FoundSource| Point::new(f.position[0], f.position[1]);
