@@ -33,7 +33,7 @@ use crate::joint::{
 };
 use crate::record::Record;
 use nalgebra::{Matrix3, Vector3};
-use radsurf_math::exposure::{distance_to_segment, segment_exposure, segment_exposure_grad};
+use radsurf_math::exposure::{distance_to_segment, segment_exposure};
 use radsurf_math::grid::Grid;
 use radsurf_math::measurement::splitmix64;
 use radsurf_math::polygon::ConvexPolygon;
@@ -632,14 +632,17 @@ impl Tracker {
     /// Standard deviations of `(x, y)` and of the activity of a point source of activity
     /// `alpha` at `p`, from the Fisher information of the records that see cell `seed`.
     fn point_precision(&self, seed: usize, p: Point, alpha: f64) -> ([f64; 2], f64) {
+        const D: f64 = 1e-3;
         let mut f = Matrix3::<f64>::zeros();
         for &r in &self.rows[seed] {
             let o = &self.obs[r as usize];
             if distance_to_segment(p, o.p0, o.p1) > PRECISION_REACH_M {
                 continue;
             }
-            let (e, [ex, ey]) = segment_exposure_grad(p, o.p0, o.p1, o.dt, o.standoff);
-            let grad = Vector3::new(alpha * o.chi * ex, alpha * o.chi * ey, o.chi * e);
+            let e = |q: Point| o.chi * segment_exposure(q, o.p0, o.p1, o.dt, o.standoff);
+            let ex = (e(Point::new(p.x + D, p.y)) - e(Point::new(p.x - D, p.y))) / (2.0 * D);
+            let ey = (e(Point::new(p.x, p.y + D)) - e(Point::new(p.x, p.y - D))) / (2.0 * D);
+            let grad = Vector3::new(alpha * ex, alpha * ey, e(p));
             let m = self.mu[r as usize].max(1e-12);
             f += grad * grad.transpose() / m;
         }
