@@ -252,6 +252,19 @@ impl Swarm {
 
 impl Drop for Swarm {
     fn drop(&mut self) {
+        if std::thread::panicking() {
+            // A failed test shows what each daemon said last: the scratch directory with
+            // the logs goes below.
+            for i in 1..=self.robots as u32 {
+                let log = std::fs::read_to_string(self.log(i)).unwrap_or_default();
+                let lines: Vec<&str> = log.lines().collect();
+                let tail = &lines[lines.len().saturating_sub(25)..];
+                eprintln!("--- robot {i}'s log, last {} lines ---", tail.len());
+                for l in tail {
+                    eprintln!("{l}");
+                }
+            }
+        }
         for c in self.children.values() {
             let _ = Proc::new("kill")
                 .arg("-TERM")

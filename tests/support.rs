@@ -73,12 +73,25 @@ impl Drop for SwarmDown {
     }
 }
 
-/// A loopback TCP port free at the time of the call.
+/// A loopback TCP port free at the time of the call, below Linux's ephemeral range
+/// (32768 and up): a port from that range, picked by binding port 0, could be taken by an
+/// outgoing connection of another daemon between the pick and the daemon's own bind (a
+/// daemon then never listened and the test timed out waiting for its first state). Ports are
+/// handed out in turn from a start that depends on the process, each checked free.
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("a free loopback port")
-        .port()
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    const LOW: u32 = 20_000;
+    const SPAN: u32 = 12_000;
+    let start = (std::process::id() % 600) * 20;
+    for _ in 0..SPAN {
+        let k = NEXT.fetch_add(1, Ordering::Relaxed);
+        let port = (LOW + (start + k) % SPAN) as u16;
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
+    panic!("no free loopback port in {LOW}..{}", LOW + SPAN)
 }
 
 /// Seconds since the Unix epoch.

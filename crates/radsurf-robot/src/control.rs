@@ -19,6 +19,8 @@ const LEAST_MEASURED_FACTOR: f64 = 2.0;
 const LEAST_MEASURED_SLACK: f64 = 1.0;
 /// Length of a surfing step, as a fraction of the sensing range.
 const STEP_FRACTION: f64 = 0.25;
+/// A waypoint this close is reached, metres.
+const ARRIVED_M: f64 = 0.25;
 
 /// What a controller remembers between ticks.
 #[derive(Debug, Clone)]
@@ -275,18 +277,25 @@ fn frontier_gradient(robot: &Robot) -> f64 {
 }
 
 /// Heads for the committed escape waypoint while its map cell is unfinished and inside the
-/// robot's Voronoi cell; otherwise drops it.
+/// robot's Voronoi cell, until within [`ARRIVED_M`] of it; otherwise drops it.
+///
+/// Arrival ends the escape even if the cell is still unfinished: a cell beside an unlocalised
+/// source stays unfinished while a detector parks on it, since a parked detector learns only
+/// the source's distance, never its bearing (the exposure depends on `|q - p|` alone). Kept
+/// until finished, such a waypoint held a robot on a source's cell for good.
 fn follow_escape(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Option<Vector> {
     let w = robot.ctl.waypoint?;
-    let keep = cell.is_none_or(|c| c.contains(w)) && unfinished(robot, w);
+    let keep = (w - robot.position).norm() > ARRIVED_M
+        && cell.is_none_or(|c| c.contains(w))
+        && unfinished(robot, w);
     follow_if(robot, w, keep)
 }
 
-/// Heads for the committed waypoint (a lane end, a random target) until within 0.25 m of
-/// it; then drops it.
+/// Heads for the committed waypoint (a lane end, a random target) until within
+/// [`ARRIVED_M`] of it; then drops it.
 fn follow_until_reached(robot: &mut Robot) -> Option<Vector> {
     let w = robot.ctl.waypoint?;
-    let keep = (w - robot.position).norm() > 0.25;
+    let keep = (w - robot.position).norm() > ARRIVED_M;
     follow_if(robot, w, keep)
 }
 
@@ -307,6 +316,8 @@ fn follow_if(robot: &mut Robot, w: Point, keep: bool) -> Option<Vector> {
 fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>, min_dist: f64) -> Vector {
     // The search looks at the whole cell: bring it up to date.
     robot.refresh_for_search();
+    // Never the cell the robot stands on: an escape moves (see `follow_escape`).
+    let min_dist = min_dist.max(robot.map.grid().cell());
     let least = |robot: &Robot, poly: &ConvexPolygon| {
         min_unfinished_exposure(robot, poly).map_or(f64::INFINITY, |e| {
             LEAST_MEASURED_FACTOR * e + LEAST_MEASURED_SLACK
@@ -320,7 +331,7 @@ fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>, min_dist: f64) -> Vec
             let region = robot.region.clone();
             nearest_unfinished(robot, &region, min_dist, any)
         })
-        .or_else(|| cell.and_then(|c| nearest_unfinished(robot, c, 0.0, any)));
+        .or_else(|| cell.and_then(|c| nearest_unfinished(robot, c, robot.map.grid().cell(), any)));
     match target {
         Some(t) => {
             robot.ctl.waypoint = Some(t);
@@ -496,6 +507,26 @@ mod tests {
             assert_eq!(q.x > r.position.x, east, "heading {heading}: {q:?}");
             assert!((q.y - r.position.y).abs() < 1.0, "{q:?} is not ahead");
         }
+    }
+
+    #[test]
+    fn an_escape_ends_on_arrival_and_the_next_one_moves_on() {
+        // Work is left only where the robot stands and around it (nothing measured). An
+        // escape waypoint reached is dropped although its cell is unfinished, and a new
+        // escape never picks the cell underfoot: a robot parked on an unlocalised source's
+        // cell learned only the distance to it and stayed for good (a livelock seen in the
+        // daemons' system test).
+        let p = Point::new(30.5, 30.5);
+        let mut r = Robot::new(config(Strategy::Surf), p).unwrap();
+        r.ctl.waypoint = Some(p);
+        let cell = r.region.clone();
+        assert!(unfinished(&mut r, p));
+        assert!(follow_escape(&mut r, Some(&cell)).is_none());
+        assert_eq!(r.ctl.waypoint, None);
+        let v = escape(&mut r, Some(&cell), 0.0);
+        let w = r.ctl.waypoint.expect("a waypoint");
+        assert!((w - p).norm() >= 1.0 - 1e-9, "{w:?} is underfoot");
+        assert!(v.norm() > 0.5, "{v:?}");
     }
 
     #[test]

@@ -132,10 +132,23 @@ impl Drop for KillOnDrop {
     }
 }
 
+/// A loopback port free now, below Linux's ephemeral range (32768 and up): a port picked by
+/// binding port 0 comes from that range, and an outgoing connection of a daemon started
+/// earlier could take it before the daemon it was meant for binds it.
 fn free_port() -> Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port())
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    const LOW: u32 = 20_000;
+    const SPAN: u32 = 12_000;
+    let start = (std::process::id() % 600) * 20 + 7;
+    for _ in 0..SPAN {
+        let k = NEXT.fetch_add(1, Ordering::Relaxed);
+        let port = (LOW + (start + k) % SPAN) as u16;
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return Ok(port);
+        }
+    }
+    anyhow::bail!("no free loopback port in {LOW}..{}", LOW + SPAN)
 }
 
 /// The `radsurfd` binary next to this one.

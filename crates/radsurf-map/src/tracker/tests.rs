@@ -255,3 +255,50 @@ fn bad_settings_name_the_field() {
     let e = Tracker::new(grid, region, bad).unwrap_err();
     assert!(e.to_string().contains("position_sd_m"), "{e}");
 }
+
+#[test]
+fn a_parked_detector_learns_a_sources_distance_but_not_its_bearing() {
+    // One lane 9 m off, then 3000 s parked on the cell centre beside a 150 cps source at a
+    // cell corner. The exposure of a parked detector depends on the distance alone, so the
+    // precision across the line to the detector stays poor however long it parks (why the
+    // controller never parks an escape on a cell: see radsurf-robot's control).
+    let (grid, region) = square(40.0);
+    let truth = [(Point::new(25.0, 15.0), 150.0)];
+    let mut t = Tracker::new(grid, region, config(40.0)).unwrap();
+    let mut rs = lanes(40.0, 12.0, &truth, 3);
+    rs.truncate(40);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+    let p = Point::new(24.5, 15.5);
+    let n0 = rs.len() as u64;
+    for k in 0..3000u64 {
+        let mean = expected(&truth, p, p);
+        let counts = rand_distr::Poisson::new(mean).unwrap().sample(&mut rng) as u64;
+        let s = n0 + k;
+        rs.push(Record {
+            origin: 1,
+            seq: s,
+            t0: s as f64,
+            t1: s as f64 + 1.0,
+            p0: [p.x, p.y],
+            p1: [p.x, p.y],
+            counts,
+            chi: 1.0,
+            standoff_m: 0.5,
+            background_cps: 2.0,
+        });
+    }
+    for r in &rs {
+        t.add(r).unwrap();
+        t.step();
+    }
+    t.settle(20);
+    t.refresh_sources();
+    let s = t.sources();
+    assert_eq!(s.len(), 1, "{s:?}");
+    let s = s[0];
+    // The found cluster lies on the detector's column: y is the radial direction.
+    assert!((s.position.x - p.x).abs() < 1e-9, "{s:?}");
+    assert!(s.position_sd[1] < 0.5, "radial {s:?}");
+    assert!(s.position_sd[0] > 1.0, "tangential {s:?}");
+    assert!(!s.localised);
+}
