@@ -3,6 +3,7 @@
 //! finding, scoring against ground truth, and snapshot export.
 #![deny(missing_docs)]
 
+pub mod change;
 pub mod csv;
 pub mod export;
 pub mod field;
@@ -15,6 +16,7 @@ pub mod map;
 pub mod record;
 pub mod tracker;
 
+pub use change::{Change, ChangeConfig, ChangeKind};
 pub use csv::{records_from_csv, records_to_csv, CsvError};
 pub use export::{plot_fractions, Layer, Overlay, Snapshot};
 pub use field::{peaks, ActivityField, Peak};

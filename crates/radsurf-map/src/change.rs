@@ -1,0 +1,380 @@
+//! The change test of a map whose world may change (issue #14): do the recent records of a
+//! neighbourhood agree with what its older records said, under one fitted map?
+//!
+//! **Blocks and epochs.** The plane is cut into square blocks ([`ChangeConfig::block_m`],
+//! anchored at the origin) and time into epochs ([`ChangeConfig::epoch_s`], from time 0). A
+//! record belongs to the block of its segment's midpoint and to the epoch of its start.
+//!
+//! **The test.** Let `K` be a set of records' counts and `M` their expected counts under the
+//! map fitted to all the records held. For a block, epoch `e` (`K_new`, `M_new`) is compared
+//! with the block's epochs before it since its last change (`K_old`, `M_old`). Whatever the
+//! map, if the world did not change, both groups are Poisson with the map's means up to the
+//! map's own error, so given `n = K_new + K_old`, `K_new` is binomial with `p = M_new / (M_new
+//! + M_old)`. A change makes the map a compromise between the two, too high for one group and
+//! too low for the other. The statistic is the likelihood ratio `G` of that binomial (a
+//! chi-squared of one degree of freedom under no change); an alarm needs `G` at least
+//! [`ChangeConfig::min_g`] *and* the ratio of the two groups' observed-to-expected ratios
+//! beyond [`ChangeConfig::min_ratio`] (either way) *and* at least [`ChangeConfig::min_excess`]
+//! counts more or fewer than expected: near a strong source a grid map is off by tens of
+//! per cent at close range, which thousands of counts make "significant" without any change.
+//!
+//! **What an alarm does.** The records of the alarm's neighbourhood (midpoint within
+//! [`ChangeConfig::forget_m`] of the block's centre) that started before the alarm's epoch
+//! lose their weight ([`Change::retires`]): the map is solved again without them, and its
+//! cells there are back to what the recent records alone say (uncleared, if they say too
+//! little). The record set stays grow-only: which records count is a function of the records
+//! and their times, so every robot holding the same records forgets the same ones.
+
+use radsurf_math::Point;
+use std::collections::BTreeMap;
+
+/// The change test's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChangeConfig {
+    /// Length of an epoch, seconds.
+    pub epoch_s: f64,
+    /// Side of a block, metres.
+    pub block_m: f64,
+    /// Records whose midpoint is this close to an alarmed block's centre, and older than
+    /// the alarm's epoch, are forgotten, metres.
+    pub forget_m: f64,
+    /// The least likelihood-ratio statistic of an alarm (chi-squared, one degree of freedom).
+    pub min_g: f64,
+    /// The least factor between the two groups' observed-to-expected ratios.
+    pub min_ratio: f64,
+    /// The least difference between the new epoch's counts and what the old epochs' ratio
+    /// would make of them, counts.
+    pub min_excess: f64,
+}
+
+impl Default for ChangeConfig {
+    /// One-minute epochs, 5 m blocks, forgetting within 10 m (the sensing range of the
+    /// shipped scenarios). `G >= 40` is a chance of about 2e-10 per test: a 1 km² region of
+    /// 40 000 blocks tested every minute would raise one false alarm in about four years if
+    /// the map were exact; the ratio (2) and the excess (20 counts) stand for its error.
+    fn default() -> Self {
+        Self {
+            epoch_s: 60.0,
+            block_m: 5.0,
+            forget_m: 10.0,
+            min_g: 40.0,
+            min_ratio: 2.0,
+            min_excess: 20.0,
+        }
+    }
+}
+
+/// Which way the counts went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ChangeKind {
+    /// More counts than the older records said: something appeared or came near.
+    Rise,
+    /// Fewer: something was removed or went away.
+    Fall,
+}
+
+impl ChangeKind {
+    /// Lower-case name for people.
+    pub fn name(self) -> &'static str {
+        match self {
+            ChangeKind::Rise => "rise",
+            ChangeKind::Fall => "fall",
+        }
+    }
+}
+
+/// A change alarm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Change {
+    /// The block's centre, metres.
+    pub center: Point,
+    /// Start of the epoch whose records disagreed with the older ones, seconds: the change
+    /// happened before the epoch ended.
+    pub t_s: f64,
+    /// Which way.
+    pub kind: ChangeKind,
+    /// The likelihood-ratio statistic.
+    pub g: f64,
+    /// The new records' observed-to-expected ratio over the old ones'.
+    pub ratio: f64,
+}
+
+impl Change {
+    /// Whether this alarm takes the weight of a record with segment midpoint `mid` that
+    /// started at `t0`.
+    pub fn retires(&self, mid: Point, t0: f64, cfg: &ChangeConfig) -> bool {
+        t0 < self.t_s && (mid - self.center).norm() <= cfg.forget_m
+    }
+}
+
+/// One record as the test sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Evidence {
+    /// Midpoint of its segment.
+    pub mid: Point,
+    /// Start time, seconds.
+    pub t0: f64,
+    /// Counts.
+    pub k: f64,
+    /// Expected counts under the fitted map.
+    pub mu: f64,
+}
+
+/// Sums of one block's records in one epoch.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Sums {
+    k: f64,
+    m: f64,
+}
+
+impl Sums {
+    fn add(&mut self, o: Sums) {
+        self.k += o.k;
+        self.m += o.m;
+    }
+}
+
+/// `x ln(x / y)`, with `0 ln 0 = 0`.
+fn xlog(x: f64, y: f64) -> f64 {
+    if x > 0.0 {
+        x * (x / y).ln()
+    } else {
+        0.0
+    }
+}
+
+/// The test of new against old counts (`k`, expected `m` each): an alarm's kind, `G` and
+/// ratio, or `None`.
+pub fn test(
+    old: (f64, f64),
+    new: (f64, f64),
+    cfg: &ChangeConfig,
+) -> Option<(ChangeKind, f64, f64)> {
+    let (k_old, m_old) = old;
+    let (k_new, m_new) = new;
+    if !(m_old > 0.0 && m_new > 0.0) {
+        return None;
+    }
+    let n = k_old + k_new;
+    let p = m_new / (m_new + m_old);
+    let g = 2.0 * (xlog(k_new, n * p) + xlog(k_old, n * (1.0 - p)));
+    // Half a count on each side keeps an empty group's ratio finite.
+    let ratio = ((k_new + 0.5) / m_new) / ((k_old + 0.5) / m_old);
+    let excess = k_new - m_new * (k_old / m_old);
+    let kind = if ratio > 1.0 {
+        ChangeKind::Rise
+    } else {
+        ChangeKind::Fall
+    };
+    let strong = ratio >= cfg.min_ratio || ratio <= 1.0 / cfg.min_ratio;
+    (g >= cfg.min_g && strong && excess.abs() >= cfg.min_excess).then_some((kind, g, ratio))
+}
+
+/// The block of point `p`.
+fn block_of(p: Point, cfg: &ChangeConfig) -> (i64, i64) {
+    (
+        (p.x / cfg.block_m).floor() as i64,
+        (p.y / cfg.block_m).floor() as i64,
+    )
+}
+
+/// The epoch of time `t`.
+pub fn epoch_of(t: f64, cfg: &ChangeConfig) -> i64 {
+    (t / cfg.epoch_s).floor() as i64
+}
+
+/// The alarms of `evidence` (the records still weighted, with their expected counts under
+/// one fitted map) in epochs `epochs` (inclusive range; older epochs are the reference only).
+/// Per block, its epochs are taken in order: the first alarm ends that block's look (the map
+/// must be solved again without the records it retires before later epochs can be judged).
+/// Alarms of one epoch closer than [`ChangeConfig::forget_m`] to a stronger one are one
+/// change seen from two blocks: only the stronger is kept. The result is ordered by time,
+/// then by place, and is a function of the set of records, not of their order.
+pub fn detect(
+    evidence: &[Evidence],
+    epochs: std::ops::RangeInclusive<i64>,
+    cfg: &ChangeConfig,
+) -> Vec<Change> {
+    let mut bins: BTreeMap<((i64, i64), i64), Sums> = BTreeMap::new();
+    for e in evidence {
+        if !(e.mid.x.is_finite() && e.mid.y.is_finite() && e.t0.is_finite()) {
+            continue;
+        }
+        let epoch = epoch_of(e.t0, cfg);
+        if epoch > *epochs.end() {
+            continue;
+        }
+        bins.entry((block_of(e.mid, cfg), epoch))
+            .or_default()
+            .add(Sums { k: e.k, m: e.mu });
+    }
+    let mut alarms = Vec::new();
+    let mut block: Option<(i64, i64)> = None;
+    let mut old = Sums::default();
+    let mut done = false;
+    for (&(b, epoch), &sums) in &bins {
+        if block != Some(b) {
+            block = Some(b);
+            old = Sums::default();
+            done = false;
+        }
+        if done {
+            continue;
+        }
+        if epochs.contains(&epoch) {
+            if let Some((kind, g, ratio)) = test((old.k, old.m), (sums.k, sums.m), cfg) {
+                alarms.push(Change {
+                    center: Point::new(
+                        (b.0 as f64 + 0.5) * cfg.block_m,
+                        (b.1 as f64 + 0.5) * cfg.block_m,
+                    ),
+                    t_s: epoch as f64 * cfg.epoch_s,
+                    kind,
+                    g,
+                    ratio,
+                });
+                done = true;
+                continue;
+            }
+        }
+        old.add(sums);
+    }
+    // One change seen from several blocks of one epoch: the strongest stands for it.
+    alarms.sort_by(|a, b| {
+        b.g.total_cmp(&a.g)
+            .then(a.t_s.total_cmp(&b.t_s))
+            .then(a.center.x.total_cmp(&b.center.x))
+            .then(a.center.y.total_cmp(&b.center.y))
+    });
+    let mut kept: Vec<Change> = Vec::new();
+    for a in alarms {
+        if !kept
+            .iter()
+            .any(|k| k.t_s == a.t_s && (k.center - a.center).norm() <= cfg.forget_m)
+        {
+            kept.push(a);
+        }
+    }
+    kept.sort_by(|a, b| {
+        a.t_s
+            .total_cmp(&b.t_s)
+            .then(a.center.x.total_cmp(&b.center.x))
+            .then(a.center.y.total_cmp(&b.center.y))
+    });
+    kept
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> ChangeConfig {
+        ChangeConfig::default()
+    }
+
+    /// `n` records a second apart from `t0` at `p`, `k` counts each, expected `mu`.
+    fn run(p: Point, t0: f64, n: usize, k: f64, mu: f64) -> Vec<Evidence> {
+        (0..n)
+            .map(|i| Evidence {
+                mid: p,
+                t0: t0 + i as f64,
+                k,
+                mu,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_statistic_is_the_binomial_likelihood_ratio() {
+        // Reference by hand: K_new = 30 of n = 40 where p = 0.25 (M_new = 10, M_old = 30):
+        // G = 2 (30 ln(30 / 10) + 10 ln(10 / 30)) = 2 (30 - 10) ln 3 = 40 ln 3 = 43.94.
+        let c = ChangeConfig {
+            min_g: 0.0,
+            min_ratio: 1.0,
+            min_excess: 0.0,
+            ..cfg()
+        };
+        let (kind, g, ratio) = test((10.0, 30.0), (30.0, 10.0), &c).unwrap();
+        assert_eq!(kind, ChangeKind::Rise);
+        approx::assert_relative_eq!(g, 40.0 * 3f64.ln(), max_relative = 1e-12);
+        approx::assert_relative_eq!(ratio, (30.5 / 10.0) / (10.5 / 30.0), max_relative = 1e-12);
+        // Agreement is no alarm: G = 0.
+        let (_, g, _) = test((30.0, 30.0), (10.0, 10.0), &c).unwrap();
+        assert!(g.abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_appearance_in_cleared_ground_raises_a_rise_and_nothing_else_does() {
+        let p = Point::new(52.0, 18.0);
+        // Ten minutes of background read as the map said (2 counts expected per record),
+        // then a minute over a new source the map, fitted to all, explains only in part.
+        let mut ev = run(p, 0.0, 600, 2.0, 2.0);
+        ev.extend(run(p, 600.0, 20, 30.0, 12.0));
+        // Elsewhere, a block where nothing happened.
+        ev.extend(run(Point::new(12.0, 12.0), 0.0, 620, 2.0, 2.0));
+        let alarms = detect(&ev, 1..=10, &cfg());
+        assert_eq!(alarms.len(), 1, "{alarms:?}");
+        let a = alarms[0];
+        assert_eq!(a.kind, ChangeKind::Rise);
+        assert_eq!(a.t_s, 600.0);
+        assert_eq!(a.center, Point::new(52.5, 17.5));
+        assert!(a.retires(p, 10.0, &cfg()));
+        assert!(!a.retires(p, 600.0, &cfg()), "the new epoch's records stay");
+        assert!(!a.retires(Point::new(30.0, 18.0), 10.0, &cfg()));
+    }
+
+    #[test]
+    fn a_removal_raises_a_fall() {
+        let p = Point::new(20.0, 20.0);
+        let mut ev = run(p, 0.0, 300, 40.0, 30.0);
+        ev.extend(run(p, 300.0, 30, 2.0, 20.0));
+        let alarms = detect(&ev, 0..=5, &cfg());
+        assert_eq!(alarms.len(), 1, "{alarms:?}");
+        assert_eq!(alarms[0].kind, ChangeKind::Fall);
+        assert_eq!(alarms[0].t_s, 300.0);
+    }
+
+    #[test]
+    fn a_map_off_by_a_fifth_at_thousands_of_counts_is_no_alarm() {
+        // Near a strong source the fitted map is off by tens of per cent where the robot
+        // passes close: significant by G, but below the ratio that stands for a change.
+        let p = Point::new(20.0, 20.0);
+        let mut ev = run(p, 0.0, 300, 100.0, 100.0);
+        ev.extend(run(p, 300.0, 30, 300.0, 250.0));
+        let c = cfg();
+        let (_, g, _) = test(
+            (30000.0, 30000.0),
+            (9000.0, 7500.0),
+            &ChangeConfig {
+                min_ratio: 1.0,
+                ..c
+            },
+        )
+        .unwrap();
+        assert!(g > 40.0, "the premise: G alone would call it ({g})");
+        assert!(detect(&ev, 0..=5, &c).is_empty());
+    }
+
+    #[test]
+    fn epochs_outside_the_range_are_reference_only_and_order_does_not_matter() {
+        let p = Point::new(52.0, 18.0);
+        let mut ev = run(p, 0.0, 600, 2.0, 2.0);
+        ev.extend(run(p, 600.0, 20, 30.0, 12.0));
+        assert!(detect(&ev, 11..=20, &cfg()).is_empty());
+        assert!(detect(&ev, 1..=9, &cfg()).is_empty());
+        let forward = detect(&ev, 1..=10, &cfg());
+        ev.reverse();
+        assert_eq!(detect(&ev, 1..=10, &cfg()), forward);
+    }
+
+    #[test]
+    fn one_change_seen_from_neighbouring_blocks_is_one_alarm() {
+        let mut ev = Vec::new();
+        for p in [Point::new(51.0, 18.0), Point::new(56.0, 18.0)] {
+            ev.extend(run(p, 0.0, 600, 2.0, 2.0));
+            ev.extend(run(p, 600.0, 20, 30.0, 12.0));
+        }
+        assert_eq!(detect(&ev, 1..=10, &cfg()).len(), 1);
+    }
+}
