@@ -3,7 +3,7 @@
 
 use crate::sense::{sense, Sensed};
 use crate::HarnessError;
-use radsurf_map::{MapConfig, TrackerConfig};
+use radsurf_map::{ChangeConfig, MapConfig, TrackerConfig};
 use radsurf_math::sensor::Performance;
 use radsurf_math::Point;
 use radsurf_proto::trust::{Identity, Roster, SignedRoster, Windows};
@@ -40,6 +40,8 @@ pub fn tracker_config(s: &Scenario) -> Result<Option<TrackerConfig>, HarnessErro
                 position_sd_m: t.position_sd_m,
                 activity_rel_sd: t.activity_rel_sd,
                 work_per_step: JOINT_WORK_PER_TICK,
+                change: s.file.map.change_test.then(ChangeConfig::default),
+                memory_s: s.file.map.memory_s,
             }))
         }
     }

@@ -9,21 +9,24 @@
 //! map fitted to all the records held. For a block, epoch `e` (`K_new`, `M_new`) is compared
 //! with the block's epochs before it since its last change (`K_old`, `M_old`). Whatever the
 //! map, if the world did not change, both groups are Poisson with the map's means up to the
-//! map's own error, so given `n = K_new + K_old`, `K_new` is binomial with `p = M_new / (M_new
-//! + M_old)`. A change makes the map a compromise between the two, too high for one group and
+//! map's own error, so given `n = K_new + K_old`, `K_new` is binomial with
+//! `p = M_new / (M_new + M_old)`. A change makes the map a compromise between the two, too high for one group and
 //! too low for the other. The statistic is the likelihood ratio `G` of that binomial (a
-//! chi-squared of one degree of freedom under no change); an alarm needs `G` at least
-//! [`ChangeConfig::min_g`] *and* the ratio of the two groups' observed-to-expected ratios
-//! beyond [`ChangeConfig::min_ratio`] (either way) *and* at least [`ChangeConfig::min_excess`]
-//! counts more or fewer than expected: near a strong source a grid map is off by tens of
-//! per cent at close range, which thousands of counts make "significant" without any change.
+//! chi-squared of one degree of freedom under no change). An alarm needs `G` at least
+//! [`ChangeConfig::min_g`], the ratio of the two groups' observed-to-expected ratios beyond
+//! [`ChangeConfig::min_ratio`] (either way), and at least [`ChangeConfig::min_excess`] counts
+//! more or fewer than expected. Near a strong source a grid map is off by tens of per cent
+//! at close range, which thousands of counts make "significant" without any change.
 //!
-//! **What an alarm does.** The records of the alarm's neighbourhood (midpoint within
-//! [`ChangeConfig::forget_m`] of the block's centre) that started before the alarm's epoch
-//! lose their weight ([`Change::retires`]): the map is solved again without them, and its
-//! cells there are back to what the recent records alone say (uncleared, if they say too
-//! little). The record set stays grow-only: which records count is a function of the records
-//! and their times, so every robot holding the same records forgets the same ones.
+//! **What an alarm does.** For the cells of the alarm's neighbourhood (within
+//! [`ChangeConfig::forget_m`] of where the change is), the records that started before the
+//! alarm's epoch lose their weight: those cells are estimated from the newer records alone,
+//! and are uncleared until those say enough. The older records keep what the map held there
+//! as a fixed part of their expected counts (the old world as last seen), so they go on
+//! explaining their counts and clearing the ground around: retiring them whole would leave
+//! the ground farther out (where a strong source is still felt, over hundreds of records)
+//! pulling the new estimate down, or, for a removed source, phantoms around it. The record
+//! set stays grow-only: what counts is a function of the records and their times.
 
 use radsurf_math::Point;
 use std::collections::BTreeMap;
@@ -35,8 +38,8 @@ pub struct ChangeConfig {
     pub epoch_s: f64,
     /// Side of a block, metres.
     pub block_m: f64,
-    /// Records whose midpoint is this close to an alarmed block's centre, and older than
-    /// the alarm's epoch, are forgotten, metres.
+    /// The cells this close to where a change is are estimated from the records after the
+    /// alarm's epoch only, metres.
     pub forget_m: f64,
     /// The least likelihood-ratio statistic of an alarm (chi-squared, one degree of freedom).
     pub min_g: f64,
@@ -48,15 +51,15 @@ pub struct ChangeConfig {
 }
 
 impl Default for ChangeConfig {
-    /// One-minute epochs, 5 m blocks, forgetting within 10 m (the sensing range of the
-    /// shipped scenarios). `G >= 40` is a chance of about 2e-10 per test: a 1 km² region of
+    /// One-minute epochs, 5 m blocks, forgetting within 8 m (a block's half diagonal, the
+    /// reach of a record that sees a source strongly, and a metre). `G >= 40` is a chance of about 2e-10 per test: a 1 km² region of
     /// 40 000 blocks tested every minute would raise one false alarm in about four years if
     /// the map were exact; the ratio (2) and the excess (20 counts) stand for its error.
     fn default() -> Self {
         Self {
             epoch_s: 60.0,
             block_m: 5.0,
-            forget_m: 10.0,
+            forget_m: 8.0,
             min_g: 40.0,
             min_ratio: 2.0,
             min_excess: 20.0,
@@ -87,7 +90,8 @@ impl ChangeKind {
 /// A change alarm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Change {
-    /// The block's centre, metres.
+    /// The block's centre, metres (where forgetting is centred until the map holds activity
+    /// near it: see the tracker's and the canonical map's use).
     pub center: Point,
     /// Start of the epoch whose records disagreed with the older ones, seconds: the change
     /// happened before the epoch ended.
@@ -101,10 +105,10 @@ pub struct Change {
 }
 
 impl Change {
-    /// Whether this alarm takes the weight of a record with segment midpoint `mid` that
-    /// started at `t0`.
-    pub fn retires(&self, mid: Point, t0: f64, cfg: &ChangeConfig) -> bool {
-        t0 < self.t_s && (mid - self.center).norm() <= cfg.forget_m
+    /// Whether this alarm, forgetting within `radius_m` of its centre, takes the weight of
+    /// a record with segment midpoint `mid` that started at `t0`.
+    pub fn retires(&self, mid: Point, t0: f64, radius_m: f64) -> bool {
+        t0 < self.t_s && (mid - self.center).norm() <= radius_m
     }
 }
 
@@ -319,9 +323,10 @@ mod tests {
         assert_eq!(a.kind, ChangeKind::Rise);
         assert_eq!(a.t_s, 600.0);
         assert_eq!(a.center, Point::new(52.5, 17.5));
-        assert!(a.retires(p, 10.0, &cfg()));
-        assert!(!a.retires(p, 600.0, &cfg()), "the new epoch's records stay");
-        assert!(!a.retires(Point::new(30.0, 18.0), 10.0, &cfg()));
+        let r = cfg().forget_m;
+        assert!(a.retires(p, 10.0, r));
+        assert!(!a.retires(p, 600.0, r), "the new epoch's records stay");
+        assert!(!a.retires(Point::new(30.0, 18.0), 10.0, r));
     }
 
     #[test]

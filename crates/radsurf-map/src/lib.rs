@@ -26,7 +26,7 @@ pub use joint_export::{JointLayer, JointSnapshot};
 pub use locate::{diffuse, locate, locate_seeded, score, FoundSource, LocateConfig, Score};
 pub use map::{CellCursor, CellState, Map, MapConfig, MapError, MapStats, Merged};
 pub use record::{Record, RecordError, RecordKey};
-pub use tracker::{RowCache, TrackedCell, TrackedSource, Tracker, TrackerConfig};
+pub use tracker::{Alarm, Patrol, RowCache, TrackedCell, TrackedSource, Tracker, TrackerConfig};
 #[cfg(test)]
 mod locate_tests;
 #[cfg(test)]

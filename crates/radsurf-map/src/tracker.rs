@@ -27,6 +27,7 @@
 //! records within reach, the other cells fixed). A robot is done when every cell of the
 //! region is cleared or explained.
 
+use crate::change::{self, Change, ChangeConfig, Evidence};
 use crate::footprint::{Fingerprint, Memo};
 use crate::joint::{
     coordinate_update, derivatives3, expected_background, JointConfig, JointError, SparsityPrior,
@@ -73,6 +74,12 @@ pub struct TrackerConfig {
     pub activity_rel_sd: f64,
     /// Matrix entries visited per [`Tracker::step`]: the bounded work per tick.
     pub work_per_step: usize,
+    /// The change test ([`crate::change`]): run on every epoch completed, its alarms retire
+    /// the older records of their neighbourhood. `None`: every record counts for good.
+    pub change: Option<ChangeConfig>,
+    /// Records that ended more than this long before the newest one count no more, seconds
+    /// (`map.memory_s`); `None`: never.
+    pub memory_s: Option<f64>,
 }
 
 impl TrackerConfig {
@@ -88,6 +95,22 @@ impl TrackerConfig {
         }
         if self.work_per_step == 0 {
             return Err(JointError::Parameter("work_per_step", 0.0));
+        }
+        if let Some(m) = self.memory_s {
+            if !(m.is_finite() && m > 0.0) {
+                return Err(JointError::Parameter("memory_s", m));
+            }
+        }
+        if let Some(c) = self.change {
+            for (name, v) in [
+                ("change.epoch_s", c.epoch_s),
+                ("change.block_m", c.block_m),
+                ("change.forget_m", c.forget_m),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(JointError::Parameter(name, v));
+                }
+            }
         }
         Ok(())
     }
@@ -167,7 +190,44 @@ struct Obs {
     dt: f64,
     chi: f64,
     standoff: f64,
+    /// Start and end times, seconds (what the change test and the memory go by).
+    t0: f64,
+    t1: f64,
 }
+
+impl Obs {
+    fn mid(&self) -> Point {
+        Point::new(0.5 * (self.p0.x + self.p1.x), 0.5 * (self.p0.y + self.p1.y))
+    }
+}
+
+/// A change alarm the tracker raised, and when.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Alarm {
+    /// The change.
+    pub change: Change,
+    /// The newest record's end time when it was raised, seconds.
+    pub raised_s: f64,
+    /// Entries of the model it took out (record, cell).
+    pub masked: usize,
+    /// Where its forgetting is centred: the activity near the block when it was raised (a
+    /// removed source), then the activity the new records put there (a new source).
+    pub focus: Point,
+}
+
+/// What persistent monitoring adds to the density: ground not measured for a while.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Patrol {
+    /// Now, seconds.
+    pub now: f64,
+    /// Ground not measured for this long is worth as much as unmeasured ground, and counts
+    /// as work left for escapes, seconds.
+    pub revisit_s: f64,
+}
+
+/// A record this close to a cell (its exposure at least as from this distance) counts as a
+/// visit of the cell for persistent monitoring, metres.
+const VISIT_M: f64 = 5.0;
 
 /// The incremental joint map.
 #[derive(Debug, Clone)]
@@ -214,6 +274,20 @@ pub struct Tracker {
     undone_hint: usize,
     /// The memo of rows, if shared, and this tracker's key into it (grid, region, reach).
     rows_memo: Option<(RowCache, Fingerprint)>,
+    /// Per record: whether it lost its weight (an alarm's, or the memory's).
+    retired: Vec<bool>,
+    /// Records retired so far.
+    retired_count: usize,
+    /// Per grid cell: end time of the latest record that came within [`VISIT_M`] of it.
+    last_seen: Vec<f64>,
+    /// End time of the newest record held.
+    latest_t: f64,
+    /// The last epoch the change test has judged (and the memory has been applied to).
+    tested_through: i64,
+    /// Every alarm raised, in order.
+    alarms: Vec<Alarm>,
+    /// Persistent monitoring's share of the density, if on (the robot sets it every tick).
+    patrol: Option<Patrol>,
 }
 
 impl Tracker {
@@ -249,6 +323,13 @@ impl Tracker {
             changes: 0,
             undone_hint: 0,
             rows_memo: None,
+            retired: Vec::new(),
+            retired_count: 0,
+            last_seen: vec![f64::NEG_INFINITY; n],
+            latest_t: f64::NEG_INFINITY,
+            tested_through: 0,
+            alarms: Vec::new(),
+            patrol: None,
         })
     }
 
@@ -311,6 +392,8 @@ impl Tracker {
             dt: r.duration(),
             chi: r.chi,
             standoff: r.standoff_m,
+            t0: r.t0,
+            t1: r.t1,
         };
         let row = match &self.rows_memo {
             Some((memo, fp)) => memo.get_or_insert(*fp, r, || self.row(&o)),
@@ -327,9 +410,15 @@ impl Tracker {
         self.obs.push(o);
         self.k.push(k);
         self.mu.push(m);
+        self.retired.push(false);
+        self.latest_t = self.latest_t.max(o.t1);
         let prior = self.prior();
+        let visit = o.chi * o.dt / (VISIT_M * VISIT_M + o.standoff * o.standoff);
         for &(g, v32) in &row.0 {
             let (g, v) = (g as usize, f64::from(v32));
+            if v >= visit {
+                self.last_seen[g] = self.last_seen[g].max(o.t1);
+            }
             self.rows[g].push(ri);
             self.vals[g].push(v32);
             self.s[g] += v;
@@ -394,7 +483,242 @@ impl Tracker {
     /// Spends the bounded budget of work: queued coordinate updates first, then the
     /// round-robin refresh. Returns the matrix entries visited.
     pub fn step(&mut self) -> usize {
+        self.forget_due();
         self.work(self.cfg.work_per_step)
+    }
+
+    /// Records held that still count (not retired).
+    pub fn weighted(&self) -> usize {
+        self.k.len() - self.retired_count
+    }
+
+    /// Every change alarm raised so far, in order.
+    pub fn alarms(&self) -> &[Alarm] {
+        &self.alarms
+    }
+
+    /// Turns persistent monitoring's share of the density on (`Some`) or off. Completion
+    /// does not change: it is the map's, not the patrol's.
+    pub fn set_patrol(&mut self, patrol: Option<Patrol>) {
+        self.patrol = patrol;
+    }
+
+    /// How stale cell `g` is for the patrol, from 0 (just visited) to 1 (not visited for a
+    /// revisit period or more); 0 without a patrol.
+    fn staleness(&self, g: usize) -> f64 {
+        match self.patrol {
+            Some(p) if p.revisit_s > 0.0 => {
+                ((p.now - self.last_seen[g]) / p.revisit_s).clamp(0.0, 1.0)
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// End time of the latest record that came within a few metres of cell `(i, j)`, if any.
+    pub fn last_visit(&self, i: usize, j: usize) -> Option<f64> {
+        let g = self.index(i, j)?;
+        self.last_seen[g].is_finite().then_some(self.last_seen[g])
+    }
+
+    /// Once per epoch completed: the memory's retirements, then the change test of the
+    /// epochs completed since the last look. An alarm is confirmed after the map has
+    /// settled (the incremental estimate lags new records; its lag is not a change).
+    fn forget_due(&mut self) {
+        let Some(epoch_s) = self
+            .cfg
+            .change
+            .map(|c| c.epoch_s)
+            .or(self.cfg.memory_s.map(|_| 60.0))
+        else {
+            return;
+        };
+        if !self.latest_t.is_finite() {
+            return;
+        }
+        // Judge the epochs before the one the newest record is in: they are complete.
+        let through = (self.latest_t / epoch_s).floor() as i64 - 1;
+        if through <= self.tested_through {
+            return;
+        }
+        let from = self.tested_through + 1;
+        self.tested_through = through;
+        if let Some(m) = self.cfg.memory_s {
+            let before = self.latest_t - m;
+            let old: Vec<usize> = (0..self.obs.len())
+                .filter(|&r| !self.retired[r] && self.obs[r].t1 < before)
+                .collect();
+            self.retire(&old);
+        }
+        let Some(cfg) = self.cfg.change else {
+            return;
+        };
+        // Alarms seen so far follow the activity the new records put near them.
+        for k in 0..self.alarms.len() {
+            self.recenter(k, &cfg);
+        }
+        if self.detect(from..=through, &cfg).is_empty() {
+            return;
+        }
+        self.settle(3);
+        let first = self.alarms.len();
+        for change in self.detect(from..=through, &cfg) {
+            // Centred on the activity the map holds near the block, if any (a removed
+            // source), else on the block.
+            let (_, at) = self.activity_near(change.center, &cfg);
+            let masked = self.mask(change.t_s, at, cfg.forget_m);
+            self.alarms.push(Alarm {
+                change,
+                raised_s: self.latest_t,
+                masked,
+                focus: at,
+            });
+        }
+        if self.alarms.len() > first {
+            // Then on what the new records alone put there (a new source).
+            self.settle(3);
+            for k in first..self.alarms.len() {
+                self.recenter(k, &cfg);
+            }
+        }
+    }
+
+    /// The activity the tracker holds within a block's reach of `c` (the block's half
+    /// diagonal and the attribution radius), and its centroid (`c` if none).
+    fn activity_near(&self, c: Point, cfg: &ChangeConfig) -> (f64, Point) {
+        let r = ATTRIBUTION_RADIUS_M + cfg.block_m * std::f64::consts::FRAC_1_SQRT_2;
+        let (mut total, mut x, mut y) = (0.0, 0.0, 0.0);
+        for g in 0..self.a.len() {
+            let q = self.center_of(g);
+            if self.a[g] > 0.0 && (q - c).norm() <= r {
+                total += self.a[g];
+                x += self.a[g] * q.x;
+                y += self.a[g] * q.y;
+            }
+        }
+        if total > 0.0 {
+            (total, Point::new(x / total, y / total))
+        } else {
+            (0.0, c)
+        }
+    }
+
+    /// Moves alarm `k`'s focus to the activity now near it, when that lies more than a
+    /// metre off, and forgets around the new focus too.
+    fn recenter(&mut self, k: usize, cfg: &ChangeConfig) {
+        let a = self.alarms[k];
+        let (alpha, at) = self.activity_near(a.focus, cfg);
+        if alpha <= 0.0 || (at - a.focus).norm() <= 1.0 {
+            return;
+        }
+        let n = self.mask(a.change.t_s, at, cfg.forget_m);
+        let a = &mut self.alarms[k];
+        a.focus = at;
+        a.masked += n;
+    }
+
+    /// Forgets, for the cells within `radius` of `c`, what the records that started before
+    /// `t_s` said of them: those records leave these cells' columns. Their expected counts
+    /// keep the cells' activity as it is now, frozen (the old world as the map last saw it),
+    /// so they go on explaining their counts and clearing the ground around, while these
+    /// cells start again from zero and are estimated from the newer records alone, uncleared
+    /// until those say enough. Returns the entries taken out.
+    fn mask(&mut self, t_s: f64, c: Point, radius: f64) -> usize {
+        let mut taken = 0;
+        let grid = self.grid;
+        let nx = grid.nx();
+        let mut cells = Vec::new();
+        grid.for_each_span(&self.region, Some((c, radius)), |j, cols| {
+            for i in cols {
+                if (grid.center(i, j) - c).norm() <= radius {
+                    cells.push(j * nx + i);
+                }
+            }
+        });
+        for g in cells {
+            let (rows, vals) = (&mut self.rows[g], &mut self.vals[g]);
+            let mut w = 0;
+            for i in 0..rows.len() {
+                if self.obs[rows[i] as usize].t0 >= t_s {
+                    rows[w] = rows[i];
+                    vals[w] = vals[i];
+                    w += 1;
+                }
+            }
+            if w == rows.len() {
+                continue;
+            }
+            taken += rows.len() - w;
+            rows.truncate(w);
+            vals.truncate(w);
+            // The newer records start these cells afresh from zero, as on first sight:
+            // from the old world's estimate, coordinate ascent would keep its shape (a
+            // source split over two cells, or a phantom beside it).
+            let a = std::mem::replace(&mut self.a[g], 0.0);
+            if a > 0.0 {
+                for (&r, &v) in rows.iter().zip(vals.iter()) {
+                    self.mu[r as usize] -= f64::from(v) * a;
+                }
+            }
+            self.s[g] = vals.iter().map(|&v| f64::from(v)).sum();
+            self.refresh_cell(g);
+            self.enqueue(g);
+        }
+        self.sources_stale = SOURCES_STALE_AFTER;
+        taken
+    }
+
+    /// The change test of epochs `epochs` on the records that still count.
+    fn detect(&self, epochs: std::ops::RangeInclusive<i64>, cfg: &ChangeConfig) -> Vec<Change> {
+        let evidence: Vec<Evidence> = (0..self.obs.len())
+            .filter(|&r| !self.retired[r])
+            .map(|r| Evidence {
+                mid: self.obs[r].mid(),
+                t0: self.obs[r].t0,
+                k: self.k[r],
+                mu: self.mu[r],
+            })
+            .collect();
+        change::detect(&evidence, epochs, cfg)
+    }
+
+    /// Takes the weight of records `which` (indices, not yet retired): out of every column
+    /// they are in, the statistics of those cells recomputed, the cells queued. Returns how
+    /// many were retired.
+    fn retire(&mut self, which: &[usize]) -> usize {
+        if which.is_empty() {
+            return 0;
+        }
+        let mut touched = vec![false; self.a.len()];
+        for &r in which {
+            debug_assert!(!self.retired[r]);
+            self.retired[r] = true;
+            let row = self.row(&self.obs[r]);
+            for &(g, _) in &row.0 {
+                touched[g as usize] = true;
+            }
+        }
+        self.retired_count += which.len();
+        for (g, &hit) in touched.iter().enumerate() {
+            if !hit {
+                continue;
+            }
+            let (rows, vals) = (&mut self.rows[g], &mut self.vals[g]);
+            let mut w = 0;
+            for i in 0..rows.len() {
+                if !self.retired[rows[i] as usize] {
+                    rows[w] = rows[i];
+                    vals[w] = vals[i];
+                    w += 1;
+                }
+            }
+            rows.truncate(w);
+            vals.truncate(w);
+            self.s[g] = vals.iter().map(|&v| f64::from(v)).sum();
+            self.refresh_cell(g);
+            self.enqueue(g);
+        }
+        self.sources_stale = SOURCES_STALE_AFTER;
+        which.len()
     }
 
     /// Works until the queue is empty and a whole round-robin pass found nothing to queue
@@ -723,7 +1047,8 @@ impl Tracker {
         let g = self.index(i, j)?;
         let explained = self.found_cached().explains(self.center_of(g));
         let c = self.cell_with(g, explained);
-        Some((!(c.cleared || c.explained), c.exposure))
+        let stale = self.staleness(g) >= 1.0;
+        Some((!(c.cleared || c.explained) || stale, c.exposure))
     }
 
     /// The density of the information still to gather at cell `g`, bits: none when cleared
@@ -733,7 +1058,8 @@ impl Tracker {
     fn phi(&self, g: usize, explained: bool) -> f64 {
         let c = self.cell_with(g, explained);
         if c.cleared || c.explained {
-            return 0.0;
+            // Persistent monitoring: done ground comes back as its visit ages.
+            return self.phi_max() * self.staleness(g);
         }
         let floor = self.prior_information();
         let bits = 0.5 * (self.cfg.target_information() / c.information.max(floor)).log2();

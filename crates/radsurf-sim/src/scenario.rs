@@ -164,6 +164,11 @@ pub struct ControlSpec {
     /// A robot asks one neighbour for missing records at most this often.
     #[serde(default = "request_period")]
     pub request_period_s: f64,
+    /// Persistent monitoring from the start: once complete, keep patrolling (ground not
+    /// visited for a while comes back into the density) and re-survey where a change is
+    /// detected.
+    #[serde(default)]
+    pub persistent: bool,
 }
 
 /// `[[sources]]`: ground truth, used only by the simulator and for scoring.
@@ -242,6 +247,18 @@ pub struct MapSpec {
     /// The map model.
     #[serde(default)]
     pub model: MapModel,
+    /// Joint model: records that ended more than this long before the newest one count no
+    /// more, seconds (default: evidence does not age).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub memory_s: Option<f64>,
+    /// Joint model: the change test (recent records against older ones, per neighbourhood;
+    /// where they disagree the older ones lose their weight). Default on.
+    #[serde(default = "yes")]
+    pub change_test: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// `[geo]`: where the local frame lies on the Earth (optional). Positions stay local metres
@@ -615,6 +632,9 @@ impl Scenario {
         finite_positive("control.state_period_s", c.state_period_s)?;
         finite_positive("control.neighbour_timeout_s", c.neighbour_timeout_s)?;
         finite_positive("control.request_period_s", c.request_period_s)?;
+        if let Some(m) = file.map.memory_s {
+            finite_positive("map.memory_s", m)?;
+        }
         let rally = point_in(&region, "control.rally", file.control.rally)?;
         let mut sources = Vec::with_capacity(file.sources.len());
         let mut source_timelines = Vec::with_capacity(file.sources.len());

@@ -1,4 +1,5 @@
 use super::*;
+use crate::change::ChangeKind;
 use crate::joint::Reconstruction;
 use rand::{seq::SliceRandom, SeedableRng};
 use rand_distr::Distribution;
@@ -16,6 +17,8 @@ fn config(limit: f64) -> TrackerConfig {
         position_sd_m: 0.5,
         activity_rel_sd: 0.1,
         work_per_step: 100_000,
+        change: None,
+        memory_s: None,
     }
 }
 
@@ -301,4 +304,183 @@ fn a_parked_detector_learns_a_sources_distance_but_not_its_bearing() {
     assert!(s.position_sd[1] < 0.5, "radial {s:?}");
     assert!(s.position_sd[0] > 1.0, "tangential {s:?}");
     assert!(!s.localised);
+}
+
+/// Noisy records of lanes `spacing` apart from `y0` over a square of `side`, one per metre
+/// at 1 m/s from time `t0`, over the sources `truth` present then; sequence numbers from
+/// `seq0`.
+fn lanes_at(
+    side: f64,
+    spacing: f64,
+    y0: f64,
+    truth: &[(Point, f64)],
+    t0: f64,
+    seq0: u64,
+    seed: u64,
+) -> Vec<Record> {
+    let mut rs = lanes(side, spacing, truth, seed);
+    let shift = y0 - spacing / 2.0;
+    for r in rs.iter_mut() {
+        r.seq += seq0;
+        r.t0 += t0;
+        r.t1 += t0;
+        r.p0[1] += shift;
+        r.p1[1] += shift;
+        let (p0, p1) = (Point::new(r.p0[0], r.p0[1]), Point::new(r.p1[0], r.p1[1]));
+        let mean = expected(truth, p0, p1);
+        // Redraw for the shifted lane (the helper drew for the unshifted one).
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ r.seq);
+        r.counts = rand_distr::Poisson::new(mean).map_or(0, |p| p.sample(&mut rng) as u64);
+    }
+    rs.retain(|r| r.p0[1] < side);
+    rs
+}
+
+fn changing(change: bool) -> TrackerConfig {
+    TrackerConfig {
+        change: change.then(ChangeConfig::default),
+        ..config(40.0)
+    }
+}
+
+/// Adds records and works as a robot would, then settles.
+fn feed(t: &mut Tracker, rs: &[Record]) {
+    for r in rs {
+        t.add(r).unwrap();
+        t.step();
+    }
+}
+
+#[test]
+fn a_source_that_appears_on_cleared_ground_is_an_alarm_and_mapped_from_the_new_records() {
+    let (grid, region) = square(40.0);
+    let new = (Point::new(20.0, 21.0), 300.0);
+    let run = |change: bool| {
+        let mut t = Tracker::new(grid, region.clone(), changing(change)).unwrap();
+        // Cleared: lanes 4 m apart, twice over, with nothing there.
+        feed(&mut t, &lanes_at(40.0, 4.0, 2.0, &[], 0.0, 0, 1));
+        feed(&mut t, &lanes_at(40.0, 4.0, 0.0, &[], 500.0, 1000, 2));
+        t.settle(10);
+        let (i, j) = grid.cell_of(new.0).unwrap();
+        assert!(t.cell(i, j).unwrap().cleared);
+        // The source appears; one more pass: the alarm, and in its wake the cells around
+        // the source the new records have not yet passed uncleared (a robot would come
+        // back); a second pass (the re-survey), then a while for the last epoch to be judged.
+        let pass = lanes_at(40.0, 4.0, 2.0, &[new], 1200.0, 2000, 3);
+        let (a, b): (Vec<Record>, Vec<Record>) = pass.into_iter().partition(|r| r.t0 < 1400.0);
+        feed(&mut t, &a);
+        let uncleared = (0..40)
+            .flat_map(|i| (0..40).map(move |j| (i, j)))
+            .filter(|&(i, j)| (grid.center(i, j) - new.0).norm() <= 6.0)
+            .filter(|&(i, j)| !t.cell(i, j).unwrap().cleared)
+            .count();
+        feed(&mut t, &b);
+        feed(&mut t, &lanes_at(40.0, 4.0, 0.0, &[new], 1700.0, 3000, 4));
+        let mut tail = lanes_at(40.0, 40.0, 39.0, &[new], 2300.0, 4000, 5);
+        tail.truncate(20);
+        feed(&mut t, &tail);
+        t.settle(10);
+        t.refresh_sources();
+        let total: f64 = t
+            .activities()
+            .filter(|&(i, j, _)| (grid.center(i, j) - new.0).norm() <= 3.0)
+            .map(|a| a.2)
+            .sum();
+        (t.alarms().to_vec(), total, t.sources().to_vec(), uncleared)
+    };
+    let (alarms, total, sources, uncleared) = run(true);
+    assert_eq!(alarms.len(), 1, "{alarms:?}");
+    let a = alarms[0];
+    assert_eq!(a.change.kind, ChangeKind::Rise);
+    assert!((a.change.center - new.0).norm() <= 5.0, "{a:?}");
+    assert!(a.change.t_s >= 1200.0 && a.change.t_s < 1700.0, "{a:?}");
+    assert!(a.masked > 100, "{a:?}");
+    assert!((total - new.1).abs() < 0.15 * new.1, "activity {total}");
+    assert!(
+        sources.iter().any(|s| (s.position - new.0).norm() < 1.0),
+        "{sources:?}"
+    );
+    // Right after the alarm, the ground around the new source was open again.
+    assert!(uncleared > 30, "{uncleared} cells uncleared");
+    // Without the test, the old records hold the estimate down.
+    let (alarms, stale, _, _) = run(false);
+    assert!(alarms.is_empty());
+    assert!(stale < total, "{stale} vs {total}");
+}
+
+#[test]
+fn passes_at_new_offsets_beside_a_strong_static_source_raise_no_alarm() {
+    let (grid, region) = square(40.0);
+    for (k, truth) in [
+        vec![(Point::new(20.0, 20.0), 400.0)],
+        vec![
+            (Point::new(13.0, 27.0), 150.0),
+            (Point::new(28.0, 12.0), 60.0),
+        ],
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut t = Tracker::new(grid, region.clone(), changing(true)).unwrap();
+        let mut t0 = 0.0;
+        for (n, (spacing, y0)) in [(8.0, 4.0), (8.0, 0.0), (4.0, 1.0), (6.0, 3.0), (5.0, 0.5)]
+            .into_iter()
+            .enumerate()
+        {
+            let rs = lanes_at(
+                40.0,
+                spacing,
+                y0,
+                &truth,
+                t0,
+                1000 * n as u64,
+                10 + k as u64,
+            );
+            t0 += 100.0 * (rs.len() as f64 / 100.0).ceil() + 60.0;
+            feed(&mut t, &rs);
+        }
+        let mut tail = lanes_at(40.0, 40.0, 39.0, &truth, t0 + 120.0, 9000, 5);
+        tail.truncate(20);
+        feed(&mut t, &tail);
+        assert!(t.alarms().is_empty(), "{:?}", t.alarms());
+        assert_eq!(t.weighted(), t.len());
+    }
+}
+
+#[test]
+fn a_removed_source_is_an_alarm_and_leaves_the_map() {
+    let (grid, region) = square(40.0);
+    let gone = (Point::new(20.0, 21.0), 300.0);
+    let run = |change: bool| {
+        let mut t = Tracker::new(grid, region.clone(), changing(change)).unwrap();
+        feed(&mut t, &lanes_at(40.0, 4.0, 2.0, &[gone], 0.0, 0, 1));
+        feed(&mut t, &lanes_at(40.0, 4.0, 0.0, &[gone], 500.0, 1000, 2));
+        t.settle(10);
+        t.refresh_sources();
+        assert!(t
+            .sources()
+            .iter()
+            .any(|s| (s.position - gone.0).norm() < 1.0));
+        feed(&mut t, &lanes_at(40.0, 4.0, 2.0, &[], 1200.0, 2000, 3));
+        feed(&mut t, &lanes_at(40.0, 4.0, 0.0, &[], 1700.0, 3000, 4));
+        let mut tail = lanes_at(40.0, 40.0, 39.0, &[], 2300.0, 4000, 5);
+        tail.truncate(20);
+        feed(&mut t, &tail);
+        t.settle(10);
+        t.refresh_sources();
+        let left: f64 = t
+            .activities()
+            .filter(|&(i, j, _)| (grid.center(i, j) - gone.0).norm() <= 3.0)
+            .map(|a| a.2)
+            .sum();
+        (t.alarms().to_vec(), left)
+    };
+    let (alarms, left) = run(true);
+    assert_eq!(alarms.len(), 1, "{alarms:?}");
+    assert_eq!(alarms[0].change.kind, ChangeKind::Fall);
+    assert!((alarms[0].focus - gone.0).norm() < 1.5, "{alarms:?}");
+    assert!(left < 40.0, "{left} cps left where the source was");
+    // Without the test, two passes over empty ground keep about half the source.
+    let (_, stale) = run(false);
+    assert!(stale > 100.0, "{stale}");
 }
