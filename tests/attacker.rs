@@ -41,6 +41,8 @@ fn state(id: u32, t: f64) -> State {
         refused: 0,
         equivocators: vec![],
         refused_plan: None,
+        alarms: 0,
+        changes: vec![],
     }
 }
 

@@ -176,6 +176,7 @@ impl Swarm {
             target_bits: 3.0,
             paused: false,
             recalled: false,
+            persistent: false,
         }
     }
 

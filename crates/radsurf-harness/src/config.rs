@@ -153,7 +153,22 @@ pub fn robot_config(
         identity: credentials.identity,
         roster: credentials.roster,
         windows: credentials.windows,
+        persistent: c.persistent,
     })
+}
+
+/// The scenario's initial plan (version 0), as every robot starts with it and as the
+/// operator's tools assume it before they have signed one.
+pub fn initial_plan(s: &Scenario) -> radsurf_proto::Plan {
+    radsurf_proto::Plan {
+        version: 0,
+        region: s.region.to_xy(),
+        focus: None,
+        target_bits: s.file.target.entropy_bits,
+        paused: false,
+        recalled: false,
+        persistent: s.file.control.persistent,
+    }
 }
 
 /// The scenario's radio model.

@@ -75,6 +75,9 @@ pub struct Outcome {
     pub strategy: Strategy,
     /// Whether every live robot declared the mission complete before the time limit.
     pub complete: bool,
+    /// When every live robot first counted its map complete (in persistent monitoring the
+    /// mission goes on to the limit), simulated s.
+    pub t_complete_s: Option<f64>,
     /// Simulated time at completion or at the limit.
     pub sim_time_s: f64,
     /// The union of every robot's records.
@@ -122,6 +125,90 @@ pub struct Outcome {
     /// The world's changes and when the found sources showed them (empty for a world that
     /// does not change).
     pub events: Vec<Event>,
+    /// The robots' change alarms, one per change seen (alarms of several robots, or of
+    /// neighbouring blocks, for one epoch and place are one), oldest first.
+    pub alarms: Vec<AlarmSeen>,
+}
+
+/// A change alarm of the robots' maps, as scored.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct AlarmSeen {
+    /// When the first robot raised it, simulated s.
+    pub raised_s: f64,
+    /// The epoch whose records disagreed with the older ones started here, simulated s.
+    pub since_s: f64,
+    /// Where its forgetting is centred, metres.
+    pub at: [f64; 2],
+    /// `rise` or `fall`.
+    pub kind: &'static str,
+    /// The robots that raised it.
+    pub robots: Vec<u32>,
+    /// No change of the world lies within [`ALARM_MATCH_M`] of it, from an epoch before it
+    /// on: a false alarm.
+    pub false_alarm: bool,
+}
+
+/// An alarm within this distance of where the world changed (a source's place when it
+/// appeared or went, or any point of its path), metres, and not before the change's epoch,
+/// is that change's.
+pub const ALARM_MATCH_M: f64 = 15.0;
+
+/// The robots' alarms, merged and scored against the world's changes.
+fn alarms_of(s: &Scenario, units: &[Unit]) -> Vec<AlarmSeen> {
+    let epoch = radsurf_map::ChangeConfig::default().epoch_s;
+    let forget = radsurf_map::ChangeConfig::default().forget_m;
+    let mut all: Vec<(u32, radsurf_map::Alarm)> = units
+        .iter()
+        .filter_map(|u| u.brain.tracker().map(|t| (u.brain.id(), t)))
+        .flat_map(|(id, t)| t.alarms().iter().map(move |a| (id, *a)))
+        .collect();
+    all.sort_by(|a, b| {
+        a.1.raised_s
+            .total_cmp(&b.1.raised_s)
+            .then(a.0.cmp(&b.0))
+    });
+    let mut out: Vec<AlarmSeen> = Vec::new();
+    for (id, a) in all {
+        let at = [a.focus.x, a.focus.y];
+        let near = |o: &AlarmSeen| {
+            o.since_s == a.change.t_s
+                && (Point::new(o.at[0], o.at[1]) - a.focus).norm() <= forget
+        };
+        if let Some(o) = out.iter_mut().find(|o| near(o)) {
+            if !o.robots.contains(&id) {
+                o.robots.push(id);
+            }
+            continue;
+        }
+        let explained = s.source_timelines.iter().enumerate().any(|(i, tl)| {
+            let home = s.sources[i].position;
+            let places: Vec<(f64, Point)> = tl
+                .appear_s
+                .iter()
+                .map(|&t| (t, tl.position(home, t)))
+                .chain(tl.remove_s.iter().map(|&t| (t, tl.position(home, t))))
+                .chain(tl.path.iter().map(|&(t, p)| (t, p)))
+                .collect();
+            let on_path = tl.path.windows(2).any(|w| {
+                radsurf_math::exposure::distance_to_segment(a.focus, w[0].1, w[1].1)
+                    <= ALARM_MATCH_M
+                    && a.change.t_s + epoch >= w[0].0
+            });
+            on_path
+                || places
+                    .iter()
+                    .any(|&(t, p)| (p - a.focus).norm() <= ALARM_MATCH_M && a.change.t_s + epoch >= t)
+        });
+        out.push(AlarmSeen {
+            raised_s: a.raised_s,
+            since_s: a.change.t_s,
+            at,
+            kind: a.change.kind.name(),
+            robots: vec![id],
+            false_alarm: !explained,
+        });
+    }
+    out
 }
 
 /// Whether `found` matches every true source within 1 m with no false one.
@@ -333,6 +420,7 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     let mut next_score = 0.0;
     let mut retask = opts.retask.clone();
     let mut complete = false;
+    let mut t_complete_s: Option<f64> = None;
     let mut tick_us: Vec<f64> = Vec::new();
     let world = s.world();
     let mut events = events_of(s);
@@ -462,7 +550,13 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         let live: Vec<&Unit> = units.iter().filter(|u| u.alive).collect();
         if !live.is_empty() && live.iter().all(|u| u.brain.mode() == Mode::Complete) {
             complete = true;
+            t_complete_s.get_or_insert(t);
             break;
+        }
+        // Persistent monitoring: complete is a moment, not the end.
+        if !live.is_empty() && live.iter().all(|u| u.brain.mode() == Mode::Patrolling) {
+            complete = true;
+            t_complete_s.get_or_insert(t);
         }
     }
     // The mission is over: every robot heads for the rally point, measuring no more, and the
@@ -537,10 +631,12 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         .collect();
     let digests_agree = digests.windows(2).all(|w| w[0].1 == w[1].1);
     let total_bytes: u64 = units.iter().map(|u| u.bytes).sum();
+    let alarms = alarms_of(s, &units);
     Ok(Outcome {
         scenario: f.name.clone(),
         strategy: f.control.strategy,
         complete,
+        t_complete_s,
         sim_time_s: t,
         found,
         score,
@@ -564,6 +660,7 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
         t_sources_s,
         joint,
         events,
+        alarms,
     })
 }
 

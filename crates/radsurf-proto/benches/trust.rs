@@ -60,6 +60,8 @@ fn bench(c: &mut Criterion) {
         refused: 0,
         equivocators: vec![],
         refused_plan: None,
+        alarms: 0,
+        changes: vec![],
     };
     let mut counter = 0u64;
     c.bench_function("seal_and_open_state", |b| {

@@ -56,6 +56,9 @@ pub enum Mode {
     Paused,
     /// Sent to the rally point by the operator.
     Recalled,
+    /// Persistent monitoring, its map complete: patrolling ground whose visit has aged, and
+    /// re-surveying where a change was detected.
+    Patrolling,
 }
 
 impl Mode {
@@ -66,6 +69,7 @@ impl Mode {
             Mode::Complete => "complete",
             Mode::Paused => "paused",
             Mode::Recalled => "recalled",
+            Mode::Patrolling => "patrolling",
         }
     }
 }
@@ -85,6 +89,9 @@ pub struct Plan {
     pub paused: bool,
     /// Sent to the rally point.
     pub recalled: bool,
+    /// Persistent monitoring: once complete, keep patrolling and re-survey where a change
+    /// is detected.
+    pub persistent: bool,
 }
 
 impl Plan {
@@ -101,6 +108,7 @@ impl Plan {
             Command::Resume => p.paused = false,
             Command::Recall => p.recalled = true,
             Command::Release => p.recalled = false,
+            Command::SetPersistent(on) => p.persistent = *on,
         }
         p
     }
@@ -131,6 +139,21 @@ pub enum Command {
     Recall,
     /// Carry on after a recall.
     Release,
+    /// Enter (`true`) or leave persistent monitoring.
+    SetPersistent(bool),
+}
+
+/// A change the robot's map detected (its tracker's alarm), as the state reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ChangeSeen {
+    /// When the alarm was raised (the newest record's end then), simulated seconds.
+    pub raised_s: f64,
+    /// The change happened before the end of the epoch starting here, simulated seconds.
+    pub since_s: f64,
+    /// Where its forgetting is centred, metres.
+    pub at: [f64; 2],
+    /// More counts than before (something appeared or came near); else fewer.
+    pub rise: bool,
 }
 
 /// A robot's periodic state.
@@ -162,7 +185,14 @@ pub struct State {
     pub equivocators: Vec<u32>,
     /// The last operator plan it refused, with why (so that the operator's tool can say).
     pub refused_plan: Option<(u64, String)>,
+    /// Change alarms its map raised so far.
+    pub alarms: u64,
+    /// The latest of them (at most [`CHANGES_IN_STATE`]), oldest first.
+    pub changes: Vec<ChangeSeen>,
 }
+
+/// How many of its latest change alarms a state carries.
+pub const CHANGES_IN_STATE: usize = 4;
 
 /// A daemon's telemetry, the answer of its stats queryable (`Keys::stats_query`): what
 /// crosses processes goes over the bus as data.
@@ -418,6 +448,16 @@ mod tests {
             refused: u64::MAX,
             equivocators: (0..1000).collect(),
             refused_plan: Some((u64::MAX, "x".repeat(200))),
+            alarms: u64::MAX,
+            changes: vec![
+                ChangeSeen {
+                    raised_s: 1.0,
+                    since_s: 1.0,
+                    at: [1.0, 1.0],
+                    rise: true,
+                };
+                CHANGES_IN_STATE
+            ],
         };
         let Message::Records(rs) = batch else {
             unreachable!()
@@ -433,12 +473,12 @@ mod tests {
 
     proptest! {
         #[test]
-        fn round_trip(origin in any::<u32>(), seq in any::<u64>(), k in any::<u64>(), x in -1e6f64..1e6, mode in 0u8..4, v in any::<u64>()) {
+        fn round_trip(origin in any::<u32>(), seq in any::<u64>(), k in any::<u64>(), x in -1e6f64..1e6, mode in 0u8..5, v in any::<u64>(), rise in any::<bool>()) {
             let r = WireRecord { origin, seq, counts: k, p0: [x, -x], ..record() };
             let m = Message::Records(vec![signed(r), signed(r)]);
             prop_assert_eq!(decode::<Message>(&encode(&m)).unwrap(), m);
-            let mode = [Mode::Surveying, Mode::Complete, Mode::Paused, Mode::Recalled][mode as usize];
-            let s = Message::State(State { id: origin, t: x, position: [x, x], mode, plan_version: v, digest: [7; 32], versions: vec![(origin, seq)], records: k, fraction_at_target: 0.5, escapes: v, refused: k, equivocators: vec![origin], refused_plan: Some((v, "stale".into())) });
+            let mode = [Mode::Surveying, Mode::Complete, Mode::Paused, Mode::Recalled, Mode::Patrolling][mode as usize % 5];
+            let s = Message::State(State { id: origin, t: x, position: [x, x], mode, plan_version: v, digest: [7; 32], versions: vec![(origin, seq)], records: k, fraction_at_target: 0.5, escapes: v, refused: k, equivocators: vec![origin], refused_plan: Some((v, "stale".into())), alarms: k, changes: vec![ChangeSeen { raised_s: x, since_s: -x, at: [x, 1.0], rise }] });
             prop_assert_eq!(decode::<Message>(&encode(&s)).unwrap(), s.clone());
             let Message::State(state) = s else { unreachable!() };
             let u = Message::Update { state, records: vec![signed(r)] };

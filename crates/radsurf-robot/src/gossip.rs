@@ -221,6 +221,19 @@ impl Robot {
             refused: self.refused(),
             equivocators: self.equivocators.iter().copied().collect(),
             refused_plan: self.refused_plan.clone(),
+            alarms: self.tracker.as_ref().map_or(0, |t| t.alarms().len() as u64),
+            changes: self.tracker.as_ref().map_or_else(Vec::new, |t| {
+                let a = t.alarms();
+                a[a.len().saturating_sub(radsurf_proto::CHANGES_IN_STATE)..]
+                    .iter()
+                    .map(|a| radsurf_proto::ChangeSeen {
+                        raised_s: a.raised_s,
+                        since_s: a.change.t_s,
+                        at: [a.focus.x, a.focus.y],
+                        rise: a.change.kind == radsurf_map::ChangeKind::Rise,
+                    })
+                    .collect()
+            }),
         }
     }
 }

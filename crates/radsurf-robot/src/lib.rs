@@ -106,6 +106,8 @@ pub struct RobotConfig {
     pub roster: SignedRoster,
     /// How old and how early a message may be, seconds of the swarm clock.
     pub windows: Windows,
+    /// The initial plan's persistent monitoring (`[control] persistent`).
+    pub persistent: bool,
 }
 
 /// Where a message goes.
@@ -240,6 +242,7 @@ impl Robot {
             target_bits: cfg.target_bits,
             paused: false,
             recalled: false,
+            persistent: cfg.persistent,
         };
         let map = Map::new(MapConfig {
             region: cfg.region.clone(),
@@ -654,6 +657,7 @@ pub(crate) mod test_support {
                 max_age_s: 60.0,
                 max_skew_s: 5.0,
             },
+            persistent: false,
         }
     }
 

@@ -2,7 +2,7 @@
 //! and the map, and the controller asks for a velocity, saturated and kept in the region.
 
 use crate::{control, Actions, Destination, Robot};
-use radsurf_map::Record;
+use radsurf_map::{Patrol, Record};
 use radsurf_math::{Point, Reading, Vector};
 use radsurf_proto::{Message, Mode, MAX_BATCH, UPDATE_RECORDS};
 
@@ -32,19 +32,34 @@ impl Robot {
         }
         let timeout = self.cfg.timings.neighbour_timeout_s;
         self.neighbours.retain(|_, n| now - n.heard <= timeout);
+        // Persistent monitoring (joint model): ground whose last visit has aged comes back
+        // into the density, at the pace one pass of the robot's cell takes.
+        let patrol = self.plan.persistent && self.tracker.is_some();
+        if patrol {
+            let revisit_s = self.revisit_s();
+            if let Some(t) = self.tracker.as_mut() {
+                t.set_patrol(Some(Patrol { now, revisit_s }));
+            }
+        } else if let Some(t) = self.tracker.as_mut() {
+            t.set_patrol(None);
+        }
         self.mode = if self.plan.recalled {
             Mode::Recalled
         } else if self.plan.paused {
             Mode::Paused
         } else if self.check_complete() {
-            Mode::Complete
+            if patrol {
+                Mode::Patrolling
+            } else {
+                Mode::Complete
+            }
         } else {
             Mode::Surveying
         };
         let velocity = match self.mode {
             Mode::Paused => Vector::zeros(),
             Mode::Recalled | Mode::Complete => self.towards(self.cfg.rally),
-            Mode::Surveying => {
+            Mode::Surveying | Mode::Patrolling => {
                 let cell = self.cell();
                 let v = control::velocity(self, cell.as_ref());
                 self.keep_inside(v)
@@ -90,6 +105,14 @@ impl Robot {
             }
         }
         Actions { velocity, messages }
+    }
+
+    /// The patrol's revisit period: the time one robot takes to pass within sensing range of
+    /// every point of its Voronoi cell (lanes twice the sensing range apart at top speed),
+    /// seconds.
+    fn revisit_s(&self) -> f64 {
+        let area = self.cell().map_or_else(|| self.region.area(), |c| c.area());
+        area / (self.cfg.max_speed.max(1e-9) * 2.0 * self.cfg.range_m.max(1e-9))
     }
 
     /// Velocity to a point at top speed (slowing to arrive exactly).

@@ -241,7 +241,7 @@ impl std::str::FromStr for MapModel {
 }
 
 /// `[map]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MapSpec {
     /// The map model.
@@ -259,6 +259,17 @@ pub struct MapSpec {
 
 fn yes() -> bool {
     true
+}
+
+impl Default for MapSpec {
+    /// As a file without `[map]`: the default model, the change test on, no memory.
+    fn default() -> Self {
+        Self {
+            model: MapModel::default(),
+            memory_s: None,
+            change_test: true,
+        }
+    }
 }
 
 /// `[geo]`: where the local frame lies on the Earth (optional). Positions stay local metres

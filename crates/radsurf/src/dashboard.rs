@@ -194,14 +194,7 @@ impl View {
         // Three state periods of wall time, and never less than two seconds.
         let f = &scenario.file;
         let lost = (3.0 * f.control.state_period_s / f.time_scale).max(2.0);
-        let plan = Plan {
-            version: 0,
-            region: scenario.region.to_xy(),
-            focus: None,
-            target_bits: f.target.entropy_bits,
-            paused: false,
-            recalled: false,
-        };
+        let plan = radsurf_harness::config::initial_plan(&scenario);
         Ok(Self {
             map,
             robots: BTreeMap::new(),
@@ -322,6 +315,13 @@ impl View {
                     "records": r.state.records,
                     "fraction_at_target": r.state.fraction_at_target,
                     "refused_plan": r.state.refused_plan,
+                    "alarms": r.state.alarms,
+                    "changes": r.state.changes.iter().map(|c| serde_json::json!({
+                        "raised_s": c.raised_s,
+                        "since_s": c.since_s,
+                        "at": c.at,
+                        "kind": if c.rise { "rise" } else { "fall" },
+                    })).collect::<Vec<_>>(),
                     "heard_s_ago": (age.as_secs_f64() * 10.0).round() / 10.0,
                     "lost": age > self.lost_after,
                 })
@@ -336,6 +336,8 @@ impl View {
             "recalled"
         } else if live.iter().any(|r| r.state.mode == Mode::Paused) {
             "paused"
+        } else if live.iter().all(|r| r.state.mode == Mode::Patrolling) {
+            "patrolling"
         } else {
             "surveying"
         };
@@ -549,6 +551,11 @@ enum PageCommand {
     Recall,
     /// Carry on after a recall.
     Release,
+    /// Enter or leave persistent monitoring.
+    Persistent {
+        /// On or off.
+        on: bool,
+    },
 }
 
 /// An answer with a status and a message, as JSON `{"error": ...}`.
@@ -841,6 +848,7 @@ async fn command(
         PageCommand::Resume => Command::Resume,
         PageCommand::Recall => Command::Recall,
         PageCommand::Release => Command::Release,
+        PageCommand::Persistent { on } => Command::SetPersistent(on),
     };
     let (newest, expected) = {
         let v = lock(&app.view);
@@ -1366,6 +1374,8 @@ mod tests {
             refused: 0,
             equivocators: vec![],
             refused_plan: None,
+            alarms: 0,
+            changes: vec![],
         }
     }
 
@@ -1458,6 +1468,7 @@ mod tests {
             target_bits: 3.0,
             paused: false,
             recalled: false,
+            persistent: false,
         };
         w.follow(&plan(5, 40.0));
         assert_eq!(w.scenario.region.area(), 1600.0);

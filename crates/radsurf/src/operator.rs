@@ -80,6 +80,13 @@ pub enum Retask {
     Recall,
     /// Carry on after a recall.
     Release,
+    /// Persistent monitoring: `on` keeps the swarm patrolling once complete and
+    /// re-surveying where a change is detected; `off` lets it finish and rest.
+    Persistent {
+        /// `on` or `off`.
+        #[arg(value_parser = ["on", "off"])]
+        state: String,
+    },
 }
 
 /// A running swarm, as its state directory describes it.
@@ -273,6 +280,17 @@ fn table(sts: &BTreeMap<u32, (State, Instant)>) -> String {
         if let Some((v, why)) = &s.refused_plan {
             alerts.push(format!("refused plan {}: {why}", plan_words(*v)));
         }
+        if let Some(c) = s.changes.last() {
+            alerts.push(format!(
+                "CHANGE {} at ({:.0}, {:.0}) since {:.0} s, seen at {:.0} s ({} so far)",
+                if c.rise { "rise" } else { "fall" },
+                c.at[0],
+                c.at[1],
+                c.since_s,
+                c.raised_s,
+                s.alarms
+            ));
+        }
         out.push_str(&format!(
             "{:>5}  ({:6.1}, {:6.1})  {:<9}  {:<9}  {:>7}  {:>5.1}%   {:<21}  {:>4.1} s ago  {}\n",
             s.id,
@@ -324,6 +342,13 @@ fn json_rows(sts: &BTreeMap<u32, (State, Instant)>) -> serde_json::Value {
                 "equivocators": s.equivocators,
                 "flagged_by": flags.get(id).cloned().unwrap_or_default(),
                 "refused_plan": s.refused_plan.as_ref().map(|(v, why)| serde_json::json!({"version": v, "reason": why})),
+                "alarms": s.alarms,
+                "changes": s.changes.iter().map(|c| serde_json::json!({
+                    "raised_s": c.raised_s,
+                    "since_s": c.since_s,
+                    "at": c.at,
+                    "kind": if c.rise { "rise" } else { "fall" },
+                })).collect::<Vec<_>>(),
             })
         })
         .collect::<Vec<_>>()
@@ -448,14 +473,7 @@ fn operator_plan(sw: &Swarm) -> Result<Plan> {
                 decode(&bytes).with_context(|| format!("unreadable {}", p.display()))?;
             Ok(sp.plan)
         }
-        Err(_) => Ok(Plan {
-            version: 0,
-            region: sw.scenario.region.to_xy(),
-            focus: None,
-            target_bits: sw.scenario.file.target.entropy_bits,
-            paused: false,
-            recalled: false,
-        }),
+        Err(_) => Ok(radsurf_harness::config::initial_plan(&sw.scenario)),
     }
 }
 
@@ -521,6 +539,7 @@ pub fn retask(dir: SwarmDir, wait: RetaskWait, r: Retask) -> Result<()> {
         Retask::Resume => Command::Resume,
         Retask::Recall => Command::Recall,
         Retask::Release => Command::Release,
+        Retask::Persistent { state } => Command::SetPersistent(state == "on"),
     };
     anyhow::ensure!(
         wait.wait.is_finite() && wait.wait > 0.0,

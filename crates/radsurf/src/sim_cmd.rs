@@ -95,9 +95,12 @@ pub fn summary_json(o: &mut Outcome, wall_s: f64) -> serde_json::Value {
         "tick_us": tick_stats(&o.tick_us),
         "wall_s": wall_s,
         "mission_wall_s": o.mission_wall_s,
-        "t_complete_s": if o.complete { Some(o.sim_time_s) } else { None },
+        "t_complete_s": o.t_complete_s,
         "t_sources_s": o.t_sources_s,
         "events": o.events,
+        "alarms": o.alarms,
+        "false_alarms": o.alarms.iter().filter(|a| a.false_alarm).count(),
+        "false_alarms_per_hour": o.alarms.iter().filter(|a| a.false_alarm).count() as f64 * 3600.0 / o.sim_time_s.max(1e-9),
         "mean_count_rate_rel_rmse": mean_rmse(&o.series),
         "sim_s_per_wall_s": o.sim_time_s / o.mission_wall_s.max(1e-9),
     })
@@ -594,7 +597,7 @@ impl Tally {
             .map(|x| x.t);
         self.runs += 1;
         self.complete += usize::from(o.complete);
-        self.time_s += o.sim_time_s;
+        self.time_s += o.t_complete_s.unwrap_or(o.sim_time_s);
         self.t90_s += t90.unwrap_or(o.sim_time_s);
         self.t90_missed += usize::from(t90.is_none());
         self.fraction += o.series.last().map_or(0.0, |x| x.fraction_done);
@@ -731,7 +734,7 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
                         model.name(),
                         k.name(),
                         if o.complete {
-                            format!("complete at {:.0} s", o.sim_time_s)
+                            format!("complete at {:.0} s", o.t_complete_s.unwrap_or(o.sim_time_s))
                         } else {
                             format!(
                                 "{:.3} done",

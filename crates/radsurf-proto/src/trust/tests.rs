@@ -57,6 +57,8 @@ fn state(id: u32) -> Message {
         refused: 0,
         equivocators: vec![],
         refused_plan: None,
+        alarms: 0,
+        changes: vec![],
     })
 }
 
@@ -199,6 +201,7 @@ fn plans_are_the_operators_and_cannot_come_from_the_future() {
         target_bits: 3.0,
         paused: true,
         recalled: false,
+        persistent: false,
     };
     let ok = SignedPlan::sign(plan(50_000), Command::Pause, "test", &id(100));
     assert_eq!(g.check_plan(&ok, 50.0, true), Ok(()));
