@@ -2,11 +2,13 @@
 //! (DESIGN.md's scoring keys `phantom_activity_fraction`, `count_rate_rel_rmse`, `areas`).
 
 use crate::HarnessError;
+use radsurf_map::change::{Change, ChangeConfig, Evidence};
 use radsurf_map::tracker::ATTRIBUTION_RADIUS_M;
 use radsurf_map::{
-    locate_seeded, ActivityField, FoundSource, JointConfig, KnownSource, LocateConfig, Map,
+    locate_seeded, ActivityField, Forget, FoundSource, JointConfig, KnownSource, LocateConfig, Map,
     Reconstruction, Record,
 };
+use radsurf_math::grid::Grid;
 use radsurf_math::Point;
 use radsurf_sim::Scenario;
 use serde::Serialize;
@@ -55,11 +57,22 @@ pub struct Canonical {
     /// The end of the latest record, simulated s: the time the map describes (and is
     /// scored at).
     pub t_s: f64,
+    /// The changes the change test found, each centred where it forgot (oldest first by
+    /// discovery).
+    pub changes: Vec<Change>,
 }
 
 /// The canonical joint map of every record `map` holds (the per-cell map `map` gives the
 /// source fit its records and its second set of candidates), with settings `cfg` (usually
 /// [`joint_config`]'s): the same records give the same bits, whatever their order.
+///
+/// A world that changes (DESIGN.md, issue #14): records older than `map.memory_s` before the
+/// newest count no more, and with `map.change_test` the solve is judged by the change test
+/// ([`radsurf_map::change`]) on its own expected counts. Each alarm makes the next solve
+/// forget, for the cells near the change, what the older records said ([`Forget`]), those
+/// records holding the old world's activity there (from a solve of the older records alone
+/// there) in their expected counts; the source fit leaves those older records out near it.
+/// At most [`MAX_CHANGES`] changes are taken; the result is a function of the records.
 pub fn canonical_with(
     s: &Scenario,
     map: &mut Map,
@@ -69,31 +82,185 @@ pub fn canonical_with(
     let grid = crate::config::map_config(s)?.grid()?;
     let mut sorted: Vec<Record> = map.records().copied().collect();
     sorted.sort_by_key(Record::key);
-    let mut found = Vec::new();
-    let r = Reconstruction::solve_then(
-        &sorted,
-        &grid,
-        &s.region,
-        cfg,
-        s.file.target.detection_limit_cps,
-        |first| {
-            found = find_sources(s, map, Some(&first.field()));
-            found
-                .iter()
-                .map(|f| KnownSource {
-                    position: Point::new(f.position[0], f.position[1]),
-                    activity: f.activity,
-                    activity_sd: f.activity_sd,
-                })
-                .collect()
-        },
-    )?;
-    Ok(Canonical {
-        map: r,
-        found,
-        solve_s: clock.elapsed().as_secs_f64(),
-        t_s: sorted.iter().map(|r| r.t1).fold(0.0, f64::max),
-    })
+    let t_s = sorted.iter().map(|r| r.t1).fold(0.0, f64::max);
+    let mut source_map: Option<Map> = None;
+    if let Some(m) = s.file.map.memory_s {
+        let before = sorted.len();
+        sorted.retain(|r| r.t1 >= t_s - m);
+        if sorted.len() < before {
+            source_map = Some(map_of(s, &sorted)?);
+        }
+    }
+    let limit = s.file.target.detection_limit_cps;
+    let change = s.file.map.change_test.then(ChangeConfig::default);
+    let mut forget: Vec<Forget> = Vec::new();
+    let mut changes: Vec<Change> = Vec::new();
+    loop {
+        let mut found = Vec::new();
+        let m = source_map.as_mut().unwrap_or(&mut *map);
+        let r = Reconstruction::solve_forgetting(
+            &sorted,
+            &grid,
+            &s.region,
+            cfg,
+            limit,
+            &forget,
+            |first| {
+                found = find_sources(s, m, Some(&first.field()));
+                found
+                    .iter()
+                    .map(|f| KnownSource {
+                        position: Point::new(f.position[0], f.position[1]),
+                        activity: f.activity,
+                        activity_sd: f.activity_sd,
+                    })
+                    .collect()
+            },
+        )?;
+        let fresh = match change {
+            Some(cc) if changes.len() < MAX_CHANGES => {
+                let evidence: Vec<Evidence> = sorted
+                    .iter()
+                    .zip(r.expected_counts())
+                    .map(|(rec, &mu)| Evidence {
+                        mid: Point::new(
+                            0.5 * (rec.p0[0] + rec.p1[0]),
+                            0.5 * (rec.p0[1] + rec.p1[1]),
+                        ),
+                        t0: rec.t0,
+                        k: rec.counts as f64,
+                        mu,
+                    })
+                    .collect();
+                let last = radsurf_map::change::epoch_of(t_s, &cc);
+                radsurf_map::change::detect(&evidence, 1..=last, &cc)
+                    .into_iter()
+                    .filter(|c| {
+                        !changes
+                            .iter()
+                            .any(|o| o.t_s == c.t_s && (o.center - c.center).norm() <= cc.forget_m)
+                    })
+                    .take(MAX_CHANGES - changes.len())
+                    .map(|c| (c, cc))
+                    .collect::<Vec<_>>()
+            }
+            _ => Vec::new(),
+        };
+        if fresh.is_empty() {
+            return Ok(Canonical {
+                map: r,
+                found,
+                solve_s: clock.elapsed().as_secs_f64(),
+                t_s,
+                changes,
+            });
+        }
+        // Where each change is: the activity this solve holds near its block, if any.
+        let field = r.field();
+        let discs: Vec<(Change, Point, f64)> = fresh
+            .iter()
+            .map(|&(c, cc)| (c, focus_of(&field, &grid, c.center, &cc), cc.forget_m))
+            .collect();
+        // The old world there, from the older records alone (the newer ones forget it).
+        let mut mirror = forget.clone();
+        for &(c, at, radius) in &discs {
+            mirror.push(Forget {
+                before_s: c.t_s,
+                newer: true,
+                center: at,
+                radius_m: radius,
+                frozen: disc_activity(&field, &grid, at, radius),
+            });
+        }
+        let old = Reconstruction::solve_forgetting(
+            &sorted,
+            &grid,
+            &s.region,
+            cfg,
+            limit,
+            &mirror,
+            |_| Vec::new(),
+        )?;
+        let old_field = old.field();
+        drop(old);
+        for (c, at, radius) in discs {
+            forget.push(Forget {
+                before_s: c.t_s,
+                newer: false,
+                center: at,
+                radius_m: radius,
+                frozen: disc_activity(&old_field, &grid, at, radius),
+            });
+            changes.push(Change { center: at, ..c });
+        }
+        // The source fit without the forgotten records near a change.
+        let kept: Vec<Record> = sorted
+            .iter()
+            .filter(|rec| {
+                let mid = Point::new(0.5 * (rec.p0[0] + rec.p1[0]), 0.5 * (rec.p0[1] + rec.p1[1]));
+                !forget
+                    .iter()
+                    .any(|f| rec.t0 < f.before_s && (mid - f.center).norm() <= f.radius_m)
+            })
+            .copied()
+            .collect();
+        source_map = Some(map_of(s, &kept)?);
+    }
+}
+
+/// The most changes the canonical solve takes from the change test (each costs two more
+/// solves).
+pub const MAX_CHANGES: usize = 8;
+
+/// A per-cell map of the scenario holding `records`.
+fn map_of(s: &Scenario, records: &[Record]) -> Result<Map, HarnessError> {
+    let mut m = Map::new(crate::config::map_config(s)?)?;
+    m.merge_all(records);
+    Ok(m)
+}
+
+/// The activity-weighted centroid of `field`'s activity (cells and points) within a block's
+/// reach of `c` (the attribution radius and the block's half diagonal), or `c` if none.
+fn focus_of(field: &ActivityField, grid: &Grid, c: Point, cc: &ChangeConfig) -> Point {
+    let r = ATTRIBUTION_RADIUS_M + cc.block_m * std::f64::consts::FRAC_1_SQRT_2;
+    let (mut w, mut x, mut y) = (0.0, 0.0, 0.0);
+    for (q, a) in cell_and_point_activity(field, grid) {
+        if (q - c).norm() <= r {
+            w += a;
+            x += a * q.x;
+            y += a * q.y;
+        }
+    }
+    if w > 0.0 {
+        Point::new(x / w, y / w)
+    } else {
+        c
+    }
+}
+
+/// Every activity of `field` with its position: cells at their centres, points where they
+/// are.
+fn cell_and_point_activity(field: &ActivityField, grid: &Grid) -> Vec<(Point, f64)> {
+    let mut out: Vec<(Point, f64)> = field
+        .cells()
+        .map(|(i, j, a)| (grid.center(i, j), a))
+        .collect();
+    out.extend(field.points().iter().map(|p| (p.0, p.1)));
+    out
+}
+
+/// `field`'s activity of the cells within `radius` of `c`, by grid index (a point source
+/// counts in the cell that holds it).
+fn disc_activity(field: &ActivityField, grid: &Grid, c: Point, radius: f64) -> Vec<(usize, f64)> {
+    let mut by_cell = std::collections::BTreeMap::<usize, f64>::new();
+    for (q, a) in cell_and_point_activity(field, grid) {
+        if let Some((i, j)) = grid.cell_of(q) {
+            if (grid.center(i, j) - c).norm() <= radius {
+                *by_cell.entry(j * grid.nx() + i).or_default() += a;
+            }
+        }
+    }
+    by_cell.into_iter().collect()
 }
 
 /// [`canonical_with`] the scenario's own settings.

@@ -141,6 +141,10 @@ pub struct AlarmSeen {
     pub at: [f64; 2],
     /// `rise` or `fall`.
     pub kind: &'static str,
+    /// The first robot's test statistic and ratio ([`radsurf_map::Change`]).
+    pub g: f64,
+    /// See `g`.
+    pub ratio: f64,
     /// The robots that raised it.
     pub robots: Vec<u32>,
     /// No change of the world lies within [`ALARM_MATCH_M`] of it, from an epoch before it
@@ -162,17 +166,12 @@ fn alarms_of(s: &Scenario, units: &[Unit]) -> Vec<AlarmSeen> {
         .filter_map(|u| u.brain.tracker().map(|t| (u.brain.id(), t)))
         .flat_map(|(id, t)| t.alarms().iter().map(move |a| (id, *a)))
         .collect();
-    all.sort_by(|a, b| {
-        a.1.raised_s
-            .total_cmp(&b.1.raised_s)
-            .then(a.0.cmp(&b.0))
-    });
+    all.sort_by(|a, b| a.1.raised_s.total_cmp(&b.1.raised_s).then(a.0.cmp(&b.0)));
     let mut out: Vec<AlarmSeen> = Vec::new();
     for (id, a) in all {
         let at = [a.focus.x, a.focus.y];
         let near = |o: &AlarmSeen| {
-            o.since_s == a.change.t_s
-                && (Point::new(o.at[0], o.at[1]) - a.focus).norm() <= forget
+            o.since_s == a.change.t_s && (Point::new(o.at[0], o.at[1]) - a.focus).norm() <= forget
         };
         if let Some(o) = out.iter_mut().find(|o| near(o)) {
             if !o.robots.contains(&id) {
@@ -195,15 +194,17 @@ fn alarms_of(s: &Scenario, units: &[Unit]) -> Vec<AlarmSeen> {
                     && a.change.t_s + epoch >= w[0].0
             });
             on_path
-                || places
-                    .iter()
-                    .any(|&(t, p)| (p - a.focus).norm() <= ALARM_MATCH_M && a.change.t_s + epoch >= t)
+                || places.iter().any(|&(t, p)| {
+                    (p - a.focus).norm() <= ALARM_MATCH_M && a.change.t_s + epoch >= t
+                })
         });
         out.push(AlarmSeen {
             raised_s: a.raised_s,
             since_s: a.change.t_s,
             at,
             kind: a.change.kind.name(),
+            g: a.change.g,
+            ratio: a.change.ratio,
             robots: vec![id],
             false_alarm: !explained,
         });
@@ -731,6 +732,81 @@ mod tests {
         assert!(delay >= 0.0 && (e.t_world_s + delay) % 30.0 == 0.0, "{e:?}");
         assert!(o.complete, "{}", o.sim_time_s);
         assert_eq!((o.score.truth, o.score.recall), (2, 1.0), "{:?}", o.score);
+    }
+
+    /// The quick scenario in persistent monitoring for `duration` s, with `extra` TOML
+    /// before its robot.
+    fn persistent_quick(extra: &str, duration: f64) -> Scenario {
+        let text = std::fs::read_to_string(format!(
+            "{}/../../deploy/scenarios/quick.toml",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap()
+        .replacen(
+            "rally = [0.0, 0.0]",
+            "rally = [0.0, 0.0]\npersistent = true",
+            1,
+        )
+        .replacen("[[robots]]", &format!("{extra}\n[[robots]]"), 1);
+        let mut s = Scenario::from_toml(&text).unwrap();
+        s.file.duration_s = duration;
+        s
+    }
+
+    #[test]
+    fn in_persistent_monitoring_a_source_appearing_on_cleared_ground_is_found_and_mapped() {
+        // Quick completes in about 300 s; the source appears at 500 s on ground by then
+        // cleared, and the robot patrols.
+        let s = persistent_quick(
+            "[[sources]]\nposition = [10.5, 32.5]\nactivity = 200.0\nappear_s = 500.0\n",
+            1400.0,
+        );
+        let o = run(
+            &s,
+            &Options {
+                sources_every_s: 30.0,
+                ..Options::default()
+            },
+        )
+        .unwrap();
+        let t_complete = o.t_complete_s.expect("complete before the appearance");
+        assert!(t_complete < 500.0, "{t_complete}");
+        assert_eq!(o.sim_time_s, 1400.0, "persistent missions run to the limit");
+        let e = o.events[0];
+        let delay = e.t_detect_s.expect("the new source was found");
+        assert!(delay <= 300.0, "{e:?}");
+        assert!(
+            !o.alarms.is_empty() && o.alarms.iter().all(|a| !a.false_alarm),
+            "{:?}",
+            o.alarms
+        );
+        assert!(o.alarms.iter().any(|a| a.kind == "rise"), "{:?}", o.alarms);
+        // The canonical map forgot there too: the new source near its truth.
+        let j = o.joint.as_ref().expect("joint model");
+        assert!(!j.changes.is_empty());
+        let new = o
+            .found
+            .iter()
+            .find(|f| {
+                (Point::new(f.position[0], f.position[1]) - Point::new(10.5, 32.5)).norm() < 1.0
+            })
+            .unwrap_or_else(|| panic!("{:?}", o.found));
+        assert!((new.activity - 200.0).abs() < 0.2 * 200.0, "{new:?}");
+    }
+
+    #[test]
+    fn persistent_monitoring_of_a_world_that_does_not_change_raises_no_alarm() {
+        let s = persistent_quick("", 1800.0);
+        let o = run(&s, &Options::default()).unwrap();
+        assert!(o.t_complete_s.is_some());
+        assert!(o.alarms.is_empty(), "{:?}", o.alarms);
+        assert!(o.joint.as_ref().unwrap().changes.is_empty());
+        assert_eq!(
+            (o.score.recall, o.score.precision),
+            (1.0, 1.0),
+            "{:?}",
+            o.score
+        );
     }
 
     #[test]

@@ -52,16 +52,19 @@ pub struct ChangeConfig {
 
 impl Default for ChangeConfig {
     /// One-minute epochs, 5 m blocks, forgetting within 8 m (a block's half diagonal, the
-    /// reach of a record that sees a source strongly, and a metre). `G >= 40` is a chance of about 2e-10 per test: a 1 km² region of
-    /// 40 000 blocks tested every minute would raise one false alarm in about four years if
-    /// the map were exact; the ratio (2) and the excess (20 counts) stand for its error.
+    /// reach of a record that sees a source strongly, and a metre). `G >= 40` is a chance of
+    /// about 2e-10 per test: a 1 km² region of 40 000 blocks tested every minute would raise
+    /// one false alarm in about four years if the map were exact. The ratio (3) and the
+    /// excess (20 counts) stand for its error: a robot's own map read a close pass by
+    /// long_strip's static 400 cps source at 0.41 of what it predicted (G 55), where a
+    /// removal reads the background, a tenth or less of it.
     fn default() -> Self {
         Self {
             epoch_s: 60.0,
             block_m: 5.0,
             forget_m: 8.0,
             min_g: 40.0,
-            min_ratio: 2.0,
+            min_ratio: 3.0,
             min_excess: 20.0,
         }
     }
@@ -314,7 +317,7 @@ mod tests {
         // Ten minutes of background read as the map said (2 counts expected per record),
         // then a minute over a new source the map, fitted to all, explains only in part.
         let mut ev = run(p, 0.0, 600, 2.0, 2.0);
-        ev.extend(run(p, 600.0, 20, 30.0, 12.0));
+        ev.extend(run(p, 600.0, 20, 30.0, 8.0));
         // Elsewhere, a block where nothing happened.
         ev.extend(run(Point::new(12.0, 12.0), 0.0, 620, 2.0, 2.0));
         let alarms = detect(&ev, 1..=10, &cfg());
@@ -365,7 +368,7 @@ mod tests {
     fn epochs_outside_the_range_are_reference_only_and_order_does_not_matter() {
         let p = Point::new(52.0, 18.0);
         let mut ev = run(p, 0.0, 600, 2.0, 2.0);
-        ev.extend(run(p, 600.0, 20, 30.0, 12.0));
+        ev.extend(run(p, 600.0, 20, 30.0, 8.0));
         assert!(detect(&ev, 11..=20, &cfg()).is_empty());
         assert!(detect(&ev, 1..=9, &cfg()).is_empty());
         let forward = detect(&ev, 1..=10, &cfg());
@@ -378,7 +381,7 @@ mod tests {
         let mut ev = Vec::new();
         for p in [Point::new(51.0, 18.0), Point::new(56.0, 18.0)] {
             ev.extend(run(p, 0.0, 600, 2.0, 2.0));
-            ev.extend(run(p, 600.0, 20, 30.0, 12.0));
+            ev.extend(run(p, 600.0, 20, 30.0, 8.0));
         }
         assert_eq!(detect(&ev, 1..=10, &cfg()).len(), 1);
     }

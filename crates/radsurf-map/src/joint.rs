@@ -183,6 +183,88 @@ pub struct Reconstruction {
     /// Point sources held fixed in the forward model (position, activity, its standard
     /// deviation): the cells explain what they leave (see [`Reconstruction::solve_then`]).
     sources: Vec<KnownSource>,
+    /// Per record (in the order solved): its expected counts under the solution.
+    expected: Vec<f64>,
+}
+
+/// What a change alarm makes the canonical solve forget ([`crate::change`]): the records
+/// that started before `before_s` lose their weight for the cells within `radius_m` of
+/// `center`, and hold those cells' old activity `frozen` fixed in their expected counts.
+/// With `newer`, the other way round: the records from `before_s` on (how the old world's
+/// activity there is estimated, from the older records alone).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Forget {
+    /// The change's time: records that started before it (or, with `newer`, from it on),
+    /// simulated seconds.
+    pub before_s: f64,
+    /// The records from `before_s` on are the forgotten ones.
+    pub newer: bool,
+    /// Where the change is, metres.
+    pub center: Point,
+    /// Cells this close to it, metres.
+    pub radius_m: f64,
+    /// The old world's activity of those cells, `(grid index, activity)` (the map's before
+    /// the forgetting).
+    pub frozen: Vec<(usize, f64)>,
+}
+
+impl Forget {
+    /// Whether record `r` is on the forgotten side of the change.
+    fn older(&self, r: &Record) -> bool {
+        (r.t0 < self.before_s) != self.newer
+    }
+
+    /// Whether point `q` lies in the forgotten disc.
+    fn covers(&self, q: Point) -> bool {
+        (q - self.center).norm() <= self.radius_m
+    }
+}
+
+/// Takes the forgotten entries out of the columns: for every forget, the entries of its
+/// cells (within its disc) of records older than it leave the column, and the frozen
+/// activity of those cells goes into those records' `base`.
+fn forget_columns(
+    records: &[Record],
+    grid: &Grid,
+    cells: &[usize],
+    cols: &mut Columns,
+    base: &mut [f64],
+    forget: &[Forget],
+) {
+    if forget.is_empty() {
+        return;
+    }
+    let frozen: Vec<std::collections::BTreeMap<usize, f64>> = forget
+        .iter()
+        .map(|f| f.frozen.iter().copied().collect())
+        .collect();
+    let mut start = Vec::with_capacity(cols.start.len());
+    let (mut out, nx) = (0usize, grid.nx());
+    for (j, &g) in cells.iter().enumerate() {
+        start.push(out);
+        let q = grid.center(g % nx, g / nx);
+        let hits: Vec<usize> = (0..forget.len()).filter(|&f| forget[f].covers(q)).collect();
+        for e in cols.start[j]..cols.start[j + 1] {
+            let r = cols.rows[e] as usize;
+            let mut keep = true;
+            for &f in &hits {
+                if forget[f].older(&records[r]) {
+                    keep = false;
+                    base[r] += cols.vals[e] * frozen[f].get(&g).copied().unwrap_or(0.0);
+                    break;
+                }
+            }
+            if keep {
+                cols.rows[out] = cols.rows[e];
+                cols.vals[out] = cols.vals[e];
+                out += 1;
+            }
+        }
+    }
+    start.push(out);
+    cols.rows.truncate(out);
+    cols.vals.truncate(out);
+    cols.start = start;
 }
 
 /// A point source the forward model holds fixed beside the cells.
@@ -408,6 +490,22 @@ impl Reconstruction {
         detection_limit: f64,
         find: impl FnOnce(&Reconstruction) -> Vec<KnownSource>,
     ) -> Result<Self, JointError> {
+        Self::solve_forgetting(records, grid, region, cfg, detection_limit, &[], find)
+    }
+
+    /// [`solve_then`](Self::solve_then) with what change alarms forget taken out of the
+    /// model: a forgotten record's entries for the cells of a [`Forget`]'s disc leave their
+    /// columns and its expected counts hold those cells' frozen old activity instead; a point
+    /// source of the second stage inside a disc is seen only by the records newer than it.
+    pub fn solve_forgetting(
+        records: &[Record],
+        grid: &Grid,
+        region: &ConvexPolygon,
+        cfg: &JointConfig,
+        detection_limit: f64,
+        forget: &[Forget],
+        find: impl FnOnce(&Reconstruction) -> Vec<KnownSource>,
+    ) -> Result<Self, JointError> {
         cfg.validate()?;
         if !(detection_limit.is_finite() && detection_limit > 0.0) {
             return Err(JointError::Parameter("detection_limit", detection_limit));
@@ -417,7 +515,9 @@ impl Reconstruction {
             .map(expected_background)
             .collect::<Result<Vec<f64>, _>>()?;
         let k: Vec<f64> = records.iter().map(|r| r.counts as f64).collect();
-        let (cells, cols) = build(records, grid, region, cfg.reach_m);
+        let (cells, mut cols) = build(records, grid, region, cfg.reach_m);
+        let mut base = base;
+        forget_columns(records, grid, &cells, &mut cols, &mut base, forget);
         let first = Self::solve_cells(
             records,
             grid,
@@ -441,10 +541,14 @@ impl Reconstruction {
             return Ok(first);
         }
         drop(first);
-        let mut base = base;
         for (b, r) in base.iter_mut().zip(records) {
             let (p0, p1) = (Point::new(r.p0[0], r.p0[1]), Point::new(r.p1[0], r.p1[1]));
             for s in &sources {
+                // A record older than a change whose disc holds the source saw the old world
+                // there (its frozen activity), not this source.
+                if forget.iter().any(|f| f.older(r) && f.covers(s.position)) {
+                    continue;
+                }
                 *b += s.activity
                     * r.chi
                     * segment_exposure(s.position, p0, p1, r.duration(), r.standoff_m);
@@ -580,7 +684,14 @@ impl Reconstruction {
             chi: first.map_or(1.0, |r| r.chi),
             background_cps: first.map_or(0.0, |r| r.background_cps),
             sources,
+            expected: mu,
         }
+    }
+
+    /// Every record's expected counts under the solution, in the order of the records
+    /// solved (what the change test compares the counts with).
+    pub fn expected_counts(&self) -> &[f64] {
+        &self.expected
     }
 
     /// The grid.

@@ -21,7 +21,7 @@ pub use csv::{records_from_csv, records_to_csv, CsvError};
 pub use export::{plot_fractions, Layer, Overlay, Snapshot};
 pub use field::{peaks, ActivityField, Peak};
 pub use footprint::{Footprint, FootprintCache};
-pub use joint::{CellPosterior, JointConfig, JointError, KnownSource, Reconstruction};
+pub use joint::{CellPosterior, Forget, JointConfig, JointError, KnownSource, Reconstruction};
 pub use joint_export::{JointLayer, JointSnapshot};
 pub use locate::{diffuse, locate, locate_seeded, score, FoundSource, LocateConfig, Score};
 pub use map::{CellCursor, CellState, Map, MapConfig, MapError, MapStats, Merged};

@@ -32,23 +32,12 @@ impl Robot {
         }
         let timeout = self.cfg.timings.neighbour_timeout_s;
         self.neighbours.retain(|_, n| now - n.heard <= timeout);
-        // Persistent monitoring (joint model): ground whose last visit has aged comes back
-        // into the density, at the pace one pass of the robot's cell takes.
-        let patrol = self.plan.persistent && self.tracker.is_some();
-        if patrol {
-            let revisit_s = self.revisit_s();
-            if let Some(t) = self.tracker.as_mut() {
-                t.set_patrol(Some(Patrol { now, revisit_s }));
-            }
-        } else if let Some(t) = self.tracker.as_mut() {
-            t.set_patrol(None);
-        }
         self.mode = if self.plan.recalled {
             Mode::Recalled
         } else if self.plan.paused {
             Mode::Paused
         } else if self.check_complete() {
-            if patrol {
+            if self.plan.persistent && self.tracker.is_some() {
                 Mode::Patrolling
             } else {
                 Mode::Complete
@@ -56,6 +45,17 @@ impl Robot {
         } else {
             Mode::Surveying
         };
+        // Persistent monitoring (joint model), once the map is complete: ground whose last
+        // visit has aged comes back into the density, at the pace one pass of the robot's
+        // cell takes. While work is left (first, or after a change uncleared ground), the
+        // robot surveys as ever.
+        let patrol = (self.mode == Mode::Patrolling).then(|| Patrol {
+            now,
+            revisit_s: self.revisit_s(),
+        });
+        if let Some(t) = self.tracker.as_mut() {
+            t.set_patrol(patrol);
+        }
         let velocity = match self.mode {
             Mode::Paused => Vector::zeros(),
             Mode::Recalled | Mode::Complete => self.towards(self.cfg.rally),

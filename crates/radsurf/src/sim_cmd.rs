@@ -734,7 +734,10 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
                         model.name(),
                         k.name(),
                         if o.complete {
-                            format!("complete at {:.0} s", o.t_complete_s.unwrap_or(o.sim_time_s))
+                            format!(
+                                "complete at {:.0} s",
+                                o.t_complete_s.unwrap_or(o.sim_time_s)
+                            )
                         } else {
                             format!(
                                 "{:.3} done",
