@@ -119,9 +119,20 @@ pub fn canonical_with(
         )?;
         let fresh = match change {
             Some(cc) if changes.len() < MAX_CHANGES => {
+                // Records forgotten near a change are not evidence any more: their expected
+                // counts hold the old world there by construction.
                 let evidence: Vec<Evidence> = sorted
                     .iter()
                     .zip(r.expected_counts())
+                    .filter(|(rec, _)| {
+                        let mid = Point::new(
+                            0.5 * (rec.p0[0] + rec.p1[0]),
+                            0.5 * (rec.p0[1] + rec.p1[1]),
+                        );
+                        !forget
+                            .iter()
+                            .any(|f| rec.t0 < f.before_s && (mid - f.center).norm() <= f.radius_m)
+                    })
                     .map(|(rec, &mu)| Evidence {
                         mid: Point::new(
                             0.5 * (rec.p0[0] + rec.p1[0]),
@@ -133,16 +144,18 @@ pub fn canonical_with(
                     })
                     .collect();
                 let last = radsurf_map::change::epoch_of(t_s, &cc);
-                radsurf_map::change::detect(&evidence, 1..=last, &cc)
-                    .into_iter()
-                    .filter(|c| {
-                        !changes
-                            .iter()
-                            .any(|o| o.t_s == c.t_s && (o.center - c.center).norm() <= cc.forget_m)
-                    })
-                    .take(MAX_CHANGES - changes.len())
-                    .map(|c| (c, cc))
-                    .collect::<Vec<_>>()
+                let mut known = changes.clone();
+                let mut fresh = Vec::new();
+                // Oldest first: a later alarm near an earlier one of this look is its echo.
+                for c in radsurf_map::change::detect(&evidence, 1..=last, &cc) {
+                    if fresh.len() + changes.len() < MAX_CHANGES
+                        && !radsurf_map::change::echoes(&c, &known, &cc)
+                    {
+                        known.push(c);
+                        fresh.push((c, cc));
+                    }
+                }
+                fresh
             }
             _ => Vec::new(),
         };
@@ -193,18 +206,13 @@ pub fn canonical_with(
             });
             changes.push(Change { center: at, ..c });
         }
-        // The source fit without the forgotten records near a change.
-        let kept: Vec<Record> = sorted
+        // The source fit without the older records near a change, out to where they would
+        // still hold a new source's activity down (or keep a removed one).
+        let discs: Vec<(f64, Point, f64)> = forget
             .iter()
-            .filter(|rec| {
-                let mid = Point::new(0.5 * (rec.p0[0] + rec.p1[0]), 0.5 * (rec.p0[1] + rec.p1[1]));
-                !forget
-                    .iter()
-                    .any(|f| rec.t0 < f.before_s && (mid - f.center).norm() <= f.radius_m)
-            })
-            .copied()
+            .map(|f| (f.before_s, f.center, SOURCE_FIT_FORGET * f.radius_m))
             .collect();
-        source_map = Some(map_of(s, &kept)?);
+        source_map = Some(map_of(s, &not_forgotten(&sorted, &discs))?);
     }
 }
 
@@ -212,8 +220,28 @@ pub fn canonical_with(
 /// solves).
 pub const MAX_CHANGES: usize = 8;
 
+/// The source fit leaves out the records older than a change this many times its
+/// forgetting radius from it: with only the forgotten disc left out, the older records
+/// around it, which the new source would still have reached, fitted it a fifth low.
+pub const SOURCE_FIT_FORGET: f64 = 2.5;
+
+/// The records a source fit may use after changes `discs` (`(since_s, centre, radius)`):
+/// all but those that started before a change with their midpoint within its radius.
+pub fn not_forgotten(records: &[Record], discs: &[(f64, Point, f64)]) -> Vec<Record> {
+    records
+        .iter()
+        .filter(|rec| {
+            let mid = Point::new(0.5 * (rec.p0[0] + rec.p1[0]), 0.5 * (rec.p0[1] + rec.p1[1]));
+            !discs
+                .iter()
+                .any(|&(t, c, r)| rec.t0 < t && (mid - c).norm() <= r)
+        })
+        .copied()
+        .collect()
+}
+
 /// A per-cell map of the scenario holding `records`.
-fn map_of(s: &Scenario, records: &[Record]) -> Result<Map, HarnessError> {
+pub fn map_of(s: &Scenario, records: &[Record]) -> Result<Map, HarnessError> {
     let mut m = Map::new(crate::config::map_config(s)?)?;
     m.merge_all(records);
     Ok(m)
@@ -486,5 +514,151 @@ pub fn score_at(s: &Scenario, f: &ActivityField, t: f64) -> JointScore {
         count_rate_rel_rmse: (se / n.max(1) as f64).sqrt(),
         sources,
         areas,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use radsurf_math::exposure::segment_exposure;
+    use rand::SeedableRng;
+    use rand_distr::Distribution;
+
+    /// The quick scenario (40 m square, 2 cps background) with `extra` TOML before its robot.
+    fn quick(extra: &str) -> Scenario {
+        let text = std::fs::read_to_string(format!(
+            "{}/../../deploy/scenarios/quick.toml",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap()
+        .replacen("[[robots]]", &format!("{extra}\n[[robots]]"), 1);
+        Scenario::from_toml(&text).unwrap()
+    }
+
+    /// Noisy records of lanes 4 m apart from `y0` over the 40 m square at 1 m/s from time
+    /// `t0`, over the sources `truth` present then, origin `origin`.
+    fn lanes(y0: f64, truth: &[(Point, f64)], t0: f64, origin: u32, seed: u64) -> Vec<Record> {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut out = Vec::new();
+        let mut y = y0;
+        let mut seq = 0u64;
+        while y < 40.0 {
+            for x in 0..40 {
+                let (p0, p1) = (Point::new(x as f64, y), Point::new(x as f64 + 1.0, y));
+                let mean = 2.0
+                    + truth
+                        .iter()
+                        .map(|(q, a)| a * segment_exposure(*q, p0, p1, 1.0, 0.5))
+                        .sum::<f64>();
+                let t = t0 + seq as f64;
+                out.push(Record {
+                    origin,
+                    seq,
+                    t0: t,
+                    t1: t + 1.0,
+                    p0: [p0.x, p0.y],
+                    p1: [p1.x, p1.y],
+                    counts: rand_distr::Poisson::new(mean).unwrap().sample(&mut rng) as u64,
+                    chi: 1.0,
+                    standoff_m: 0.5,
+                    background_cps: 2.0,
+                });
+                seq += 1;
+            }
+            y += 4.0;
+        }
+        out
+    }
+
+    /// The canonical map of two passes over the static quick source, then two with `after`
+    /// (the sources of the world by then), and its sources.
+    fn two_worlds(s: &Scenario, after: &[(Point, f64)]) -> Canonical {
+        let before = [(Point::new(25.0, 15.0), 150.0)];
+        let mut map = Map::new(crate::config::map_config(s).unwrap()).unwrap();
+        map.merge_all(&lanes(2.0, &before, 0.0, 1, 1));
+        map.merge_all(&lanes(0.0, &before, 500.0, 2, 2));
+        map.merge_all(&lanes(2.0, after, 1200.0, 3, 3));
+        map.merge_all(&lanes(0.0, after, 1700.0, 4, 4));
+        canonical(s, &mut map).unwrap()
+    }
+
+    /// Activity of `c`'s map farther than 3 m from every point of `truth`, and within 3 m of
+    /// `p`.
+    fn activity(c: &Canonical, truth: &[Point], p: Point) -> (f64, f64) {
+        let f = c.map.field();
+        let g = *f.grid();
+        let (mut far, mut near) = (0.0, 0.0);
+        for (q, a) in cell_and_point_activity(&f, &g) {
+            if truth.iter().all(|t| (q - *t).norm() > 3.0) {
+                far += a;
+            }
+            if (q - p).norm() <= 3.0 {
+                near += a;
+            }
+        }
+        (far, near)
+    }
+
+    #[test]
+    fn the_canonical_map_forgets_where_a_source_appeared_and_maps_it_from_the_new_records() {
+        let old = (Point::new(25.0, 15.0), 150.0);
+        let new = (Point::new(10.0, 31.0), 300.0);
+        let s = quick("");
+        let c = two_worlds(&s, &[old, new]);
+        assert!(
+            c.changes
+                .iter()
+                .any(|ch| ch.kind == radsurf_map::ChangeKind::Rise
+                    && (ch.center - new.0).norm() < 3.0),
+            "{:?}",
+            c.changes
+        );
+        let (phantom, near) = activity(&c, &[old.0, new.0], new.0);
+        assert!(
+            (near - new.1).abs() < 0.1 * new.1,
+            "{near} cps near the new source"
+        );
+        assert!(
+            phantom < 0.05 * (old.1 + new.1),
+            "{phantom} cps of phantom activity"
+        );
+        let (_, near_old) = activity(&c, &[old.0, new.0], old.0);
+        assert!(
+            (near_old - old.1).abs() < 0.1 * old.1,
+            "{near_old} at the old source"
+        );
+        // Without the test, the older records hold the new source down.
+        let mut off = s.clone();
+        off.file.map.change_test = false;
+        let stale = two_worlds(&off, &[old, new]);
+        assert!(stale.changes.is_empty());
+        let (_, held) = activity(&stale, &[old.0, new.0], new.0);
+        assert!(held < near - 0.1 * new.1, "{held} vs {near}");
+    }
+
+    #[test]
+    fn the_canonical_map_forgets_a_removed_source() {
+        let old = (Point::new(25.0, 15.0), 150.0);
+        let s = quick("");
+        let c = two_worlds(&s, &[]);
+        assert!(
+            c.changes
+                .iter()
+                .any(|ch| ch.kind == radsurf_map::ChangeKind::Fall),
+            "{:?}",
+            c.changes
+        );
+        let (total, near) = activity(&c, &[], old.0);
+        assert!(near < 10.0, "{near} cps where the source was");
+        assert!(total < 20.0, "{total} cps in all");
+        assert!(c.found.is_empty(), "{:?}", c.found);
+    }
+
+    #[test]
+    fn the_canonical_map_of_a_static_world_changes_nothing() {
+        let old = (Point::new(25.0, 15.0), 150.0);
+        let s = quick("");
+        let c = two_worlds(&s, &[old]);
+        assert!(c.changes.is_empty(), "{:?}", c.changes);
     }
 }

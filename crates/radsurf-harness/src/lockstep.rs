@@ -529,7 +529,24 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
                 .find(|u| u.alive)
                 .and_then(|u| u.brain.tracker())
                 .map(|t| tracker_field(s, t));
-            let found = crate::joint::find_sources(s, &mut union, field.as_ref());
+            // Where the robots' maps raised change alarms, the look forgets what the older
+            // records said there, as they do.
+            let forget = radsurf_map::ChangeConfig::default().forget_m;
+            let discs: Vec<(f64, Point, f64)> = units
+                .iter()
+                .filter(|u| u.alive)
+                .filter_map(|u| u.brain.tracker())
+                .flat_map(|t| t.alarms().iter().map(|a| (a.change.t_s, a.focus, forget)))
+                .collect();
+            let found = if discs.is_empty() {
+                crate::joint::find_sources(s, &mut union, field.as_ref())
+            } else {
+                let records: Vec<radsurf_map::Record> = union.records().copied().collect();
+                let mut kept = Map::new(config::map_config(s)?)?;
+                kept.share_footprints(footprints.clone());
+                kept.merge_all(&crate::joint::not_forgotten(&records, &discs));
+                crate::joint::find_sources(s, &mut kept, field.as_ref())
+            };
             look_wall += clock.elapsed().as_secs_f64();
             detect(&mut events, s, &found, t);
             if sources_right(&found, &truth_at(&world, t)) {

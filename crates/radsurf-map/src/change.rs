@@ -272,6 +272,20 @@ pub fn detect(
     kept
 }
 
+/// Whether alarm `c` is an echo of an earlier change in `known`: of the same epoch and
+/// within [`ChangeConfig::forget_m`] of one (the same change seen again), or of the same kind
+/// within twice that of one from an earlier epoch (what the forgetting itself leaves
+/// unexplained around a change: a new source's first fit is a little off, and the records
+/// around it then read above it). A change of the other kind there (a source that came and
+/// went) is not an echo.
+pub fn echoes(c: &Change, known: &[Change], cfg: &ChangeConfig) -> bool {
+    known.iter().any(|o| {
+        let d = (o.center - c.center).norm();
+        (o.t_s == c.t_s && d <= cfg.forget_m)
+            || (o.kind == c.kind && o.t_s <= c.t_s && d <= 2.0 * cfg.forget_m)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -374,6 +388,36 @@ mod tests {
         let forward = detect(&ev, 1..=10, &cfg());
         ev.reverse();
         assert_eq!(detect(&ev, 1..=10, &cfg()), forward);
+    }
+
+    #[test]
+    fn a_later_alarm_of_the_same_kind_near_a_change_is_its_echo_and_the_other_kind_is_not() {
+        let c = cfg();
+        let first = Change {
+            center: Point::new(10.0, 31.0),
+            t_s: 1440.0,
+            kind: ChangeKind::Rise,
+            g: 700.0,
+            ratio: 24.0,
+        };
+        let later = |kind, x| Change {
+            center: Point::new(x, 37.5),
+            t_s: 2040.0,
+            kind,
+            g: 42.0,
+            ratio: 3.3,
+        };
+        assert!(echoes(&later(ChangeKind::Rise, 7.5), &[first], &c));
+        assert!(!echoes(&later(ChangeKind::Fall, 7.5), &[first], &c));
+        assert!(!echoes(&later(ChangeKind::Rise, 40.0), &[first], &c));
+        assert!(echoes(
+            &Change {
+                center: Point::new(12.0, 31.0),
+                ..first
+            },
+            &[first],
+            &c
+        ));
     }
 
     #[test]

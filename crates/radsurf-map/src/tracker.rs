@@ -561,7 +561,23 @@ impl Tracker {
         }
         self.settle(3);
         let first = self.alarms.len();
-        for change in self.detect(from..=through, &cfg) {
+        let mut known: Vec<Change> = self
+            .alarms
+            .iter()
+            .map(|a| Change {
+                center: a.focus,
+                ..a.change
+            })
+            .collect();
+        let mut fresh: Vec<Change> = Vec::new();
+        // Oldest first: a later alarm near an earlier one is its echo.
+        for c in self.detect(from..=through, &cfg) {
+            if !change::echoes(&c, &known, &cfg) {
+                known.push(c);
+                fresh.push(c);
+            }
+        }
+        for change in fresh {
             // Centred on the activity the map holds near the block, if any (a removed
             // source), else on the block.
             let (_, at) = self.activity_near(change.center, &cfg);
@@ -669,8 +685,16 @@ impl Tracker {
 
     /// The change test of epochs `epochs` on the records that still count.
     fn detect(&self, epochs: std::ops::RangeInclusive<i64>, cfg: &ChangeConfig) -> Vec<Change> {
+        // Records forgotten near an alarm are not evidence any more: their expected counts
+        // hold the old world there by construction.
+        let forgotten = |r: usize| {
+            let (o, m) = (&self.obs[r], self.obs[r].mid());
+            self.alarms
+                .iter()
+                .any(|a| o.t0 < a.change.t_s && (m - a.focus).norm() <= cfg.forget_m)
+        };
         let evidence: Vec<Evidence> = (0..self.obs.len())
-            .filter(|&r| !self.retired[r])
+            .filter(|&r| !self.retired[r] && !forgotten(r))
             .map(|r| Evidence {
                 mid: self.obs[r].mid(),
                 t0: self.obs[r].t0,

@@ -194,6 +194,15 @@ pub fn joint_of(
         "count_rate_rel_rmse": sc.count_rate_rel_rmse,
         "sources": sc.sources,
         "areas": sc.areas,
+        // What the change test found in these records: where the map forgot what older
+        // records said, and since when.
+        "changes": j.changes.iter().map(|c| serde_json::json!({
+            "since_s": c.t_s,
+            "at": [c.center.x, c.center.y],
+            "kind": c.kind.name(),
+            "g": c.g,
+            "ratio": c.ratio,
+        })).collect::<Vec<_>>(),
     });
     Ok((snap, summary))
 }
