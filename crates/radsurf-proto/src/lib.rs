@@ -376,6 +376,36 @@ mod tests {
     }
 
     #[test]
+    fn persistent_monitoring_golden_bytes() {
+        // Version 1; Command's ninth variant (8), then the bool as one byte.
+        assert_eq!(encode(&Command::SetPersistent(true)), vec![1, 8, 1]);
+        assert_eq!(encode(&Command::SetPersistent(false)), vec![1, 8, 0]);
+        // A plan ends with its new flag: after `recalled`, one byte.
+        let p = Plan {
+            version: 1,
+            region: vec![],
+            focus: None,
+            target_bits: 3.0,
+            paused: false,
+            recalled: false,
+            persistent: true,
+        };
+        let mut want = vec![1, 1, 0, 0];
+        want.extend_from_slice(&3.0f64.to_le_bytes());
+        want.extend_from_slice(&[0, 0, 1]);
+        assert_eq!(encode(&p), want);
+        assert!(
+            Plan {
+                persistent: false,
+                ..p.clone()
+            }
+            .apply(&Command::SetPersistent(true))
+            .persistent
+        );
+        assert!(!p.apply(&Command::SetPersistent(false)).persistent);
+    }
+
+    #[test]
     fn daemon_stats_golden_bytes() {
         let bytes = encode(&DaemonStats {
             id: 4,
