@@ -529,9 +529,10 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
                 .find(|u| u.alive)
                 .and_then(|u| u.brain.tracker())
                 .map(|t| tracker_field(s, t));
-            // Where the robots' maps raised change alarms, the look forgets what the older
-            // records said there, as they do.
-            let forget = radsurf_map::ChangeConfig::default().forget_m;
+            // Where the robots' maps raised change alarms, the look's source fit leaves out
+            // the older records there, as the canonical map's does.
+            let forget =
+                crate::joint::SOURCE_FIT_FORGET * radsurf_map::ChangeConfig::default().forget_m;
             let discs: Vec<(f64, Point, f64)> = units
                 .iter()
                 .filter(|u| u.alive)
