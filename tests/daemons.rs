@@ -280,6 +280,52 @@ async fn a_region_retask_reaches_every_robot_even_one_that_was_down() {
     }
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn persistent_monitoring_is_entered_and_left_by_signed_command() {
+    let swarm = Swarm::new("persist", 2);
+    let obs = Observer::new(&swarm).await;
+    obs.wait_for("both robots' first state", Duration::from_secs(60), |g| {
+        g.states.len() == 2
+    })
+    .await;
+    let on = swarm.plan(&swarm.initial_plan(), Command::SetPersistent(true));
+    obs.put(obs.keys.command(), encode(&on)).await;
+    // Complete, they patrol: in mode patrolling, and still measuring.
+    obs.wait_for("both robots patrolling", Duration::from_secs(240), |g| {
+        (1..=2).all(|i| {
+            g.states.get(&i).is_some_and(|s| {
+                s.plan_version == on.plan.version && s.mode == radsurf_proto::Mode::Patrolling
+            })
+        })
+    })
+    .await;
+    let before = obs
+        .seen
+        .lock()
+        .unwrap()
+        .published
+        .get(&1)
+        .map_or(0, BTreeSet::len);
+    obs.wait_for(
+        "robot 1 measuring on patrol",
+        Duration::from_secs(60),
+        |g| g.published.get(&1).map_or(0, BTreeSet::len) >= before + 50,
+    )
+    .await;
+    // Off: they finish and rest, and their maps agree.
+    let base = on.plan.clone();
+    let off = swarm.plan(&base, Command::SetPersistent(false));
+    assert!(off.plan.version > on.plan.version);
+    obs.put(obs.keys.command(), encode(&off)).await;
+    obs.wait_for(
+        "both complete with equal digests after leaving persistent monitoring",
+        Duration::from_secs(240),
+        all_complete_and_agree(&[1, 2]),
+    )
+    .await;
+    assert!(!swarm.logs().contains("panicked"));
+}
+
 /// Replays robot `id` has refused so far, from its stats queryable (0 if it does not answer).
 async fn replayed(obs: &Observer, id: u32) -> u64 {
     obs.refusals(id).await.get("replayed").copied().unwrap_or(0)

@@ -754,8 +754,12 @@ impl<'a> Observer<'a> {
         }
         let states = &self.seen.states;
         let all_complete = states.len() == n && states.values().all(|x| x.mode == Mode::Complete);
+        // Persistent monitoring never ends by itself: it runs to the scenario's duration, and
+        // is complete there if every robot's map is (patrolling).
+        let all_patrolling =
+            states.len() == n && states.values().all(|x| x.mode == Mode::Patrolling);
         if self.done_at.is_none() && (all_complete || t >= f.duration_s) {
-            self.seen.complete = all_complete;
+            self.seen.complete = all_complete || all_patrolling;
             self.done_at = Some((Instant::now(), t));
         }
         let Some((at, t_done)) = self.done_at else {
