@@ -655,6 +655,30 @@ mod tests {
     }
 
     #[test]
+    fn with_a_memory_the_canonical_map_reads_the_recent_records_only() {
+        let old = (Point::new(25.0, 15.0), 150.0);
+        let mut s = quick("");
+        let full = two_worlds(&s, &[old]);
+        s.file.map.memory_s = Some(400.0);
+        let recent = two_worlds(&s, &[old]);
+        // The last pass (1700 s on, 400 records) alone: about a quarter of the entries.
+        assert!(
+            (recent.map.nonzeros as f64) < 0.35 * full.map.nonzeros as f64,
+            "{} of {}",
+            recent.map.nonzeros,
+            full.map.nonzeros
+        );
+        assert!(
+            recent
+                .found
+                .iter()
+                .any(|f| (Point::new(f.position[0], f.position[1]) - old.0).norm() < 1.0),
+            "{:?}",
+            recent.found
+        );
+    }
+
+    #[test]
     fn the_canonical_map_of_a_static_world_changes_nothing() {
         let old = (Point::new(25.0, 15.0), 150.0);
         let s = quick("");

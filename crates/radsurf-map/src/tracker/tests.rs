@@ -484,3 +484,36 @@ fn a_removed_source_is_an_alarm_and_leaves_the_map() {
     let (_, stale) = run(false);
     assert!(stale > 100.0, "{stale}");
 }
+
+#[test]
+fn with_a_memory_old_records_count_no_more_and_their_ground_opens_again() {
+    let (grid, region) = square(40.0);
+    let cfg = TrackerConfig {
+        memory_s: Some(600.0),
+        ..config(40.0)
+    };
+    let mut t = Tracker::new(grid, region, cfg).unwrap();
+    // Cleared at the start; then, 2000 s later, a few records far from that ground.
+    let early = lanes_at(40.0, 4.0, 2.0, &[], 0.0, 0, 1);
+    feed(&mut t, &early);
+    t.settle(5);
+    let (i, j) = grid.cell_of(Point::new(20.0, 20.0)).unwrap();
+    assert!(t.cell(i, j).unwrap().cleared);
+    let mut late = lanes_at(40.0, 40.0, 39.0, &[], 2000.0, 5000, 2);
+    late.truncate(40);
+    late.extend(
+        lanes_at(40.0, 40.0, 39.0, &[], 2100.0, 6000, 3)
+            .into_iter()
+            .take(40),
+    );
+    feed(&mut t, &late);
+    t.settle(5);
+    // Every early record ended more than 600 s before the newest one: none counts.
+    assert_eq!(t.len(), early.len() + late.len());
+    assert_eq!(t.weighted(), late.len());
+    assert!(
+        !t.cell(i, j).unwrap().cleared,
+        "ground measured only long ago is open again"
+    );
+    assert!(t.alarms().is_empty());
+}
