@@ -227,6 +227,10 @@ pub struct Event {
     /// where it had been), from the looks every `sources_every_s` and the final fit; `None`
     /// if they never did.
     pub t_detect_s: Option<f64>,
+    /// A move: at the looks while the source moved, the largest distance from where it was
+    /// to the nearest found source, metres (infinite, `null` in JSON, when a look found
+    /// none; `None` without a look during the move).
+    pub moving_error_m: Option<f64>,
 }
 
 /// The events of the scenario's timelines, not yet detected.
@@ -239,6 +243,7 @@ fn events_of(s: &Scenario) -> Vec<Event> {
                 source: i,
                 t_world_s: t,
                 t_detect_s: None,
+                moving_error_m: None,
             })
         };
         if let Some(a) = tl.appear_s.filter(|&a| a > 0.0) {
@@ -262,11 +267,22 @@ fn detect(events: &mut [Event], s: &Scenario, found: &[FoundSource], t: f64) {
             .any(|f| (Point::new(f.position[0], f.position[1]) - p).norm() <= 1.0)
     };
     for e in events.iter_mut() {
+        let home = s.sources[e.source].position;
+        let tl = &s.source_timelines[e.source];
+        if e.kind == "move" {
+            let end = tl.path.last().map_or(e.t_world_s, |w| w.0);
+            if t >= e.t_world_s && t <= end {
+                let p = tl.position(home, t);
+                let err = found
+                    .iter()
+                    .map(|f| (Point::new(f.position[0], f.position[1]) - p).norm())
+                    .fold(f64::INFINITY, f64::min);
+                e.moving_error_m = Some(e.moving_error_m.map_or(err, |m: f64| m.max(err)));
+            }
+        }
         if e.t_detect_s.is_some() || t < e.t_world_s {
             continue;
         }
-        let home = s.sources[e.source].position;
-        let tl = &s.source_timelines[e.source];
         let now = tl.position(home, t);
         let seen = match e.kind {
             "remove" => !near(tl.position(home, e.t_world_s)),
