@@ -225,6 +225,8 @@ pub struct Patrol {
     pub revisit_s: f64,
 }
 
+/// Epochs before the newest complete one that the change test judges again each time.
+const RETEST_EPOCHS: i64 = 4;
 /// A record this close to a cell (its exposure at least as from this distance) counts as a
 /// visit of the cell for persistent monitoring, metres.
 const VISIT_M: f64 = 5.0;
@@ -540,7 +542,13 @@ impl Tracker {
         if through <= self.tested_through {
             return;
         }
-        let from = self.tested_through + 1;
+        // The last few epochs are judged again each time: records of an epoch keep arriving
+        // from peers after it ends, and the map around a change moves as they do (an alarm
+        // missed under one estimate may stand under the next; one already raised is an
+        // echo and not raised again).
+        let from = (self.tested_through + 1)
+            .min(through - RETEST_EPOCHS)
+            .max(1);
         self.tested_through = through;
         if let Some(m) = self.cfg.memory_s {
             let before = self.latest_t - m;
