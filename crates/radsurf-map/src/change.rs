@@ -3,7 +3,8 @@
 //!
 //! **Blocks and epochs.** The plane is cut into square blocks ([`ChangeConfig::block_m`],
 //! anchored at the origin) and time into epochs ([`ChangeConfig::epoch_s`], from time 0). A
-//! record belongs to the block of its segment's midpoint and to the epoch of its start.
+//! record belongs to the epoch of its start and to the neighbourhood of every block whose
+//! centre lies within [`ChangeConfig::reach_m`] of its segment's midpoint.
 //!
 //! **The test.** Let `K` be a set of records' counts and `M` their expected counts under the
 //! map fitted to all the records held. For a block, epoch `e` (`K_new`, `M_new`) is compared
@@ -38,6 +39,11 @@ pub struct ChangeConfig {
     pub epoch_s: f64,
     /// Side of a block, metres.
     pub block_m: f64,
+    /// A block's neighbourhood: the records whose midpoint lies this close to its centre,
+    /// metres. Wider than the block: a robot passing a new source a few metres off leaves
+    /// its records in the blocks beside it, and the older records of one block are few
+    /// where lanes ran between blocks.
+    pub reach_m: f64,
     /// The cells this close to where a change is are estimated from the records after the
     /// alarm's epoch only, metres.
     pub forget_m: f64,
@@ -62,6 +68,7 @@ impl Default for ChangeConfig {
         Self {
             epoch_s: 60.0,
             block_m: 5.0,
+            reach_m: 7.5,
             forget_m: 8.0,
             min_g: 40.0,
             min_ratio: 3.0,
@@ -133,12 +140,15 @@ pub struct Evidence {
 struct Sums {
     k: f64,
     m: f64,
+    /// Records whose midpoint lies in the block itself.
+    own: f64,
 }
 
 impl Sums {
     fn add(&mut self, o: Sums) {
         self.k += o.k;
         self.m += o.m;
+        self.own += o.own;
     }
 }
 
@@ -193,10 +203,11 @@ pub fn epoch_of(t: f64, cfg: &ChangeConfig) -> i64 {
 
 /// The alarms of `evidence` (the records still weighted, with their expected counts under
 /// one fitted map) in epochs `epochs` (inclusive range; older epochs are the reference only).
-/// Per block, its epochs are taken in order: the first alarm ends that block's look (the map
-/// must be solved again without the records it retires before later epochs can be judged).
-/// Alarms of one epoch closer than [`ChangeConfig::forget_m`] to a stronger one are one
-/// change seen from two blocks: only the stronger is kept. The result is ordered by time,
+/// Per block, each epoch is judged against all the block's epochs before it, and the
+/// strongest alarm stands (the map must be solved again with what it forgets before later
+/// epochs can be judged).
+/// Alarms of one epoch closer than [`ChangeConfig::forget_m`] plus [`ChangeConfig::reach_m`]
+/// to a stronger one are one change seen from two neighbourhoods: only the stronger is kept. The result is ordered by time,
 /// then by place, and is a function of the set of records, not of their order.
 pub fn detect(
     evidence: &[Evidence],
@@ -204,6 +215,7 @@ pub fn detect(
     cfg: &ChangeConfig,
 ) -> Vec<Change> {
     let mut bins: BTreeMap<((i64, i64), i64), Sums> = BTreeMap::new();
+    let span = (cfg.reach_m / cfg.block_m).ceil() as i64;
     for e in evidence {
         if !(e.mid.x.is_finite() && e.mid.y.is_finite() && e.t0.is_finite()) {
             continue;
@@ -212,53 +224,76 @@ pub fn detect(
         if epoch > *epochs.end() {
             continue;
         }
-        bins.entry((block_of(e.mid, cfg), epoch))
-            .or_default()
-            .add(Sums { k: e.k, m: e.mu });
+        // Every block whose centre lies within the neighbourhood's reach of the record.
+        let home = block_of(e.mid, cfg);
+        for bx in home.0 - span..=home.0 + span {
+            for by in home.1 - span..=home.1 + span {
+                let c = Point::new(
+                    (bx as f64 + 0.5) * cfg.block_m,
+                    (by as f64 + 0.5) * cfg.block_m,
+                );
+                if (c - e.mid).norm() <= cfg.reach_m {
+                    let own = f64::from(u8::from((bx, by) == home));
+                    bins.entry(((bx, by), epoch)).or_default().add(Sums {
+                        k: e.k,
+                        m: e.mu,
+                        own,
+                    });
+                }
+            }
+        }
     }
-    let mut alarms = Vec::new();
+    // Per block, its strongest alarm: under a map that compromises between two worlds, the
+    // old world's epochs differ among themselves too (their records lie nearer or farther
+    // from where the fit put the compromise), weakly; the change itself stands out.
+    let mut alarms: Vec<(f64, Change)> = Vec::new();
     let mut block: Option<(i64, i64)> = None;
     let mut old = Sums::default();
-    let mut done = false;
+    let mut best: Option<(f64, Change)> = None;
     for (&(b, epoch), &sums) in &bins {
         if block != Some(b) {
+            alarms.extend(best.take());
             block = Some(b);
             old = Sums::default();
-            done = false;
-        }
-        if done {
-            continue;
         }
         if epochs.contains(&epoch) {
             if let Some((kind, g, ratio)) = test((old.k, old.m), (sums.k, sums.m), cfg) {
-                alarms.push(Change {
-                    center: Point::new(
+                if best.is_none_or(|(_, c)| g > c.g) {
+                    let center = Point::new(
                         (b.0 as f64 + 0.5) * cfg.block_m,
                         (b.1 as f64 + 0.5) * cfg.block_m,
-                    ),
-                    t_s: epoch as f64 * cfg.epoch_s,
-                    kind,
-                    g,
-                    ratio,
-                });
-                done = true;
-                continue;
+                    );
+                    let t_s = epoch as f64 * cfg.epoch_s;
+                    best = Some((
+                        sums.own,
+                        Change {
+                            center,
+                            t_s,
+                            kind,
+                            g,
+                            ratio,
+                        },
+                    ));
+                }
             }
         }
         old.add(sums);
     }
-    // One change seen from several blocks of one epoch: the strongest stands for it.
-    alarms.sort_by(|a, b| {
+    alarms.extend(best.take());
+    // One change seen from several blocks of one epoch: the strongest stands for it (of
+    // equals, the one holding most of the new records itself).
+    alarms.sort_by(|(oa, a), (ob, b)| {
         b.g.total_cmp(&a.g)
+            .then(ob.total_cmp(oa))
             .then(a.t_s.total_cmp(&b.t_s))
             .then(a.center.x.total_cmp(&b.center.x))
             .then(a.center.y.total_cmp(&b.center.y))
     });
     let mut kept: Vec<Change> = Vec::new();
-    for a in alarms {
+    for (_, a) in alarms {
         if !kept
             .iter()
-            .any(|k| k.t_s == a.t_s && (k.center - a.center).norm() <= cfg.forget_m)
+            .any(|k| k.t_s == a.t_s && (k.center - a.center).norm() <= cfg.forget_m + cfg.reach_m)
         {
             kept.push(a);
         }
