@@ -121,23 +121,16 @@ pub fn canonical_with(
             Some(cc) if changes.len() < MAX_CHANGES => {
                 // Records forgotten near a change are not evidence any more: their expected
                 // counts hold the old world there by construction.
+                let discs: Vec<(f64, Point, f64)> = forget
+                    .iter()
+                    .map(|f| (f.before_s, f.center, f.radius_m))
+                    .collect();
                 let evidence: Vec<Evidence> = sorted
                     .iter()
                     .zip(r.expected_counts())
-                    .filter(|(rec, _)| {
-                        let mid = Point::new(
-                            0.5 * (rec.p0[0] + rec.p1[0]),
-                            0.5 * (rec.p0[1] + rec.p1[1]),
-                        );
-                        !forget
-                            .iter()
-                            .any(|f| rec.t0 < f.before_s && (mid - f.center).norm() <= f.radius_m)
-                    })
+                    .filter(|(rec, _)| !forgotten(rec, &discs))
                     .map(|(rec, &mu)| Evidence {
-                        mid: Point::new(
-                            0.5 * (rec.p0[0] + rec.p1[0]),
-                            0.5 * (rec.p0[1] + rec.p1[1]),
-                        ),
+                        mid: midpoint(rec),
                         t0: rec.t0,
                         k: rec.counts as f64,
                         mu,
@@ -230,14 +223,23 @@ pub const SOURCE_FIT_FORGET: f64 = 2.5;
 pub fn not_forgotten(records: &[Record], discs: &[(f64, Point, f64)]) -> Vec<Record> {
     records
         .iter()
-        .filter(|rec| {
-            let mid = Point::new(0.5 * (rec.p0[0] + rec.p1[0]), 0.5 * (rec.p0[1] + rec.p1[1]));
-            !discs
-                .iter()
-                .any(|&(t, c, r)| rec.t0 < t && (mid - c).norm() <= r)
-        })
+        .filter(|rec| !forgotten(rec, discs))
         .copied()
         .collect()
+}
+
+/// Whether record `rec` started before one of the changes `discs` with its midpoint within
+/// that change's radius.
+fn forgotten(rec: &Record, discs: &[(f64, Point, f64)]) -> bool {
+    let mid = midpoint(rec);
+    discs
+        .iter()
+        .any(|&(t, c, r)| rec.t0 < t && (mid - c).norm() <= r)
+}
+
+/// The midpoint of a record's segment.
+fn midpoint(rec: &Record) -> Point {
+    Point::new(0.5 * (rec.p0[0] + rec.p1[0]), 0.5 * (rec.p0[1] + rec.p1[1]))
 }
 
 /// A per-cell map of the scenario holding `records`.

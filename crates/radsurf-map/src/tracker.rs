@@ -84,35 +84,31 @@ pub struct TrackerConfig {
 
 impl TrackerConfig {
     fn validate(&self) -> Result<(), JointError> {
-        for (name, v) in [
-            ("detection_limit", self.detection_limit),
-            ("position_sd_m", self.position_sd_m),
-            ("activity_rel_sd", self.activity_rel_sd),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(JointError::Parameter(name, v));
-            }
-        }
         if self.work_per_step == 0 {
             return Err(JointError::Parameter("work_per_step", 0.0));
         }
-        if let Some(m) = self.memory_s {
-            if !(m.is_finite() && m > 0.0) {
-                return Err(JointError::Parameter("memory_s", m));
-            }
-        }
+        // Every setting that must be a finite number above zero, the optional ones when set.
+        let mut positive = vec![
+            ("detection_limit", self.detection_limit),
+            ("position_sd_m", self.position_sd_m),
+            ("activity_rel_sd", self.activity_rel_sd),
+        ];
+        positive.extend(self.memory_s.map(|m| ("memory_s", m)));
         if let Some(c) = self.change {
-            for (name, v) in [
+            positive.extend([
                 ("change.epoch_s", c.epoch_s),
                 ("change.block_m", c.block_m),
+                ("change.reach_m", c.reach_m),
                 ("change.forget_m", c.forget_m),
-            ] {
-                if !(v.is_finite() && v > 0.0) {
-                    return Err(JointError::Parameter(name, v));
-                }
-            }
+            ]);
         }
-        Ok(())
+        match positive
+            .into_iter()
+            .find(|(_, v)| !(v.is_finite() && *v > 0.0))
+        {
+            Some((name, v)) => Err(JointError::Parameter(name, v)),
+            None => Ok(()),
+        }
     }
 
     /// The information `h*` at which an empty cell clears with margin ([`PLANNING_Z`]),
