@@ -117,6 +117,12 @@ pub fn canonical_with(
                     .collect()
             },
         )?;
+        // The sources the second stage held: the ones its cells and blocks did not explain
+        // better without (`radsurf_map::joint`'s pruning), in the fit's order.
+        found.retain(|f| {
+            let at = Point::new(f.position[0], f.position[1]);
+            r.sources().iter().any(|k| k.position == at)
+        });
         let fresh = match change {
             Some(cc) if changes.len() < MAX_CHANGES => {
                 // Records forgotten near a change are not evidence any more: their expected

@@ -20,6 +20,11 @@
 //! tried). Start at zero, fixed order, fixed stopping rule: two robots holding the same
 //! records compute the same bits.
 //!
+//! **Blocks and points.** Beyond the first stage the unknowns also include blocks (4 m
+//! squares of uniform activity, (module `blocks`)) and the found point sources are each tested
+//! against the cells and blocks that would take their counts (module `prune`); see
+//! [`Reconstruction::solve_then`].
+//!
 //! **Uncertainty.** For each cell, the one-dimensional posterior of `a_j` given the others
 //! at their estimates, under the flat prior on `[0, alpha_max]` (see [`cell_posterior`] for
 //! why not the sparsity prior): the cell's data log-likelihood as a single offset Poisson
@@ -37,6 +42,9 @@ use radsurf_math::grid::Grid;
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::{Calibration, Point};
 use thiserror::Error;
+
+mod blocks;
+mod prune;
 
 /// Why a reconstruction cannot be set up.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -75,6 +83,12 @@ pub struct JointConfig {
     /// Stop when a sweep changes the activities by less than this fraction of their total
     /// (or of `eps`, if larger).
     pub tolerance: f64,
+    /// Side of the blocks of uniform activity beside the cells, metres (0: none). Each block
+    /// of the grid's cells (aligned to the grid) is one more unknown: one activity spread
+    /// evenly over its cells, under the same prior as a cell's. Contaminated ground is then a
+    /// few blocks rather than hundreds of cells that each pay the prior, which would gather
+    /// it into a few strong cells (see the module `blocks`).
+    pub block_m: f64,
 }
 
 impl JointConfig {
@@ -104,6 +118,7 @@ impl JointConfig {
             alpha_max,
             max_sweeps: 60,
             tolerance: 1e-4,
+            block_m: 4.0,
         })
     }
 
@@ -134,6 +149,9 @@ impl JointConfig {
         }
         if !(self.spike.is_finite() && self.spike >= 0.0) {
             return Err(JointError::Parameter("spike", self.spike));
+        }
+        if !(self.block_m.is_finite() && self.block_m >= 0.0) {
+            return Err(JointError::Parameter("block_m", self.block_m));
         }
         Ok(())
     }
@@ -185,6 +203,9 @@ pub struct Reconstruction {
     sources: Vec<KnownSource>,
     /// Per record (in the order solved): its expected counts under the solution.
     expected: Vec<f64>,
+    /// Every unknown's activity, the cells' then the blocks' (where the second stage's
+    /// pruning starts from).
+    unknowns: Vec<f64>,
 }
 
 /// What a change alarm makes the canonical solve forget ([`crate::change`]): the records
@@ -470,7 +491,15 @@ impl Reconstruction {
         cfg: &JointConfig,
         detection_limit: f64,
     ) -> Result<Self, JointError> {
-        Self::solve_then(records, grid, region, cfg, detection_limit, |_| Vec::new())
+        Self::stages(
+            records,
+            grid,
+            region,
+            cfg,
+            detection_limit,
+            &[],
+            None::<fn(&Reconstruction) -> Vec<KnownSource>>,
+        )
     }
 
     /// The canonical solve in two stages: the cells alone as [`solve`](Self::solve), then
@@ -480,8 +509,14 @@ impl Reconstruction {
     /// reach). A grid cannot hold a point source between cell centres (a source on a cell
     /// corner read as one cell overstates the count rate above that cell threefold), nor its
     /// counts beyond the reach; the sources can. The cells then hold what the sources do not
-    /// explain: areas, sources too weak to fit, noise. With no sources named, the first
-    /// stage is the result.
+    /// explain: areas, sources too weak to fit, noise.
+    ///
+    /// From the second stage on, blocks of uniform activity stand beside the cells
+    /// ((module `blocks`): contaminated ground is a few blocks, not a few strong cells), and each
+    /// named source is tried without, its counts left to the cells and blocks around it,
+    /// starting from their map without any source (module `prune`): the fit explains a strip of
+    /// road as a row of points, which go where the blocks explain the records better. With
+    /// no sources named (or none kept), the cells and blocks without sources are the result.
     pub fn solve_then(
         records: &[Record],
         grid: &Grid,
@@ -506,6 +541,29 @@ impl Reconstruction {
         forget: &[Forget],
         find: impl FnOnce(&Reconstruction) -> Vec<KnownSource>,
     ) -> Result<Self, JointError> {
+        Self::stages(
+            records,
+            grid,
+            region,
+            cfg,
+            detection_limit,
+            forget,
+            Some(find),
+        )
+    }
+
+    /// The stages: the cells alone; with `find`, then the cells and blocks (module `blocks`),
+    /// and with the sources `find` names from the first, the cells and blocks again with
+    /// those held, each tried without (module `prune`) from the blocks' map.
+    fn stages(
+        records: &[Record],
+        grid: &Grid,
+        region: &ConvexPolygon,
+        cfg: &JointConfig,
+        detection_limit: f64,
+        forget: &[Forget],
+        find: Option<impl FnOnce(&Reconstruction) -> Vec<KnownSource>>,
+    ) -> Result<Self, JointError> {
         cfg.validate()?;
         if !(detection_limit.is_finite() && detection_limit > 0.0) {
             return Err(JointError::Parameter("detection_limit", detection_limit));
@@ -518,6 +576,26 @@ impl Reconstruction {
         let (cells, mut cols) = build(records, grid, region, cfg.reach_m);
         let mut base = base;
         forget_columns(records, grid, &cells, &mut cols, &mut base, forget);
+        // Blocks of `block_m` on four grids shifted by half a block: ground contaminated
+        // over a block's width is one row of blocks wherever it lies. (A second scale of
+        // half that was tried: it held a point source between lanes as a small block, and
+        // patch_and_source's patch as points.)
+        let mut blocks = Vec::new();
+        let side = blocks::side_cells(cfg.block_m, grid.cell());
+        let h = side / 2;
+        for offset in [(0, 0), (h, 0), (0, h), (h, h)] {
+            blocks.extend(blocks::add(
+                grid,
+                &cells,
+                &mut cols,
+                side,
+                offset,
+                records.len(),
+            ));
+        }
+        // The cells alone: the point fit's seeds. A block can hold a point source seen
+        // only from lanes metres away nearly as well as a cell (and does, visited first):
+        // the seeds come from the cells.
         let first = Self::solve_cells(
             records,
             grid,
@@ -525,9 +603,13 @@ impl Reconstruction {
             detection_limit,
             &k,
             base.clone(),
-            (cells.clone(), &cols),
+            (cells.clone(), &cols, &[]),
             Vec::new(),
+            &[],
         );
+        let Some(find) = find else {
+            return Ok(first);
+        };
         let sources: Vec<KnownSource> = find(&first)
             .into_iter()
             .filter(|s| {
@@ -537,21 +619,43 @@ impl Reconstruction {
                     && s.activity > 0.0
             })
             .collect();
-        if sources.is_empty() {
-            return Ok(first);
-        }
         drop(first);
-        for (b, r) in base.iter_mut().zip(records) {
+        // The cells and blocks, no point held: the map where the fit names nothing, and
+        // where its points are tried without from.
+        let mut ground = Self::solve_cells(
+            records,
+            grid,
+            cfg,
+            detection_limit,
+            &k,
+            base.clone(),
+            (cells.clone(), &cols, &blocks),
+            Vec::new(),
+            &[],
+        );
+        if sources.is_empty() {
+            return Ok(ground);
+        }
+        let start = std::mem::take(&mut ground.unknowns);
+        drop(ground);
+        // Each source's expected counts per record, added to the records' base.
+        let mut points: Vec<(KnownSource, Vec<f64>)> = sources
+            .into_iter()
+            .map(|s| (s, vec![0.0; records.len()]))
+            .collect();
+        for (ri, (b, r)) in base.iter_mut().zip(records).enumerate() {
             let (p0, p1) = (Point::new(r.p0[0], r.p0[1]), Point::new(r.p1[0], r.p1[1]));
-            for s in &sources {
+            for (s, counts) in &mut points {
                 // A record older than a change whose disc holds the source saw the old world
                 // there (its frozen activity), not this source.
                 if forget.iter().any(|f| f.older(r) && f.covers(s.position)) {
                     continue;
                 }
-                *b += s.activity
+                let c = s.activity
                     * r.chi
                     * segment_exposure(s.position, p0, p1, r.duration(), r.standoff_m);
+                counts[ri] = c;
+                *b += c;
             }
         }
         Ok(Self::solve_cells(
@@ -561,13 +665,17 @@ impl Reconstruction {
             detection_limit,
             &k,
             base,
-            (cells, &cols),
-            sources,
+            (cells, &cols, &blocks),
+            points,
+            &start,
         ))
     }
 
-    /// The cells' solve over the model `cols` of unknowns `cells`, each record expecting
-    /// `base` counts besides the cells' (its background, and any known sources').
+    /// The cells' solve over the model `cols` of unknowns `cells` and then `blocks` (each a
+    /// list of cells, (module `blocks`)), each record expecting `base` counts besides the unknowns'
+    /// (its background, and any known sources'). `points` are the known sources in `base`,
+    /// each with its expected counts per record: after the solve, each is tried without
+    /// ([`Solver::prune`]), and the ones the cells and blocks explain better go.
     #[allow(clippy::too_many_arguments)]
     fn solve_cells(
         records: &[Record],
@@ -576,10 +684,12 @@ impl Reconstruction {
         detection_limit: f64,
         k: &[f64],
         base: Vec<f64>,
-        (cells, cols): (Vec<usize>, &Columns),
-        sources: Vec<KnownSource>,
+        (cells, cols, blocks): (Vec<usize>, &Columns, &[Vec<usize>]),
+        points: Vec<(KnownSource, Vec<f64>)>,
+        start: &[f64],
     ) -> Self {
-        let n = cells.len();
+        let n_cells = cells.len();
+        let n = n_cells + blocks.len();
         let mu = base;
         let col = |j: usize| {
             let (s, e) = (cols.start[j], cols.start[j + 1]);
@@ -601,19 +711,63 @@ impl Reconstruction {
                 }
             })
             .collect();
-        order.sort_by(|&x, &y| score[y].total_cmp(&score[x]).then(x.cmp(&y)));
-        let neighbours = four_neighbours(&cells, grid);
+        // Blocks first: in the first sweeps, without the prior, whatever is visited first
+        // takes the counts, and spread ground taken by cells stays a few strong cells (the
+        // prior then makes each cell's choice sticky). A block that took a point source's
+        // counts loses them to the cell under it as the sweeps go on: the block explains
+        // the peak badly, the cell well.
+        order.sort_by(|&x, &y| {
+            (x >= n_cells)
+                .cmp(&(y >= n_cells))
+                .reverse()
+                .then(score[y].total_cmp(&score[x]))
+                .then(x.cmp(&y))
+        });
+        let mut neighbours = four_neighbours(&cells, grid);
+        neighbours.resize(n, Vec::new());
+        let nx = grid.nx();
+        let centre = |g: usize| grid.center(g % nx, g / nx);
+        let centres: Vec<Point> = cells
+            .iter()
+            .map(|&g| centre(g))
+            .chain(blocks.iter().map(|m| {
+                let (x, y) = m.iter().fold((0.0, 0.0), |(x, y), &u| {
+                    let q = centre(cells[u]);
+                    (x + q.x, y + q.y)
+                });
+                Point::new(x / m.len() as f64, y / m.len() as f64)
+            }))
+            .collect();
         let mut state = Solver {
             a: vec![0.0; n],
             mu,
             k,
             cols,
             sums: (0..n).map(|j| col(j).1.iter().sum()).collect(),
+            caps: (0..n)
+                .map(|j| {
+                    amax * if j < n_cells {
+                        1.0
+                    } else {
+                        blocks[j - n_cells].len() as f64
+                    }
+                })
+                .collect(),
+            spikes: (0..n)
+                .map(|j| {
+                    if j < n_cells || cfg.spike <= 0.0 {
+                        1.0
+                    } else {
+                        (1.0 - (blocks[j - n_cells].len() as f64).ln() / cfg.spike).max(0.0)
+                    }
+                })
+                .collect(),
+            members: blocks,
+            n_cells,
             eps,
             amax,
         };
         let mut sweeps = 0;
-        let mut converged = false;
         // Graduated non-convexity: the first sweep solves the convex problem (no prior), and
         // the prior grows to its full strength over the next CONTINUATION sweeps, so that
         // where a source sits is decided by all the data before the sparsity prior makes each
@@ -626,49 +780,37 @@ impl Reconstruction {
                 state.update(j, nu, spike);
             }
         }
-        // Then active-set sweeps: the cells holding activity until they settle, and a full
-        // sweep to see whether any other cell wants activity, until a full sweep changes
-        // less than the tolerance (or the budget of full sweeps is spent).
-        let (nu, spike) = (cfg.nu, cfg.spike);
-        while sweeps < cfg.max_sweeps {
-            for _ in 0..ACTIVE_SWEEPS {
-                let active: Vec<usize> = order
-                    .iter()
-                    .copied()
-                    .filter(|&j| state.a[j] > 0.0)
-                    .collect();
-                let mut change = 0.0;
-                for &j in &active {
-                    change += state.update(j, nu, spike);
-                }
-                let total: f64 = state.a.iter().sum();
-                if change <= cfg.tolerance * total.max(eps) {
-                    break;
-                }
+        let mut converged = state.settle(
+            &order,
+            &neighbours,
+            &centres,
+            cfg,
+            &mut sweeps,
+            cfg.max_sweeps,
+        );
+        let mut sources = Vec::new();
+        if !points.is_empty() {
+            let kept = state.prune(&points, &centres, &order, start, cfg);
+            if kept.iter().any(|&x| !x) {
+                let budget = sweeps + cfg.max_sweeps;
+                converged = state.settle(&order, &neighbours, &centres, cfg, &mut sweeps, budget);
             }
-            // Coordinate ascent cannot move a source to a neighbouring cell, nor join two
-            // cells that split one (each cell's choice is sticky under the sparsity prior):
-            // moves of a whole cell's activity to a neighbour do, where they raise the
-            // posterior.
-            let moved = state.gather_pass(&order, &neighbours, nu, spike);
-            sweeps += 1;
-            let mut change = 0.0;
-            for &j in &order {
-                change += state.update(j, nu, spike);
-            }
-            let total: f64 = state.a.iter().sum();
-            if moved == 0 && change <= cfg.tolerance * total.max(eps) {
-                converged = true;
-                break;
-            }
+            sources = points
+                .into_iter()
+                .zip(kept)
+                .filter(|(_, keep)| *keep)
+                .map(|(p, _)| p.0)
+                .collect();
         }
         let Solver { a, mu, .. } = state;
-        let posterior = (0..n)
+        let activity = blocks::per_cell(&a, n_cells, blocks);
+        let posterior = (0..n_cells)
             .map(|j| {
                 let c = col(j);
                 let (g, h, t) = derivatives3(c, &mu, k);
                 let s: f64 = c.1.iter().sum();
-                cell_posterior(a[j], DataTerm::fit(a[j], g, h, t, s), cfg, detection_limit)
+                let x = activity[j];
+                cell_posterior(x, DataTerm::fit(x, g, h, t, s), cfg, detection_limit)
             })
             .collect();
         let first = records.first();
@@ -685,6 +827,7 @@ impl Reconstruction {
             background_cps: first.map_or(0.0, |r| r.background_cps),
             sources,
             expected: mu,
+            unknowns: a,
         }
     }
 
@@ -800,11 +943,66 @@ struct Solver<'a> {
     sums: Vec<f64>,
     /// The prior's scale.
     eps: f64,
-    /// The prior's upper bound.
+    /// The prior's upper bound for a cell.
     amax: f64,
+    /// Each unknown's upper bound: a cell's `amax`, a block's `amax` times its cells.
+    caps: Vec<f64>,
+    /// Each unknown's share of the spike: 1 for a cell, `1 - ln(n) / spike` for a block of
+    /// `n` cells. The spike is the look-elsewhere price of one unknown's noise among many
+    /// (about `ln` of their number); there are `n` times fewer blocks of a size than cells.
+    spikes: Vec<f64>,
+    /// The cells of each block (unknown indices), block `b` being unknown `n_cells + b`.
+    members: &'a [Vec<usize>],
+    /// How many of the unknowns are cells (the blocks follow).
+    n_cells: usize,
 }
 
 impl Solver<'_> {
+    /// Active-set sweeps: the unknowns holding activity until they settle, then a gather pass
+    /// and a full sweep to see whether any other unknown wants activity, until a full sweep
+    /// changes less than the tolerance (true) or `*sweeps` reaches `budget` (false).
+    fn settle(
+        &mut self,
+        order: &[usize],
+        neighbours: &[Vec<usize>],
+        centres: &[Point],
+        cfg: &JointConfig,
+        sweeps: &mut usize,
+        budget: usize,
+    ) -> bool {
+        let (nu, spike, eps) = (cfg.nu, cfg.spike, cfg.eps);
+        while *sweeps < budget {
+            for _ in 0..ACTIVE_SWEEPS {
+                let active: Vec<usize> =
+                    order.iter().copied().filter(|&j| self.a[j] > 0.0).collect();
+                let mut change = 0.0;
+                for &j in &active {
+                    change += self.update(j, nu, spike);
+                }
+                let total: f64 = self.a.iter().sum();
+                if change <= cfg.tolerance * total.max(eps) {
+                    break;
+                }
+            }
+            // Coordinate ascent cannot move a source to a neighbouring cell, nor join two
+            // cells that split one (each cell's choice is sticky under the sparsity prior):
+            // moves of a whole cell's activity to a neighbour do, where they raise the
+            // posterior.
+            let moved = self.gather_pass(order, neighbours, nu, spike)
+                + self.dissolve_pass(order, neighbours, centres, cfg.block_m, nu, spike);
+            *sweeps += 1;
+            let mut change = 0.0;
+            for &j in order {
+                change += self.update(j, nu, spike);
+            }
+            let total: f64 = self.a.iter().sum();
+            if moved == 0 && change <= cfg.tolerance * total.max(eps) {
+                return true;
+            }
+        }
+        false
+    }
+
     /// Sets unknown `j` to its best value given the others, with prior strength `nu` and
     /// spike `spike`; returns how much it moved.
     fn update(&mut self, j: usize, nu: f64, spike: f64) -> f64 {
@@ -814,7 +1012,11 @@ impl Solver<'_> {
             nu,
             spike,
             eps: self.eps,
-            amax: self.amax,
+            amax: self.caps[j],
+        };
+        let prior = SparsityPrior {
+            spike: spike * self.spikes[j],
+            ..prior
         };
         let best = coordinate_update(col, &mut self.mu, self.k, self.a[j], self.sums[j], &prior);
         let d = best - self.a[j];
@@ -1352,6 +1554,10 @@ mod tests {
                     .collect(),
                 eps: 1.0,
                 amax: 1000.0,
+                caps: vec![1000.0; n],
+                spikes: vec![1.0; n],
+                members: &[],
+                n_cells: n,
             };
             let order: Vec<usize> = (0..n).collect();
             assert!(
@@ -1520,5 +1726,87 @@ mod tests {
         let coverage = below as f64 / draws as f64;
         assert!((0.93..=0.97).contains(&coverage), "coverage {coverage}");
         assert!(above_limit_right as f64 > 0.5 * draws as f64);
+    }
+
+    /// A strip of road 4 m wide and 24 m long at 3 cps per cell (288 cps), and lanes 2 m
+    /// apart over a 40 m square, with Poisson counts of seed `seed`.
+    fn strip(seed: u64) -> (Vec<(Point, f64)>, Vec<Record>) {
+        use rand::SeedableRng;
+        let truth: Vec<(Point, f64)> = (8..32)
+            .flat_map(|x| (14..18).map(move |y| (Point::new(x as f64 + 0.5, y as f64 + 0.5), 3.0)))
+            .collect();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let rs = lanes(40.0, 2.0, |p0, p1| {
+            poisson(&mut rng, expected(&truth, p0, p1, 1.0))
+        });
+        (truth, rs)
+    }
+
+    /// Intersection over union of the cells estimated above `level` and the cells of `truth`.
+    fn iou(r: &Reconstruction, truth: &[(Point, f64)], level: f64) -> f64 {
+        let grid = *r.grid();
+        let inside: std::collections::BTreeSet<(usize, usize)> =
+            truth.iter().filter_map(|t| grid.cell_of(t.0)).collect();
+        let above: std::collections::BTreeSet<(usize, usize)> = r
+            .cells()
+            .filter(|c| c.2.activity > level)
+            .map(|c| (c.0, c.1))
+            .collect();
+        inside.intersection(&above).count() as f64 / inside.union(&above).count() as f64
+    }
+
+    #[test]
+    fn a_strip_of_contaminated_ground_is_held_as_ground_and_points_on_it_go() {
+        let (grid, region) = square(40.0);
+        let (truth, rs) = strip(5);
+        let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
+        // A row of points along the strip, as the point fit takes it.
+        let row: Vec<KnownSource> = [12.0, 20.0, 28.0]
+            .iter()
+            .map(|&x| KnownSource {
+                position: Point::new(x, 16.0),
+                activity: 96.0,
+                activity_sd: 10.0,
+            })
+            .collect();
+        let r =
+            Reconstruction::solve_then(&rs, &grid, &region, &cfg, 40.0, |_| row.clone()).unwrap();
+        assert!(r.sources().is_empty(), "kept {:?}", r.sources());
+        assert_relative_eq!(r.total_activity(), 288.0, max_relative = 0.15);
+        let got = iou(&r, &truth, 1.5);
+        assert!(got >= 0.7, "IoU {got}");
+        // Without blocks, the prior gathers the same ground into fewer, stronger cells.
+        let cells_only = JointConfig {
+            block_m: 0.0,
+            ..cfg
+        };
+        let r = Reconstruction::solve(&rs, &grid, &region, &cells_only, 40.0).unwrap();
+        let without = iou(&r, &truth, 1.5);
+        assert!(
+            without < 0.5 * got,
+            "IoU without blocks {without}, with {got}"
+        );
+    }
+
+    #[test]
+    fn a_point_source_seen_only_from_lanes_metres_away_stays_a_point() {
+        use rand::SeedableRng;
+        let (grid, region) = square(40.0);
+        // Lanes at y = 4, 12, 20, 28, 36: the source is 4 m from the nearest two.
+        let truth = [(Point::new(20.3, 16.2), 300.0)];
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let rs = lanes(40.0, 8.0, |p0, p1| {
+            poisson(&mut rng, expected(&truth, p0, p1, 1.0))
+        });
+        let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
+        let held = KnownSource {
+            position: truth[0].0,
+            activity: 300.0,
+            activity_sd: 20.0,
+        };
+        let r =
+            Reconstruction::solve_then(&rs, &grid, &region, &cfg, 40.0, |_| vec![held]).unwrap();
+        assert_eq!(r.sources(), [held]);
+        assert_relative_eq!(r.total_activity(), 300.0, max_relative = 0.1);
     }
 }

@@ -1,0 +1,208 @@
+//! Whether a held point source is a point: each is tried without, its counts left to the
+//! cells and blocks around it, and goes where they explain the records better.
+//!
+//! The source fit models the records as point sources over the background and nothing else,
+//! so it explains a strip of contaminated road as a row of points (eight, the most it
+//! reports), and the second stage would hold them. Tried without one, a strip's blocks take
+//! its counts and fit the records better than the point did (the counts over a strip are
+//! flat, a point's peaked), and the prior charges less than it charged the point. A real
+//! source seen from nearby is explained by no cell or block as well as by the point at its
+//! fitted position (hundreds of nats for a 300 cps source); seen only from afar, the two are
+//! alike, and the margin keeps the point: a lost source is worse than a false one on
+//! contaminated ground.
+
+use super::{JointConfig, Solver};
+use radsurf_math::Point;
+
+/// The unknowns this close to a point source (cell or block centre), metres, take its
+/// counts when it is tried without: a point's counts belong to ground within its attribution
+/// radius and a block's reach from it.
+const RADIUS_M: f64 = 8.0;
+
+/// How much better, nats of log posterior, the map must be without a point source for it to
+/// go.
+const MARGIN: f64 = 2.0;
+
+/// Coordinate passes over those unknowns when a point is tried without: the first
+/// [`RAMP`] with the prior growing from nothing (as the solve starts), then at full
+/// strength until they settle.
+const PASSES: usize = 30;
+
+/// Passes over which the prior grows.
+const RAMP: usize = 4;
+
+/// `sum_r k_r ln mu_r - mu_r`, or minus infinity where an expected count is not positive.
+fn log_likelihood(k: &[f64], mu: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for (&kr, &m) in k.iter().zip(mu) {
+        if m <= 0.0 {
+            return f64::NEG_INFINITY;
+        }
+        if kr > 0.0 {
+            s += kr * m.ln();
+        }
+        s -= m;
+    }
+    s
+}
+
+/// The log prior of an unknown holding `x`: its share `spike` of the spike and the `nu` term
+/// if it holds any.
+fn log_prior(x: f64, cfg: &JointConfig, spike: f64) -> f64 {
+    if x > 0.0 {
+        -(cfg.nu * (x / cfg.eps).ln_1p() + cfg.spike * spike)
+    } else {
+        0.0
+    }
+}
+
+/// Points this close to one another are first tried without together, metres: a patch of
+/// ground that the fit took for several points is explained by blocks only once all of them
+/// are gone (each alone leaves a point-shaped gap in what the others still explain).
+const LINK_M: f64 = 2.0 * RADIUS_M;
+
+/// The points in groups: linked where closer than [`LINK_M`] (transitively), each group's
+/// points in index order, the groups by their total activity (weakest first, ties by their
+/// first point).
+fn groups(points: &[(super::KnownSource, Vec<f64>)]) -> Vec<Vec<usize>> {
+    let n = points.len();
+    let mut group: Vec<usize> = (0..n).collect();
+    for x in 0..n {
+        for y in 0..x {
+            if (points[x].0.position - points[y].0.position).norm() < LINK_M {
+                let (gx, gy) = (group[x], group[y]);
+                if gx != gy {
+                    let (keep, drop) = (gx.min(gy), gx.max(gy));
+                    for g in &mut group {
+                        if *g == drop {
+                            *g = keep;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let mut out: Vec<Vec<usize>> = Vec::new();
+    for first in 0..n {
+        if group[first] == first {
+            out.push((0..n).filter(|&p| group[p] == first).collect());
+        }
+    }
+    let total = |g: &[usize]| g.iter().map(|&p| points[p].0.activity).sum::<f64>();
+    out.sort_by(|x, y| total(x).total_cmp(&total(y)).then(x[0].cmp(&y[0])));
+    out
+}
+
+impl Solver<'_> {
+    /// Tries `points` (each a held source and its expected counts per record, already in
+    /// the expected counts) without: first each group of points near one another
+    /// ([`LINK_M`]) together, then, where the group stays, each of its points alone, weakest
+    /// first. Returns per point whether it stays (`Solver::try_without`).
+    pub(super) fn prune(
+        &mut self,
+        points: &[(super::KnownSource, Vec<f64>)],
+        centres: &[Point],
+        order: &[usize],
+        start: &[f64],
+        cfg: &JointConfig,
+    ) -> Vec<bool> {
+        let mut kept = vec![true; points.len()];
+        for g in groups(points) {
+            if g.len() > 1 && self.try_without(&g, points, centres, order, start, cfg) {
+                for &p in &g {
+                    kept[p] = false;
+                }
+                continue;
+            }
+            let mut alone = g.clone();
+            alone.sort_by(|&x, &y| {
+                points[x]
+                    .0
+                    .activity
+                    .total_cmp(&points[y].0.activity)
+                    .then(x.cmp(&y))
+            });
+            for p in alone {
+                if self.try_without(&[p], points, centres, order, start, cfg) {
+                    kept[p] = false;
+                }
+            }
+        }
+        kept
+    }
+
+    /// Tries the map without the points `which` of `points`: the unknowns within
+    /// [`RADIUS_M`] of any of them (`centres`, visited in `order`) re-solved with their
+    /// counts gone. They go, their counts out of the expected counts for good, where that
+    /// raises the log posterior (each point paying the prior a cell of its activity would)
+    /// by more than [`MARGIN`] (true); else everything is put back (false).
+    fn try_without(
+        &mut self,
+        which: &[usize],
+        points: &[(super::KnownSource, Vec<f64>)],
+        centres: &[Point],
+        order: &[usize],
+        start: &[f64],
+        cfg: &JointConfig,
+    ) -> bool {
+        let local: Vec<usize> = order
+            .iter()
+            .copied()
+            .filter(|&u| {
+                which
+                    .iter()
+                    .any(|&p| (centres[u] - points[p].0.position).norm() <= RADIUS_M)
+            })
+            .collect();
+        let saved_a: Vec<f64> = local.iter().map(|&u| self.a[u]).collect();
+        let saved_mu = self.mu.clone();
+        let before = log_likelihood(self.k, &self.mu)
+            + local
+                .iter()
+                .map(|&u| log_prior(self.a[u], cfg, self.spikes[u]))
+                .sum::<f64>()
+            + which
+                .iter()
+                .map(|&p| log_prior(points[p].0.activity, cfg, 1.0))
+                .sum::<f64>();
+        for &p in which {
+            for (m, c) in self.mu.iter_mut().zip(&points[p].1) {
+                *m -= c;
+            }
+        }
+        // From the first stage's map there (solved without any point), polished.
+        for &u in &local {
+            let d = start[u] - self.a[u];
+            if d != 0.0 {
+                for e in self.cols.start[u]..self.cols.start[u + 1] {
+                    self.mu[self.cols.rows[e] as usize] += self.cols.vals[e] * d;
+                }
+                self.a[u] = start[u];
+            }
+        }
+        for pass in 0..PASSES {
+            let w = 1.0;
+            let mut change = 0.0;
+            for &u in &local {
+                change += self.update(u, cfg.nu * w, cfg.spike * w);
+            }
+            let total: f64 = local.iter().map(|&u| self.a[u]).sum();
+            if pass >= RAMP && change <= cfg.tolerance * total.max(cfg.eps) {
+                break;
+            }
+        }
+        let after = log_likelihood(self.k, &self.mu)
+            + local
+                .iter()
+                .map(|&u| log_prior(self.a[u], cfg, self.spikes[u]))
+                .sum::<f64>();
+        if after > before + MARGIN {
+            return true;
+        }
+        for (&u, &x) in local.iter().zip(&saved_a) {
+            self.a[u] = x;
+        }
+        self.mu = saved_mu;
+        false
+    }
+}
