@@ -23,6 +23,15 @@ const RADIUS_M: f64 = 8.0;
 /// go.
 const MARGIN: f64 = 2.0;
 
+/// Where what takes the points' counts lies within this of them on average, metres, they
+/// stay whatever the posterior says: a cell at the point (within 0.71 m of anything in it)
+/// or two beside it hold a point source as the point does, only less exactly (a cell off its
+/// centre misstates the count rate above it). Seen only from lanes metres away, such a cell
+/// can beat the point by noise (patch_and_source's 300 cps source, lawnmower seeds 1 and 3:
+/// by 3-4 nats, its counts taken by cells at 0.23-0.26 m). What replaces a strip's or a
+/// patch's points lies 1.1-2.6 m from them on average (on the shipped area scenarios).
+const POINT_M: f64 = 1.0;
+
 /// Coordinate passes over those unknowns when a point is tried without: the first
 /// [`RAMP`] with the prior growing from nothing (as the solve starts), then at full
 /// strength until they settle.
@@ -135,7 +144,8 @@ impl Solver<'_> {
     /// [`RADIUS_M`] of any of them (`centres`, visited in `order`) re-solved with their
     /// counts gone. They go, their counts out of the expected counts for good, where that
     /// raises the log posterior (each point paying the prior a cell of its activity would)
-    /// by more than [`MARGIN`] (true); else everything is put back (false).
+    /// by more than [`MARGIN`] and what takes their counts lies [`POINT_M`] or more from
+    /// them on average (true); else everything is put back (false).
     fn try_without(
         &mut self,
         which: &[usize],
@@ -196,7 +206,22 @@ impl Solver<'_> {
                 .iter()
                 .map(|&u| log_prior(self.a[u], cfg, self.spikes[u]))
                 .sum::<f64>();
-        if after > before + MARGIN {
+        // Where their counts went: the activity the unknowns gained, weighted by its
+        // distance to the nearest of the points.
+        let (mut gained, mut moment) = (0.0, 0.0);
+        for (&u, &x) in local.iter().zip(&saved_a) {
+            let d = self.a[u] - x;
+            if d > 0.0 {
+                let near = which
+                    .iter()
+                    .map(|&p| (centres[u] - points[p].0.position).norm())
+                    .fold(f64::INFINITY, f64::min);
+                gained += d;
+                moment += d * near;
+            }
+        }
+        let spread = if gained > 0.0 { moment / gained } else { 0.0 };
+        if after > before + MARGIN && spread >= POINT_M {
             return true;
         }
         for (&u, &x) in local.iter().zip(&saved_a) {
