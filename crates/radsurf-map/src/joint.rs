@@ -52,6 +52,9 @@ pub enum JointError {
     /// A parameter is not a finite positive number.
     #[error("joint map: `{0}` must be a finite number > 0, got {1}")]
     Parameter(&'static str, f64),
+    /// A parameter is not a finite number of zero or more.
+    #[error("joint map: `{0}` must be a finite number >= 0, got {1}")]
+    NonNegative(&'static str, f64),
     /// A record carries a calibration the model cannot use (its expected background is not
     /// positive, so a count of zero would have no finite likelihood).
     #[error("joint map: record {0:?} has no positive background (background {1} cps over {2} s)")]
@@ -148,10 +151,10 @@ impl JointConfig {
             }
         }
         if !(self.spike.is_finite() && self.spike >= 0.0) {
-            return Err(JointError::Parameter("spike", self.spike));
+            return Err(JointError::NonNegative("spike", self.spike));
         }
         if !(self.block_m.is_finite() && self.block_m >= 0.0) {
-            return Err(JointError::Parameter("block_m", self.block_m));
+            return Err(JointError::NonNegative("block_m", self.block_m));
         }
         Ok(())
     }

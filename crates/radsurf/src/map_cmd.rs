@@ -53,6 +53,10 @@ pub struct ReconstructArgs {
     /// model's).
     #[arg(long)]
     spike: Option<f64>,
+    /// Side of the blocks of uniform activity beside the cells after the first stage,
+    /// metres; 0 for none (default: the model's, 4).
+    #[arg(long)]
+    block_m: Option<f64>,
     /// Solve the cells alone: the canonical map's first stage, without the source fit and
     /// the second stage that holds the found sources as points.
     #[arg(long)]
@@ -114,6 +118,7 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     cfg.nu = a.nu.unwrap_or(cfg.nu);
     cfg.eps = a.eps.unwrap_or(cfg.eps);
     cfg.spike = a.spike.unwrap_or(cfg.spike);
+    cfg.block_m = a.block_m.unwrap_or(cfg.block_m);
     let (r, found, solve_s) = if a.cells_only {
         let clock = Instant::now();
         let r = joint::reconstruct_with(&s, &records, &cfg)?;
