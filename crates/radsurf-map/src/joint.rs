@@ -1795,21 +1795,25 @@ mod tests {
     fn a_point_source_seen_only_from_lanes_metres_away_stays_a_point() {
         use rand::SeedableRng;
         let (grid, region) = square(40.0);
-        // Lanes at y = 4, 12, 20, 28, 36: the source is 4 m from the nearest two.
-        let truth = [(Point::new(20.3, 16.2), 300.0)];
-        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
-        let rs = lanes(40.0, 8.0, |p0, p1| {
-            poisson(&mut rng, expected(&truth, p0, p1, 1.0))
-        });
+        // Lanes at y = 5, 15, 25, 35: the source is 4.8 and 5.2 m from the nearest two, and
+        // a cell at its place explains the records about as well as the point (better, by
+        // noise, in some draws): it must stay a point in every draw.
+        let truth = [(Point::new(20.3, 20.2), 300.0)];
         let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
-        let held = KnownSource {
-            position: truth[0].0,
-            activity: 300.0,
-            activity_sd: 20.0,
-        };
-        let r =
-            Reconstruction::solve_then(&rs, &grid, &region, &cfg, 40.0, |_| vec![held]).unwrap();
-        assert_eq!(r.sources(), [held]);
-        assert_relative_eq!(r.total_activity(), 300.0, max_relative = 0.1);
+        for seed in 0..12 {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+            let rs = lanes(40.0, 10.0, |p0, p1| {
+                poisson(&mut rng, expected(&truth, p0, p1, 1.0))
+            });
+            let held = KnownSource {
+                position: truth[0].0,
+                activity: 300.0,
+                activity_sd: 20.0,
+            };
+            let r = Reconstruction::solve_then(&rs, &grid, &region, &cfg, 40.0, |_| vec![held])
+                .unwrap();
+            assert_eq!(r.sources(), [held], "seed {seed}");
+            assert_relative_eq!(r.total_activity(), 300.0, max_relative = 0.15);
+        }
     }
 }
