@@ -7,9 +7,12 @@
 //! its counts and fit the records better than the point did (the counts over a strip are
 //! flat, a point's peaked), and the prior charges less than it charged the point. A real
 //! source seen from nearby is explained by no cell or block as well as by the point at its
-//! fitted position (hundreds of nats for a 300 cps source); seen only from afar, the two are
-//! alike, and the margin keeps the point: a lost source is worse than a false one on
-//! contaminated ground.
+//! fitted position (hundreds of nats for a 300 cps source); seen only from afar, a cell at
+//! its place explains them about as well (by noise, better), and a point whose counts would
+//! go to cells at its place stays ([`POINT_M`]): a lost source is worse than a false one on
+//! contaminated ground. What is left undone: where the fit's points on a patch explain the
+//! records better than the blocks' solve does (patch_and_source, three runs of eight), they
+//! stay, though the truth explains them better than both.
 
 use super::{JointConfig, Solver};
 use radsurf_math::Point;
@@ -32,13 +35,13 @@ const MARGIN: f64 = 2.0;
 /// patch's points lies 1.1-2.6 m from them on average (on the shipped area scenarios).
 const POINT_M: f64 = 1.0;
 
-/// Coordinate passes over those unknowns when a point is tried without: the first
-/// [`RAMP`] with the prior growing from nothing (as the solve starts), then at full
-/// strength until they settle.
+/// Most coordinate passes over those unknowns when a point is tried without (at the
+/// prior's full strength, from the map without points), until a pass changes less than
+/// the tolerance.
 const PASSES: usize = 30;
 
-/// Passes over which the prior grows.
-const RAMP: usize = 4;
+/// Fewest such passes.
+const MIN_PASSES: usize = 5;
 
 /// `sum_r k_r ln mu_r - mu_r`, or minus infinity where an expected count is not positive.
 fn log_likelihood(k: &[f64], mu: &[f64]) -> f64 {
@@ -180,7 +183,7 @@ impl Solver<'_> {
                 *m -= c;
             }
         }
-        // From the first stage's map there (solved without any point), polished.
+        // From the cells-and-blocks map there (solved without any point), polished.
         for &u in &local {
             let d = start[u] - self.a[u];
             if d != 0.0 {
@@ -191,13 +194,12 @@ impl Solver<'_> {
             }
         }
         for pass in 0..PASSES {
-            let w = 1.0;
             let mut change = 0.0;
             for &u in &local {
-                change += self.update(u, cfg.nu * w, cfg.spike * w);
+                change += self.update(u, cfg.nu, cfg.spike);
             }
             let total: f64 = local.iter().map(|&u| self.a[u]).sum();
-            if pass >= RAMP && change <= cfg.tolerance * total.max(cfg.eps) {
+            if pass + 1 >= MIN_PASSES && change <= cfg.tolerance * total.max(cfg.eps) {
                 break;
             }
         }
