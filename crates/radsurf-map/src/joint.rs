@@ -1678,7 +1678,7 @@ mod tests {
             poisson(&mut rng, expected(&truth, p0, p1, 1.0))
         });
         let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
-        let solve = |order: &[Record]| {
+        let solve = |order: &[Record], stages: bool| {
             let mut m = Map::new(MapConfig {
                 region: region.clone(),
                 cell_size: 1.0,
@@ -1689,16 +1689,58 @@ mod tests {
             .unwrap();
             m.merge_all(order);
             let held: Vec<Record> = m.records().copied().collect();
-            let r = Reconstruction::solve(&held, &grid, &region, &cfg, 40.0).unwrap();
+            let r = if stages {
+                let held_source = KnownSource {
+                    position: truth[0].0,
+                    activity: 190.0,
+                    activity_sd: 10.0,
+                };
+                Reconstruction::solve_then(&held, &grid, &region, &cfg, 40.0, |_| vec![held_source])
+            } else {
+                Reconstruction::solve(&held, &grid, &region, &cfg, 40.0)
+            }
+            .unwrap();
             r.cells()
                 .map(|(i, j, c)| (i, j, c.activity.to_bits(), c.upper95.to_bits()))
                 .collect::<Vec<_>>()
         };
-        let a = solve(&rs);
+        let a = solve(&rs, false);
         let mut shuffled = rs.clone();
         shuffled.shuffle(&mut rng);
         shuffled.extend_from_slice(&rs[..50]);
-        assert_eq!(a, solve(&shuffled));
+        assert_eq!(a, solve(&shuffled, false));
+        // The stages with blocks and the pruning too.
+        assert_eq!(solve(&rs, true), solve(&shuffled, true));
+    }
+
+    #[test]
+    fn a_point_named_on_empty_ground_goes_and_a_real_one_stays() {
+        use rand::SeedableRng;
+        let (grid, region) = square(30.0);
+        let truth = [(Point::new(12.5, 16.5), 200.0)];
+        let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+        let rs = lanes(30.0, 4.0, |p0, p1| {
+            poisson(&mut rng, expected(&truth, p0, p1, 1.0))
+        });
+        let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
+        let real = KnownSource {
+            position: truth[0].0,
+            activity: 200.0,
+            activity_sd: 10.0,
+        };
+        let ghost = KnownSource {
+            position: Point::new(24.0, 6.0),
+            activity: 60.0,
+            activity_sd: 10.0,
+        };
+        let r = Reconstruction::solve_then(&rs, &grid, &region, &cfg, 40.0, |_| vec![real, ghost])
+            .unwrap();
+        assert_eq!(r.sources(), [real]);
+        assert!(
+            r.field().activity_within(ghost.position, 4.0) < 1.0,
+            "{} cps left where the ghost was",
+            r.field().activity_within(ghost.position, 4.0)
+        );
     }
 
     #[test]

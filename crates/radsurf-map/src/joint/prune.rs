@@ -148,7 +148,8 @@ impl Solver<'_> {
     /// counts gone. They go, their counts out of the expected counts for good, where that
     /// raises the log posterior (each point paying the prior a cell of its activity would)
     /// by more than [`MARGIN`] and what takes their counts lies [`POINT_M`] or more from
-    /// them on average (true); else everything is put back (false).
+    /// them on average, or takes less than half of their activity (true); else everything is
+    /// put back (false).
     fn try_without(
         &mut self,
         which: &[usize],
@@ -223,7 +224,10 @@ impl Solver<'_> {
             }
         }
         let spread = if gained > 0.0 { moment / gained } else { 0.0 };
-        if after > before + MARGIN && spread >= POINT_M {
+        // A point whose counts nothing takes (half of its activity or less) was not there.
+        let removed: f64 = which.iter().map(|&p| points[p].0.activity).sum();
+        let point_like = spread < POINT_M && gained >= 0.5 * removed;
+        if after > before + MARGIN && !point_like {
             return true;
         }
         for (&u, &x) in local.iter().zip(&saved_a) {
