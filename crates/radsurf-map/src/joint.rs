@@ -421,6 +421,17 @@ fn derivatives<V: Copy + Into<f64>>(
     (g, h)
 }
 
+/// The score statistic `g^2 / h` of one unknown's data term at its value `a` (0 where the
+/// gradient is not positive): how strongly the records ask it for more activity.
+fn score_at(col: (&[u32], &[f64]), mu: &[f64], k: &[f64], a: f64) -> f64 {
+    let (g, h) = derivatives(col, mu, k, a, a);
+    if g > 0.0 && h > 0.0 {
+        g * g / h
+    } else {
+        0.0
+    }
+}
+
 /// Data term of one cell at its estimate `a` (others fixed): gradient, curvature and third
 /// derivative, `(sum A (k/m - 1), sum A^2 k / m^2, 2 sum A^3 k / m^3)`.
 pub(crate) fn derivatives3<V: Copy + Into<f64>>(
@@ -704,16 +715,7 @@ impl Reconstruction {
         // source seen from lanes on both sides is explained by the cell the far lanes point
         // to, before a cell on the wrong side of the nearest lane can take its counts.
         let mut order: Vec<usize> = (0..n).collect();
-        let score: Vec<f64> = (0..n)
-            .map(|j| {
-                let (g, h) = derivatives(col(j), &mu, k, 0.0, 0.0);
-                if g > 0.0 && h > 0.0 {
-                    g * g / h
-                } else {
-                    0.0
-                }
-            })
-            .collect();
+        let score: Vec<f64> = (0..n).map(|j| score_at(col(j), &mu, k, 0.0)).collect();
         // Blocks first: in the first sweeps, without the prior, whatever is visited first
         // takes the counts, and spread ground taken by cells stays a few strong cells (the
         // prior then makes each cell's choice sticky). A block that took a point source's
@@ -1006,6 +1008,47 @@ impl Solver<'_> {
         false
     }
 
+    /// Unknown `j`'s column: `(records, A_rj)`.
+    fn col(&self, j: usize) -> (&[u32], &[f64]) {
+        let (s, e) = (self.cols.start[j], self.cols.start[j + 1]);
+        (&self.cols.rows[s..e], &self.cols.vals[s..e])
+    }
+
+    /// Sets unknown `j` to `x`, the expected counts following.
+    fn set(&mut self, j: usize, x: f64) {
+        let d = x - self.a[j];
+        if d != 0.0 {
+            for e in self.cols.start[j]..self.cols.start[j + 1] {
+                self.mu[self.cols.rows[e] as usize] += self.cols.vals[e] * d;
+            }
+            self.a[j] = x;
+        }
+    }
+
+    /// `sum_r k_r ln mu_r - mu_r` over records `rows`, or minus infinity where an expected
+    /// count is not positive.
+    fn log_likelihood(&self, rows: impl IntoIterator<Item = usize>) -> f64 {
+        let mut ll = 0.0;
+        for r in rows {
+            let (k, m) = (self.k[r], self.mu[r]);
+            if m <= 0.0 {
+                return f64::NEG_INFINITY;
+            }
+            ll += k * m.ln() - m;
+        }
+        ll
+    }
+
+    /// The log prior of `unknowns` at prior strength `nu` and spike `spike`: for each that
+    /// holds activity, minus its `nu` term and its share of the spike.
+    fn log_prior(&self, unknowns: &[usize], nu: f64, spike: f64) -> f64 {
+        -unknowns
+            .iter()
+            .filter(|&&u| self.a[u] > 0.0)
+            .map(|&u| prior_cost(self.a[u], nu, self.eps, spike * self.spikes[u]))
+            .sum::<f64>()
+    }
+
     /// Sets unknown `j` to its best value given the others, with prior strength `nu` and
     /// spike `spike`; returns how much it moved.
     fn update(&mut self, j: usize, nu: f64, spike: f64) -> f64 {
@@ -1136,6 +1179,12 @@ pub(crate) fn expected_background(r: &Record) -> Result<f64, JointError> {
             r.duration(),
         ))
     }
+}
+
+/// What the sparsity prior charges an unknown holding `x > 0`: `nu ln(1 + x / eps)` and its
+/// spike.
+fn prior_cost(x: f64, nu: f64, eps: f64, spike: f64) -> f64 {
+    nu * (x / eps).ln_1p() + spike
 }
 
 /// The sparsity prior of one coordinate update.
@@ -1600,6 +1649,15 @@ mod tests {
         rand_distr::Poisson::new(mean).map_or(0, |p| p.sample(rng) as u64)
     }
 
+    /// [`lanes`] over `truth` with Poisson counts drawn from seed `seed`.
+    fn noisy_lanes(side: f64, spacing: f64, truth: &[(Point, f64)], seed: u64) -> Vec<Record> {
+        use rand::SeedableRng;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        lanes(side, spacing, |p0, p1| {
+            poisson(&mut rng, expected(truth, p0, p1, 1.0))
+        })
+    }
+
     #[test]
     fn a_noiseless_field_of_several_cells_is_recovered() {
         let (grid, region) = square(40.0);
@@ -1640,13 +1698,9 @@ mod tests {
 
     #[test]
     fn a_noisy_point_source_is_located_and_weighed() {
-        use rand::SeedableRng;
         let (grid, region) = square(40.0);
         let truth = [(Point::new(18.5, 21.5), 300.0)];
-        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-        let rs = lanes(40.0, 5.0, |p0, p1| {
-            poisson(&mut rng, expected(&truth, p0, p1, 1.0))
-        });
+        let rs = noisy_lanes(40.0, 5.0, &truth, 11);
         let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
         let r = Reconstruction::solve(&rs, &grid, &region, &cfg, 40.0).unwrap();
         let got = r.field().activity_within(truth[0].0, 3.0);
@@ -1715,13 +1769,9 @@ mod tests {
 
     #[test]
     fn a_point_named_on_empty_ground_goes_and_a_real_one_stays() {
-        use rand::SeedableRng;
         let (grid, region) = square(30.0);
         let truth = [(Point::new(12.5, 16.5), 200.0)];
-        let mut rng = rand::rngs::StdRng::seed_from_u64(8);
-        let rs = lanes(30.0, 4.0, |p0, p1| {
-            poisson(&mut rng, expected(&truth, p0, p1, 1.0))
-        });
+        let rs = noisy_lanes(30.0, 4.0, &truth, 8);
         let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
         let real = KnownSource {
             position: truth[0].0,
@@ -1776,14 +1826,10 @@ mod tests {
     /// A strip of road 4 m wide and 24 m long at 3 cps per cell (288 cps), and lanes 2 m
     /// apart over a 40 m square, with Poisson counts of seed `seed`.
     fn strip(seed: u64) -> (Vec<(Point, f64)>, Vec<Record>) {
-        use rand::SeedableRng;
         let truth: Vec<(Point, f64)> = (8..32)
             .flat_map(|x| (14..18).map(move |y| (Point::new(x as f64 + 0.5, y as f64 + 0.5), 3.0)))
             .collect();
-        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-        let rs = lanes(40.0, 2.0, |p0, p1| {
-            poisson(&mut rng, expected(&truth, p0, p1, 1.0))
-        });
+        let rs = noisy_lanes(40.0, 2.0, &truth, seed);
         (truth, rs)
     }
 
@@ -1835,7 +1881,6 @@ mod tests {
 
     #[test]
     fn a_point_source_seen_only_from_lanes_metres_away_stays_a_point() {
-        use rand::SeedableRng;
         let (grid, region) = square(40.0);
         // Lanes at y = 5, 15, 25, 35: the source is 4.8 and 5.2 m from the nearest two, and
         // a cell at its place explains the records about as well as the point (better, by
@@ -1843,10 +1888,7 @@ mod tests {
         let truth = [(Point::new(20.3, 20.2), 300.0)];
         let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
         for seed in 0..12 {
-            let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-            let rs = lanes(40.0, 10.0, |p0, p1| {
-                poisson(&mut rng, expected(&truth, p0, p1, 1.0))
-            });
+            let rs = noisy_lanes(40.0, 10.0, &truth, seed);
             let held = KnownSource {
                 position: truth[0].0,
                 activity: 300.0,

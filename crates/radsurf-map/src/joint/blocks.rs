@@ -15,7 +15,7 @@
 //! `A_rb = (1/n) sum_{j in b} A_rj`, so that the prior weighs a block's total as it weighs a
 //! cell's. The cells' map is each cell's own activity plus its share of its block's.
 
-use super::{derivatives, Columns, Solver};
+use super::{score_at, Columns, Solver};
 use radsurf_math::grid::Grid;
 
 /// The blocks of `side` cells aligned to `grid` (shifted by `offset` cells: the first
@@ -109,12 +109,12 @@ impl Solver<'_> {
     /// holding activity whose centres (`centres`) lie within `radius` of its own, tries
     /// giving their activity to their cells (the blocks emptied; twice the cells updated, the
     /// best explained first, and gathered over `neighbours`; then the blocks once more for
-    /// what the cells leave), and
-    /// keeps that where it raises the posterior (prior strength `nu`, spike `spike`).
-    /// Blocks are visited before cells, so in the first sweeps, without the prior, blocks of
-    /// both sizes around a point source take its counts together; coordinate steps hand them
-    /// to the cell under it only slowly, and no one block alone gives them up (the others
-    /// still hold the rest). Returns the groups dissolved.
+    /// what the cells leave), and keeps that where it raises the posterior (prior strength
+    /// `nu`, spike `spike`). Blocks are visited before cells, so in the first sweeps,
+    /// without the prior, blocks of the shifted grids around a point source take its counts
+    /// together; coordinate steps hand them to the cell under it only slowly, and no one
+    /// block alone gives them up (the others still hold the rest). Returns the groups
+    /// dissolved.
     pub(super) fn dissolve_pass(
         &mut self,
         order: &[usize],
@@ -124,12 +124,18 @@ impl Solver<'_> {
         nu: f64,
         spike: f64,
     ) -> usize {
+        // The blocks holding activity as the pass starts (a dissolved one holds none after).
+        let held: Vec<usize> = (self.n_cells..self.a.len())
+            .filter(|&c| self.a[c] > 0.0)
+            .collect();
         let mut dissolved = 0;
         for &b in order {
             if b < self.n_cells || self.a[b] <= 0.0 {
                 continue;
             }
-            let group: Vec<usize> = (self.n_cells..self.a.len())
+            let group: Vec<usize> = held
+                .iter()
+                .copied()
                 .filter(|&c| self.a[c] > 0.0 && (centres[c] - centres[b]).norm() <= radius)
                 .collect();
             let mut cells: Vec<usize> = group
@@ -141,53 +147,25 @@ impl Solver<'_> {
             // The records any of them reach: the union of the blocks' columns.
             let mut rows: Vec<u32> = group
                 .iter()
-                .flat_map(|&c| {
-                    self.cols.rows[self.cols.start[c]..self.cols.start[c + 1]]
-                        .iter()
-                        .copied()
-                })
+                .flat_map(|&c| self.col(c).0.iter().copied())
                 .collect();
             rows.sort_unstable();
             rows.dedup();
             let saved_mu: Vec<f64> = rows.iter().map(|&r| self.mu[r as usize]).collect();
             let unknowns: Vec<usize> = group.iter().chain(&cells).copied().collect();
             let saved_a: Vec<f64> = unknowns.iter().map(|&u| self.a[u]).collect();
-            let posterior = |me: &Self| -> f64 {
-                let mut ll = 0.0;
-                for &r in &rows {
-                    let (k, m) = (me.k[r as usize], me.mu[r as usize]);
-                    if m <= 0.0 {
-                        return f64::NEG_INFINITY;
-                    }
-                    ll += k * m.ln() - m;
-                }
-                let prior: f64 = unknowns
-                    .iter()
-                    .filter(|&&u| me.a[u] > 0.0)
-                    .map(|&u| nu * (me.a[u] / me.eps).ln_1p() + spike * me.spikes[u])
-                    .sum();
-                ll - prior
+            let posterior = |me: &Self| {
+                me.log_likelihood(rows.iter().map(|&r| r as usize))
+                    + me.log_prior(&unknowns, nu, spike)
             };
             let before = posterior(self);
             for &c in &group {
-                let x = self.a[c];
-                for e in self.cols.start[c]..self.cols.start[c + 1] {
-                    self.mu[self.cols.rows[e] as usize] -= self.cols.vals[e] * x;
-                }
-                self.a[c] = 0.0;
+                self.set(c, 0.0);
             }
-            let score = |me: &Self, u: usize| {
-                let (s, e) = (me.cols.start[u], me.cols.start[u + 1]);
-                let col = (&me.cols.rows[s..e], &me.cols.vals[s..e]);
-                let (g, h) = derivatives(col, &me.mu, me.k, me.a[u], me.a[u]);
-                if g > 0.0 && h > 0.0 {
-                    g * g / h
-                } else {
-                    0.0
-                }
-            };
-            let mut by_score: Vec<(f64, usize)> =
-                cells.iter().map(|&u| (score(self, u), u)).collect();
+            let mut by_score: Vec<(f64, usize)> = cells
+                .iter()
+                .map(|&u| (score_at(self.col(u), &self.mu, self.k, self.a[u]), u))
+                .collect();
             by_score.sort_by(|p, q| q.0.total_cmp(&p.0).then(p.1.cmp(&q.1)));
             let cell_order: Vec<usize> = by_score.iter().map(|p| p.1).collect();
             for _ in 0..2 {

@@ -14,7 +14,7 @@
 //! records better than the blocks' solve does (patch_and_source, three runs of eight), they
 //! stay, though the truth explains them better than both.
 
-use super::{JointConfig, Solver};
+use super::{prior_cost, JointConfig, Solver};
 use radsurf_math::Point;
 
 /// The unknowns this close to a point source (cell or block centre), metres, take its
@@ -42,31 +42,6 @@ const PASSES: usize = 30;
 
 /// Fewest such passes.
 const MIN_PASSES: usize = 5;
-
-/// `sum_r k_r ln mu_r - mu_r`, or minus infinity where an expected count is not positive.
-fn log_likelihood(k: &[f64], mu: &[f64]) -> f64 {
-    let mut s = 0.0;
-    for (&kr, &m) in k.iter().zip(mu) {
-        if m <= 0.0 {
-            return f64::NEG_INFINITY;
-        }
-        if kr > 0.0 {
-            s += kr * m.ln();
-        }
-        s -= m;
-    }
-    s
-}
-
-/// The log prior of an unknown holding `x`: its share `spike` of the spike and the `nu` term
-/// if it holds any.
-fn log_prior(x: f64, cfg: &JointConfig, spike: f64) -> f64 {
-    if x > 0.0 {
-        -(cfg.nu * (x / cfg.eps).ln_1p() + cfg.spike * spike)
-    } else {
-        0.0
-    }
-}
 
 /// Points this close to one another are first tried without together, metres: a patch of
 /// ground that the fit took for several points is explained by blocks only once all of them
@@ -170,14 +145,12 @@ impl Solver<'_> {
             .collect();
         let saved_a: Vec<f64> = local.iter().map(|&u| self.a[u]).collect();
         let saved_mu = self.mu.clone();
-        let before = log_likelihood(self.k, &self.mu)
-            + local
+        let records = 0..self.mu.len();
+        let before = self.log_likelihood(records.clone())
+            + self.log_prior(&local, cfg.nu, cfg.spike)
+            - which
                 .iter()
-                .map(|&u| log_prior(self.a[u], cfg, self.spikes[u]))
-                .sum::<f64>()
-            + which
-                .iter()
-                .map(|&p| log_prior(points[p].0.activity, cfg, 1.0))
+                .map(|&p| prior_cost(points[p].0.activity, cfg.nu, cfg.eps, cfg.spike))
                 .sum::<f64>();
         for &p in which {
             for (m, c) in self.mu.iter_mut().zip(&points[p].1) {
@@ -186,13 +159,7 @@ impl Solver<'_> {
         }
         // From the cells-and-blocks map there (solved without any point), polished.
         for &u in &local {
-            let d = start[u] - self.a[u];
-            if d != 0.0 {
-                for e in self.cols.start[u]..self.cols.start[u + 1] {
-                    self.mu[self.cols.rows[e] as usize] += self.cols.vals[e] * d;
-                }
-                self.a[u] = start[u];
-            }
+            self.set(u, start[u]);
         }
         for pass in 0..PASSES {
             let mut change = 0.0;
@@ -204,11 +171,7 @@ impl Solver<'_> {
                 break;
             }
         }
-        let after = log_likelihood(self.k, &self.mu)
-            + local
-                .iter()
-                .map(|&u| log_prior(self.a[u], cfg, self.spikes[u]))
-                .sum::<f64>();
+        let after = self.log_likelihood(records) + self.log_prior(&local, cfg.nu, cfg.spike);
         // Where their counts went: the activity the unknowns gained, weighted by its
         // distance to the nearest of the points.
         let (mut gained, mut moment) = (0.0, 0.0);
