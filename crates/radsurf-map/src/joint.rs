@@ -399,31 +399,39 @@ fn build(
     (cells, Columns { start, rows, vals })
 }
 
+/// One unknown's column of the model matrix: its entries `(record, A_rj)` in record order.
+pub(crate) trait Column: Copy {
+    /// Calls `f` with each entry's record index and value, in order.
+    fn each(self, f: impl FnMut(usize, f64));
+}
+
+impl<V: Copy + Into<f64>> Column for (&[u32], &[V]) {
+    #[inline]
+    fn each(self, mut f: impl FnMut(usize, f64)) {
+        for (&r, &v) in self.0.iter().zip(self.1) {
+            f(r as usize, v.into());
+        }
+    }
+}
+
 /// Data term of one cell: `sum_r k_r ln(o_r + A a) - A a` as (gradient, curvature) at `a`,
 /// with `o_r = mu_r - A a_now`.
 #[inline]
-fn derivatives<V: Copy + Into<f64>>(
-    col: (&[u32], &[V]),
-    mu: &[f64],
-    k: &[f64],
-    a_now: f64,
-    a: f64,
-) -> (f64, f64) {
+fn derivatives(col: impl Column, mu: &[f64], k: &[f64], a_now: f64, a: f64) -> (f64, f64) {
     let (mut g, mut h) = (0.0, 0.0);
-    for (&r, &v) in col.0.iter().zip(col.1) {
-        let v: f64 = v.into();
-        let m = mu[r as usize] + v * (a - a_now);
-        let kr = k[r as usize];
+    col.each(|r, v| {
+        let m = mu[r] + v * (a - a_now);
+        let kr = k[r];
         let q = kr / m;
         g += v * (q - 1.0);
         h += v * v * q / m;
-    }
+    });
     (g, h)
 }
 
 /// The score statistic `g^2 / h` of one unknown's data term at its value `a` (0 where the
 /// gradient is not positive): how strongly the records ask it for more activity.
-fn score_at(col: (&[u32], &[f64]), mu: &[f64], k: &[f64], a: f64) -> f64 {
+fn score_at(col: impl Column, mu: &[f64], k: &[f64], a: f64) -> f64 {
     let (g, h) = derivatives(col, mu, k, a, a);
     if g > 0.0 && h > 0.0 {
         g * g / h
@@ -434,64 +442,45 @@ fn score_at(col: (&[u32], &[f64]), mu: &[f64], k: &[f64], a: f64) -> f64 {
 
 /// Data term of one cell at its estimate `a` (others fixed): gradient, curvature and third
 /// derivative, `(sum A (k/m - 1), sum A^2 k / m^2, 2 sum A^3 k / m^3)`.
-pub(crate) fn derivatives3<V: Copy + Into<f64>>(
-    col: (&[u32], &[V]),
-    mu: &[f64],
-    k: &[f64],
-) -> (f64, f64, f64) {
+pub(crate) fn derivatives3(col: impl Column, mu: &[f64], k: &[f64]) -> (f64, f64, f64) {
     let (mut g, mut h, mut t) = (0.0, 0.0, 0.0);
-    for (&r, &v) in col.0.iter().zip(col.1) {
-        let v: f64 = v.into();
-        let m = mu[r as usize];
-        let q = k[r as usize] / m;
+    col.each(|r, v| {
+        let m = mu[r];
+        let q = k[r] / m;
         g += v * (q - 1.0);
         let c = v * v * q / m;
         h += c;
         t += 2.0 * c * v / m;
-    }
+    });
     (g, h, t)
 }
 
 /// Gradient alone of one cell's data term at zero: `sum_r A (k_r / o_r) - s`, with
 /// `o_r = mu_r - A a_now` and `s` the column's exposure.
 #[inline]
-fn gradient_at_zero<V: Copy + Into<f64>>(
-    col: (&[u32], &[V]),
-    mu: &[f64],
-    k: &[f64],
-    a_now: f64,
-    s: f64,
-) -> f64 {
+fn gradient_at_zero(col: impl Column, mu: &[f64], k: &[f64], a_now: f64, s: f64) -> f64 {
     let mut g = 0.0;
-    for (&r, &v) in col.0.iter().zip(col.1) {
-        let v: f64 = v.into();
-        let kr = k[r as usize];
+    col.each(|r, v| {
+        let kr = k[r];
         if kr > 0.0 {
-            g += v * kr / (mu[r as usize] - v * a_now);
+            g += v * kr / (mu[r] - v * a_now);
         }
-    }
+    });
     g - s
 }
 
 /// `ell(c) - ell(0)` of one cell's data term, exactly.
 #[inline]
-fn data_gain<V: Copy + Into<f64>>(
-    col: (&[u32], &[V]),
-    mu: &[f64],
-    k: &[f64],
-    a_now: f64,
-    c: f64,
-) -> f64 {
+fn data_gain(col: impl Column, mu: &[f64], k: &[f64], a_now: f64, c: f64) -> f64 {
     let mut s = 0.0;
-    for (&r, &v) in col.0.iter().zip(col.1) {
-        let v: f64 = v.into();
-        let o = mu[r as usize] - v * a_now;
-        let kr = k[r as usize];
+    col.each(|r, v| {
+        let o = mu[r] - v * a_now;
+        let kr = k[r];
         if kr > 0.0 {
             s += kr * (v * c / o).ln_1p();
         }
         s -= v * c;
-    }
+    });
     s
 }
 
@@ -1203,8 +1192,8 @@ pub(crate) struct SparsityPrior {
 /// One coordinate update of the MAP problem: the best activity of the cell whose column is
 /// `col`, now `now` (exposure `sum`), given the others; applies the change to the expected
 /// counts `mu` and returns the new activity.
-pub(crate) fn coordinate_update<V: Copy + Into<f64>>(
-    col: (&[u32], &[V]),
+pub(crate) fn coordinate_update(
+    col: impl Column,
     mu: &mut [f64],
     k: &[f64],
     now: f64,
@@ -1256,10 +1245,7 @@ pub(crate) fn coordinate_update<V: Copy + Into<f64>>(
         return now;
     }
     let d = best - now;
-    for (&r, &v) in c.0.iter().zip(c.1) {
-        let v: f64 = v.into();
-        mu[r as usize] += v * d;
-    }
+    c.each(|r, v| mu[r] += v * d);
     best
 }
 

@@ -42,6 +42,9 @@ use radsurf_math::special::normal_upper_tail;
 use radsurf_math::Point;
 use std::collections::VecDeque;
 
+mod columns;
+use columns::Columns;
+
 /// Cells this close to a found source's centroid are explained by it, metres (the same
 /// radius as the scoring's "near a true source").
 pub const ATTRIBUTION_RADIUS_M: f64 = 3.0;
@@ -244,10 +247,8 @@ pub struct Tracker {
     k: Vec<f64>,
     /// Records' expected counts under the current activities.
     mu: Vec<f64>,
-    /// Per grid cell: indices of the records that see it.
-    rows: Vec<Vec<u32>>,
-    /// Per grid cell: `A_rj` of those records (`f32`: the model's own accuracy is coarser).
-    vals: Vec<Vec<f32>>,
+    /// Per grid cell: the records that see it and its `A_rj` of each, in arrival order.
+    cols: Columns,
     /// Per grid cell: the estimate.
     a: Vec<f64>,
     /// Per grid cell: exposure, the column's sum.
@@ -307,8 +308,7 @@ impl Tracker {
             obs: Vec::new(),
             k: Vec::new(),
             mu: Vec::new(),
-            rows: vec![Vec::new(); n],
-            vals: vec![Vec::new(); n],
+            cols: Columns::new(n),
             a: vec![0.0; n],
             s: vec![0.0; n],
             g: vec![0.0; n],
@@ -377,7 +377,7 @@ impl Tracker {
 
     /// Non-zero entries of the model matrix held.
     pub fn nonzeros(&self) -> usize {
-        self.rows.iter().map(Vec::len).sum()
+        self.cols.nonzeros()
     }
 
     /// Adds a record new to the map: its row of the model, its expected counts under the
@@ -417,8 +417,7 @@ impl Tracker {
             if v >= visit {
                 self.last_seen[g] = self.last_seen[g].max(o.t1);
             }
-            self.rows[g].push(ri);
-            self.vals[g].push(v32);
+            self.cols.push(g, ri, v32);
             self.s[g] += v;
             self.g[g] += v * (k / m - 1.0);
             self.h[g] += v * v * k / (m * m);
@@ -472,10 +471,10 @@ impl Tracker {
 
     /// Recomputes cell `g`'s statistics exactly from its column; returns the entries read.
     fn refresh_cell(&mut self, g: usize) -> usize {
-        let (grad, h, _) = derivatives3((&self.rows[g], &self.vals[g]), &self.mu, &self.k);
+        let (grad, h, _) = derivatives3(self.cols.col(g), &self.mu, &self.k);
         self.g[g] = grad;
         self.h[g] = h;
-        self.rows[g].len()
+        self.cols.len(g)
     }
 
     /// Spends the bounded budget of work: queued coordinate updates first, then the
@@ -655,31 +654,22 @@ impl Tracker {
             }
         });
         for g in cells {
-            let (rows, vals) = (&mut self.rows[g], &mut self.vals[g]);
-            let mut w = 0;
-            for i in 0..rows.len() {
-                if self.obs[rows[i] as usize].t0 >= t_s {
-                    rows[w] = rows[i];
-                    vals[w] = vals[i];
-                    w += 1;
-                }
-            }
-            if w == rows.len() {
+            let obs = &self.obs;
+            let gone = self.cols.retain(g, |r, _| obs[r as usize].t0 >= t_s);
+            if gone == 0 {
                 continue;
             }
-            taken += rows.len() - w;
-            rows.truncate(w);
-            vals.truncate(w);
+            taken += gone;
             // The newer records start these cells afresh from zero, as on first sight:
             // from the old world's estimate, coordinate ascent would keep its shape (a
             // source split over two cells, or a phantom beside it).
             let a = std::mem::replace(&mut self.a[g], 0.0);
             if a > 0.0 {
-                for (&r, &v) in rows.iter().zip(vals.iter()) {
+                for (r, v) in self.cols.col(g).iter() {
                     self.mu[r as usize] -= f64::from(v) * a;
                 }
             }
-            self.s[g] = vals.iter().map(|&v| f64::from(v)).sum();
+            self.s[g] = self.cols.col(g).iter().map(|(_, v)| f64::from(v)).sum();
             self.refresh_cell(g);
             self.enqueue(g);
         }
@@ -730,18 +720,9 @@ impl Tracker {
             if !hit {
                 continue;
             }
-            let (rows, vals) = (&mut self.rows[g], &mut self.vals[g]);
-            let mut w = 0;
-            for i in 0..rows.len() {
-                if !self.retired[rows[i] as usize] {
-                    rows[w] = rows[i];
-                    vals[w] = vals[i];
-                    w += 1;
-                }
-            }
-            rows.truncate(w);
-            vals.truncate(w);
-            self.s[g] = vals.iter().map(|&v| f64::from(v)).sum();
+            let retired = &self.retired;
+            self.cols.retain(g, |r, _| !retired[r as usize]);
+            self.s[g] = self.cols.col(g).iter().map(|(_, v)| f64::from(v)).sum();
             self.refresh_cell(g);
             self.enqueue(g);
         }
@@ -763,7 +744,7 @@ impl Tracker {
             // what it queued changes nothing.
             let before = self.changes;
             for g in 0..n {
-                if self.inside[g] && !self.rows[g].is_empty() {
+                if self.inside[g] && !self.cols.is_empty(g) {
                     self.refresh_cell(g);
                     if self.a[g] > 0.0 || wants_activity(self.g[g], self.h[g], &prior) {
                         self.enqueue(g);
@@ -787,7 +768,7 @@ impl Tracker {
             let g = self.sweep_at;
             self.sweep_at = (self.sweep_at + 1) % n;
             visited += 1;
-            if !self.inside[g] || self.rows[g].is_empty() {
+            if !self.inside[g] || self.cols.is_empty(g) {
                 continue;
             }
             spent += self.refresh_cell(g);
@@ -811,10 +792,10 @@ impl Tracker {
             let g = g as usize;
             self.queued[g] = false;
             let now = self.a[g];
-            let col = (&self.rows[g][..], &self.vals[g][..]);
+            let col = self.cols.col(g);
             let next = coordinate_update(col, &mut self.mu, &self.k, now, self.s[g], &prior);
             self.a[g] = next;
-            spent += 2 * self.rows[g].len();
+            spent += 2 * self.cols.len(g);
             spent += self.refresh_cell(g);
             if next >= self.cfg.detection_limit {
                 // A source's cell: coordinate ascent cannot move it to a neighbour (each
@@ -876,12 +857,12 @@ impl Tracker {
             }
             // Apply the move, remembering each touched record's old expected counts.
             let mut touched: Vec<(u32, f64)> =
-                Vec::with_capacity(self.rows[g].len() + self.rows[q].len());
-            for (&r, &v) in self.rows[g].iter().zip(&self.vals[g]) {
+                Vec::with_capacity(self.cols.len(g) + self.cols.len(q));
+            for (r, v) in self.cols.col(g).iter() {
                 touched.push((r, self.mu[r as usize]));
                 self.mu[r as usize] -= f64::from(v) * a;
             }
-            for (&r, &v) in self.rows[q].iter().zip(&self.vals[q]) {
+            for (r, v) in self.cols.col(q).iter() {
                 touched.push((r, self.mu[r as usize]));
                 self.mu[r as usize] += f64::from(v) * a;
             }
@@ -986,7 +967,7 @@ impl Tracker {
     fn point_precision(&self, seed: usize, p: Point, alpha: f64) -> ([f64; 2], f64) {
         const D: f64 = 1e-3;
         let mut f = Matrix3::<f64>::zeros();
-        for &r in &self.rows[seed] {
+        for (r, _) in self.cols.col(seed).iter() {
             let o = &self.obs[r as usize];
             if distance_to_segment(p, o.p0, o.p1) > PRECISION_REACH_M {
                 continue;
