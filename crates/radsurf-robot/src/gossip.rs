@@ -7,6 +7,7 @@
 
 use crate::wire::from_wire;
 use crate::{Destination, Neighbour, Outgoing, Robot};
+use radsurf_map::Merged;
 use radsurf_math::Point;
 use radsurf_proto::trust::Refused;
 use radsurf_proto::{Message, Range, Sealed, State, MAX_BATCH};
@@ -38,7 +39,7 @@ impl Robot {
                 claimed: *from,
             }),
             Message::Stats(_) => Err(Refused::Unexpected("stats")),
-            msg => Ok(self.on_trusted(now, msg)),
+            msg => Ok(self.on_trusted(now, sender, msg)),
         };
         match drafts {
             Ok(d) => d.into_iter().map(|(to, m)| self.seal(now, to, m)).collect(),
@@ -49,17 +50,18 @@ impl Robot {
         }
     }
 
-    /// Handles a message that passed the trust check; returns the replies to seal.
-    fn on_trusted(&mut self, now: f64, msg: &Message) -> Vec<(Destination, Message)> {
+    /// Handles a message from `sender` that passed the trust check; returns the replies to
+    /// seal.
+    fn on_trusted(&mut self, now: f64, sender: u32, msg: &Message) -> Vec<(Destination, Message)> {
         match msg {
             Message::State(s) => self.on_state(now, s),
             Message::Update { state, records } => {
                 // The records first: the state's digest and versions include them.
-                self.on_records(records);
+                self.on_records(records, Some(sender));
                 self.on_state(now, state)
             }
             Message::Records(rs) => {
-                self.on_records(rs);
+                self.on_records(rs, None);
                 Vec::new()
             }
             Message::Request { from, to, ranges } => self.on_request(*from, *to, ranges),
@@ -129,18 +131,33 @@ impl Robot {
     }
 
     /// Records heard: those not held exactly are checked against their origin's key, then
-    /// merged.
-    fn on_records(&mut self, rs: &[radsurf_proto::SignedRecord]) {
+    /// merged. In an update from their origin (`sealed_by`), whose seal has just been checked
+    /// over them, their own signatures are checked only before they are passed on
+    /// ([`Robot::on_request`]): most records arrive that way, and a second check of what the
+    /// origin's key already vouched for was half of what trust cost a daemon.
+    fn on_records(&mut self, rs: &[radsurf_proto::SignedRecord], sealed_by: Option<u32>) {
         for r in rs {
             if self.holds(r) {
                 continue;
             }
-            if let Err(e) = self.gate.check_record(r) {
-                self.note(e);
-                continue;
+            let key = (r.record.origin, r.record.seq);
+            let sealed = sealed_by == Some(r.record.origin);
+            if !sealed {
+                if let Err(e) = self.gate.check_record(r) {
+                    self.note(e);
+                    continue;
+                }
             }
-            if self.absorb(&from_wire(&r.record), r.sig).is_err() {
-                self.refused += 1;
+            match self.absorb(&from_wire(&r.record), r.sig) {
+                Ok(Merged::New | Merged::Replaced) => {
+                    if sealed {
+                        self.unchecked.insert(key);
+                    } else {
+                        self.unchecked.remove(&key);
+                    }
+                }
+                Ok(Merged::Duplicate | Merged::Conflicting) => {}
+                Err(_) => self.refused += 1,
             }
         }
     }
@@ -155,14 +172,32 @@ impl Robot {
         let mut batch = Vec::new();
         let mut served = 0usize;
         'ranges: for rg in ranges {
-            for r in self.map.range(rg.origin, rg.from, rg.to) {
-                let Some(sig) = self.sigs.get(&(r.origin, r.seq)) else {
-                    continue;
-                };
-                batch.push(radsurf_proto::SignedRecord {
-                    record: crate::to_wire(r),
-                    sig: *sig,
-                });
+            let held: Vec<radsurf_proto::SignedRecord> = self
+                .map
+                .range(rg.origin, rg.from, rg.to)
+                .filter_map(|r| {
+                    let sig = self.sigs.get(&(r.origin, r.seq))?;
+                    Some(radsurf_proto::SignedRecord {
+                        record: crate::to_wire(r),
+                        sig: *sig,
+                    })
+                })
+                .collect();
+            for sr in held {
+                let key = (sr.record.origin, sr.record.seq);
+                if self.unchecked.contains(&key) {
+                    // Taken on its origin's seal: its own signature is what the peer will
+                    // check. One that does not hold is the origin's fault; it is not passed
+                    // on (nor checked again).
+                    if let Err(e) = self.gate.check_record(&sr) {
+                        self.sigs.remove(&key);
+                        self.unchecked.remove(&key);
+                        self.note(e);
+                        continue;
+                    }
+                    self.unchecked.remove(&key);
+                }
+                batch.push(sr);
                 served += 1;
                 if batch.len() == MAX_BATCH {
                     out.push((
@@ -285,6 +320,90 @@ mod tests {
                 claimed: 1
             }]
         );
+    }
+
+    #[test]
+    fn records_taken_on_their_origins_seal_are_checked_before_they_are_passed_on() {
+        use crate::test_support::identity;
+        use radsurf_proto::trust::Refused;
+        use radsurf_proto::{Range, Sealed};
+        let (mut a, mut b) = pair();
+        let out = a.on_tick(
+            10.0,
+            Point::new(10.0, 10.0),
+            &park(Point::new(10.0, 10.0), 10, 0.0),
+        );
+        let Message::Update { state, records } = out.messages[0].message().clone() else {
+            panic!("not an update")
+        };
+        assert!(!records.is_empty());
+        let checks = b.signature_counts().1;
+        b.on_message(10.0, &out.messages[0].sealed);
+        // The seal alone was checked: robot 1's key vouched for its own records in it.
+        assert_eq!(b.signature_counts().1, checks + 1);
+        assert_eq!(b.map().digest(), a.map().digest());
+        // Asked for them, b checks each record's own signature once, then passes it on.
+        let ask = |counter: u64| {
+            Sealed::seal(
+                Message::Request {
+                    from: 3,
+                    to: 2,
+                    ranges: vec![Range {
+                        origin: 1,
+                        from: 0,
+                        to: 100,
+                    }],
+                },
+                3,
+                11.0,
+                counter,
+                "test",
+                &identity(3),
+            )
+        };
+        let served = |replies: &[crate::Outgoing]| -> usize {
+            replies
+                .iter()
+                .map(|o| o.message().records().len())
+                .sum::<usize>()
+        };
+        let replies = b.on_message(11.0, &ask(0));
+        assert_eq!(served(&replies), records.len());
+        let after = b.signature_counts().1;
+        assert_eq!(after, checks + 2 + records.len() as u64);
+        let replies = b.on_message(11.0, &ask(1));
+        assert_eq!(served(&replies), records.len());
+        assert_eq!(b.signature_counts().1, after + 1, "checked again");
+        // A record whose own signature does not hold, in its origin's valid update: merged on
+        // the seal, but never passed on, and noted.
+        let (_, mut c) = pair();
+        let mut broken = records.clone();
+        broken[0].sig.0[0] ^= 1;
+        let update = Sealed::seal(
+            Message::Update {
+                state,
+                records: broken,
+            },
+            1,
+            10.0,
+            0,
+            "test",
+            &identity(1),
+        );
+        c.on_message(10.0, &update);
+        assert_eq!(c.map().digest(), a.map().digest());
+        assert!(c.take_refusals().0.is_empty());
+        let replies = c.on_message(11.0, &ask(0));
+        assert_eq!(served(&replies), records.len() - 1);
+        let origin = records[0].record.origin;
+        let seq = records[0].record.seq;
+        assert_eq!(
+            c.take_refusals().0,
+            vec![Refused::BadRecord { origin, seq }]
+        );
+        let replies = c.on_message(11.0, &ask(1));
+        assert_eq!(served(&replies), records.len() - 1);
+        assert!(c.take_refusals().0.is_empty(), "noted once");
     }
 
     #[test]

@@ -215,6 +215,9 @@ pub struct Robot {
     gate: Gate,
     /// The origin's signature of every record the map holds, to pass records on verifiable.
     sigs: BTreeMap<(u32, u64), Sig>,
+    /// Records taken in an update from their origin, on its seal, whose own signatures have
+    /// not been checked yet: they are checked before they are passed on.
+    unchecked: BTreeSet<(u32, u64)>,
     /// Counter of sealed messages (with the send time, what makes a copy a replay).
     counter: u64,
     /// Signatures made (seals and own records), for the cost of trust in telemetry.
@@ -290,6 +293,7 @@ impl Robot {
             resuming: false,
             gate,
             sigs: BTreeMap::new(),
+            unchecked: BTreeSet::new(),
             counter: 0,
             signatures: 0,
             signed_plan: None,
