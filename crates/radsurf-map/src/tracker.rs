@@ -1020,7 +1020,33 @@ impl Tracker {
 
     /// Whether cell `g` is done: cleared, or explained by one of `found`.
     fn done(&self, g: usize, found: &Found) -> bool {
-        self.p_above(g) < CLEARED_BELOW || found.explains(self.center_of(g))
+        self.cleared(g) || found.explains(self.center_of(g))
+    }
+
+    /// Whether cell `g` is cleared, `p_above(g) < CLEARED_BELOW`, mostly without the
+    /// truncation's mass (a second error function, and these tests run over every cell of
+    /// a robot's Voronoi cell each tick): `P = top / mass` with `mass <= 1`, so `top` at or
+    /// above the level is not cleared; and `mass >= 1/2` when the normal's mean is not
+    /// negative, so `top` below half the level is cleared. The same answer as `p_above`.
+    fn cleared(&self, g: usize) -> bool {
+        let h = self.h[g];
+        if h.is_nan() || h <= 0.0 {
+            return false;
+        }
+        let sd = 1.0 / h.sqrt();
+        let m = self.a[g] + self.g[g] / h;
+        let z = (self.cfg.detection_limit - m) / sd;
+        if z > 8.0 && m >= 0.0 {
+            return true;
+        }
+        let top = normal_upper_tail(z);
+        if top >= CLEARED_BELOW {
+            return false;
+        }
+        if m >= 0.0 && top < 0.5 * CLEARED_BELOW {
+            return true;
+        }
+        self.p_above(g) < CLEARED_BELOW
     }
 
     /// Cell `(i, j)`, if its centre is in the region.
@@ -1055,9 +1081,8 @@ impl Tracker {
     pub fn unfinished_cached(&self, i: usize, j: usize) -> Option<(bool, f64)> {
         let g = self.index(i, j)?;
         let explained = self.found_cached().explains(self.center_of(g));
-        let c = self.cell_with(g, explained);
         let stale = self.staleness(g) >= 1.0;
-        Some((!(c.cleared || c.explained) || stale, c.exposure))
+        Some((!(explained || self.cleared(g)) || stale, self.s[g]))
     }
 
     /// The density of the information still to gather at cell `g`, bits: none when cleared
@@ -1065,13 +1090,12 @@ impl Tracker {
     /// ([`TrackerConfig::target_information`]), at most [`phi_max`](Self::phi_max), and at
     /// least a floor for cells that hold activity no localised source explains.
     fn phi(&self, g: usize, explained: bool) -> f64 {
-        let c = self.cell_with(g, explained);
-        if c.cleared || c.explained {
+        if explained || self.cleared(g) {
             // Persistent monitoring: done ground comes back as its visit ages.
             return self.phi_max() * self.staleness(g);
         }
         let floor = self.prior_information();
-        let bits = 0.5 * (self.cfg.target_information() / c.information.max(floor)).log2();
+        let bits = 0.5 * (self.cfg.target_information() / self.h[g].max(floor)).log2();
         bits.clamp(UNEXPLAINED_BITS, self.phi_max())
     }
 

@@ -517,3 +517,24 @@ fn with_a_memory_old_records_count_no_more_and_their_ground_opens_again() {
     );
     assert!(t.alarms().is_empty());
 }
+
+proptest::proptest! {
+    /// The clearing test's shortcut gives `p_above`'s answer, over cells of every kind:
+    /// unmeasured, well measured around zero, holding activity, with a mean below zero.
+    #[test]
+    fn the_clearing_shortcut_agrees_with_p_above(
+        a in proptest::prop_oneof![proptest::strategy::Just(0.0), 0.0f64..500.0],
+        g in -50.0f64..50.0,
+        log_h in -12.0f64..6.0,
+        limit in 1.0f64..100.0,
+    ) {
+        let (grid, region) = square(4.0);
+        let mut t = Tracker::new(grid, region, config(limit)).unwrap();
+        t.a[5] = a;
+        t.g[5] = g;
+        t.h[5] = log_h.exp();
+        proptest::prop_assert_eq!(t.cleared(5), t.p_above(5) < CLEARED_BELOW);
+        t.h[5] = 0.0;
+        proptest::prop_assert_eq!(t.cleared(5), t.p_above(5) < CLEARED_BELOW);
+    }
+}
