@@ -1,7 +1,8 @@
 //! Gossip and anti-entropy: states heard build the neighbour table; a peer whose digest
 //! differs is asked for the ranges it holds and we lack; requests are served from any
 //! origin's records, in batches, with their origins' signatures; records heard are merged
-//! when their origin's signature holds; the operator's plans spread.
+//! when their origin's signature holds (or, in an update from their origin, its seal); the
+//! operator's plans spread.
 //!
 //! Every message passes the trust check first ([`Robot::on_message`]).
 
@@ -15,8 +16,8 @@ use radsurf_proto::{Message, Range, Sealed, State, MAX_BATCH};
 impl Robot {
     /// Handles a sealed message from a peer at `now`; returns replies. A message that fails
     /// the trust check (unknown sender, bad seal, stale, replayed, content in another
-    /// robot's name), and every record in it without its origin's valid signature, changes
-    /// nothing and is counted and kept for the log.
+    /// robot's name), and every record in it without its origin's valid signature (or its
+    /// origin's seal), changes nothing and is counted and kept for the log.
     pub fn on_message(&mut self, now: f64, sealed: &Sealed) -> Vec<Outgoing> {
         if sealed.sender == self.cfg.id {
             // Our own echo (only we hold our key); nothing to learn.
