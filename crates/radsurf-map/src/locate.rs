@@ -98,17 +98,37 @@ impl Obs {
 type Params = Vec<[f64; 3]>;
 
 fn expected(obs: &Obs, ps: &Params) -> f64 {
-    obs.background
-        + ps.iter()
-            .map(|p| p[2].exp() * obs.exposure(Point::new(p[0], p[1])))
-            .sum::<f64>()
+    obs.background + from_sources(obs, ps)
+}
+
+/// The counts record `obs` expects from the sources `ps` alone.
+fn from_sources(obs: &Obs, ps: &Params) -> f64 {
+    ps.iter()
+        .map(|p| p[2].exp() * obs.exposure(Point::new(p[0], p[1])))
+        .sum::<f64>()
+}
+
+/// Each record's expected counts from the background and the sources `ps`: what the
+/// records expect besides the sources fitted while `ps` are held ([`fit_beside`]).
+fn base_counts(obs: &[Obs], ps: &Params) -> Vec<f64> {
+    obs.iter().map(|o| expected(o, ps)).collect()
 }
 
 /// Negative log-likelihood, up to a constant (`Σ mu - k ln mu`).
 fn nll(obs: &[Obs], ps: &Params) -> f64 {
+    nll_on(obs, None, ps)
+}
+
+/// [`nll`] with each record expecting `base` (default: its background) besides `ps`.
+fn nll_on(obs: &[Obs], base: Option<&[f64]>, ps: &Params) -> f64 {
     obs.iter()
-        .map(|o| {
-            let mu = expected(o, ps).max(1e-300);
+        .enumerate()
+        .map(|(r, o)| {
+            let mu = match base {
+                None => expected(o, ps),
+                Some(b) => b[r] + from_sources(o, ps),
+            }
+            .max(1e-300);
             mu - o.k * mu.ln()
         })
         .sum()
@@ -116,12 +136,17 @@ fn nll(obs: &[Obs], ps: &Params) -> f64 {
 
 /// Gradient and Fisher information of the NLL.
 fn fisher(obs: &[Obs], ps: &Params) -> (DVector<f64>, DMatrix<f64>) {
+    fisher_on(obs, None, ps)
+}
+
+/// [`fisher`] with each record expecting `base` (default: its background) besides `ps`.
+fn fisher_on(obs: &[Obs], base: Option<&[f64]>, ps: &Params) -> (DVector<f64>, DMatrix<f64>) {
     let n = 3 * ps.len();
     let mut g = DVector::zeros(n);
     let mut f = DMatrix::zeros(n, n);
     let mut jac = vec![0.0; n];
-    for o in obs {
-        let mut mu = o.background;
+    for (r, o) in obs.iter().enumerate() {
+        let mut mu = base.map_or(o.background, |b| b[r]);
         for (s, p) in ps.iter().enumerate() {
             let a = p[2].exp();
             let x = Point::new(p[0], p[1]);
@@ -153,14 +178,25 @@ fn fisher(obs: &[Obs], ps: &Params) -> (DVector<f64>, DMatrix<f64>) {
 }
 
 /// Levenberg-Marquardt from `ps`; returns the fitted parameters and their NLL.
-fn fit(obs: &[Obs], mut ps: Params, iterations: usize) -> (Params, f64) {
-    let mut cur = nll(obs, &ps);
+fn fit(obs: &[Obs], ps: Params, iterations: usize) -> (Params, f64) {
+    fit_on(obs, None, ps, iterations)
+}
+
+/// [`fit`] of the sources `ps` alone, each record expecting `base` besides them (the other
+/// sources held): a trial that moves or adds one source costs one source's exposures per
+/// record and step, not every source's.
+fn fit_beside(obs: &[Obs], base: &[f64], ps: Params, iterations: usize) -> (Params, f64) {
+    fit_on(obs, Some(base), ps, iterations)
+}
+
+fn fit_on(obs: &[Obs], base: Option<&[f64]>, mut ps: Params, iterations: usize) -> (Params, f64) {
+    let mut cur = nll_on(obs, base, &ps);
     if ps.is_empty() {
         return (ps, cur);
     }
     let mut nu = 1e-3;
     for _ in 0..iterations {
-        let (g, f) = fisher(obs, &ps);
+        let (g, f) = fisher_on(obs, base, &ps);
         let mut improved = false;
         for _ in 0..12 {
             let mut a = f.clone();
@@ -178,7 +214,7 @@ fn fit(obs: &[Obs], mut ps: Params, iterations: usize) -> (Params, f64) {
                 p[1] += step[3 * s + 1].clamp(-2.0, 2.0);
                 p[2] += step[3 * s + 2].clamp(-1.0, 1.0);
             }
-            let t = nll(obs, &trial);
+            let t = nll_on(obs, base, &trial);
             if t.is_finite() && t < cur {
                 let gain = cur - t;
                 ps = trial;
@@ -207,21 +243,28 @@ fn polish(obs: &[Obs], mut ps: Params, mut cur: f64) -> (Params, f64) {
     for _ in 0..4 {
         let mut moved = false;
         for s in 0..ps.len() {
-            let mut best: Option<(Params, f64)> = None;
+            // The moves are short fits of source `s` alone, the others held; the best is
+            // then fitted with all of them.
+            let others: Params = (0..ps.len()).filter(|&o| o != s).map(|o| ps[o]).collect();
+            let base = base_counts(obs, &others);
+            let here = nll_on(obs, Some(&base), &vec![ps[s]]);
+            let mut best: Option<([f64; 3], f64)> = None;
             for radius in [0.75, 1.5, 3.0] {
                 for k in 0..8 {
                     let a = f64::from(k) * std::f64::consts::FRAC_PI_4;
-                    let mut trial = ps.clone();
-                    trial[s][0] += radius * a.cos();
-                    trial[s][1] += radius * a.sin();
-                    let (t, v) = fit(obs, trial, 8);
-                    if v < best.as_ref().map_or(cur, |b| b.1) {
-                        best = Some((t, v));
+                    let mut trial = ps[s];
+                    trial[0] += radius * a.cos();
+                    trial[1] += radius * a.sin();
+                    let (t, v) = fit_beside(obs, &base, vec![trial], 8);
+                    if v < best.as_ref().map_or(here, |b| b.1) {
+                        best = Some((t[0], v));
                     }
                 }
             }
             if let Some((t, _)) = best {
-                let (t, v) = fit(obs, t, 60);
+                let mut all = ps.clone();
+                all[s] = t;
+                let (t, v) = fit(obs, all, 60);
                 // Only a clear gain counts: a nat is far above the fit's own tolerance.
                 if v < cur - 1.0 {
                     ps = t;
@@ -399,28 +442,34 @@ pub fn locate_seeded(
             break;
         }
         // Proposals: each candidate not already explained, and each source split in two.
-        let mut proposals: Vec<Params> = Vec::new();
+        // Each is ranked by a short fit of what it adds (the new source, or the split's two
+        // halves) with the other sources held, then the best are fitted fully in that
+        // order until one passes.
+        let mut ranked: Vec<(Params, f64)> = Vec::new();
+        let held = base_counts(&obs, &ps);
         for &(c, v) in &cands {
             if ps.iter().any(|p| (Point::new(p[0], p[1]) - c).norm() < 2.0) {
                 continue;
             }
+            let new = init_source(&obs, &ps, c, 2.0 * reach, v);
+            let (t, score) = fit_beside(&obs, &held, vec![new], 8);
             let mut trial = ps.clone();
-            trial.push(init_source(&obs, &ps, c, 2.0 * reach, v));
-            proposals.push(trial);
+            trial.extend(t);
+            ranked.push((trial, score));
         }
         for s in 0..ps.len() {
+            let others: Params = (0..ps.len()).filter(|&o| o != s).map(|o| ps[o]).collect();
+            let base = base_counts(&obs, &others);
             for (dx, dy) in [(1.5, 0.0), (0.0, 1.5), (1.06, 1.06), (1.06, -1.06)] {
-                let mut trial = ps.clone();
                 let p = ps[s];
                 let half = p[2] - std::f64::consts::LN_2;
-                trial[s] = [p[0] - dx, p[1] - dy, half];
-                trial.push([p[0] + dx, p[1] + dy, half]);
-                proposals.push(trial);
+                let halves = vec![[p[0] - dx, p[1] - dy, half], [p[0] + dx, p[1] + dy, half]];
+                let (t, score) = fit_beside(&obs, &base, halves, 8);
+                let mut trial = others.clone();
+                trial.extend(t);
+                ranked.push((trial, score));
             }
         }
-        // Rank proposals by a short fit, then fit fully in that order until one passes.
-        let mut ranked: Vec<(Params, f64)> =
-            proposals.into_iter().map(|t| fit(&obs, t, 8)).collect();
         ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
         let mut accepted = None;
         for (trial, _) in ranked.into_iter().take(4) {
