@@ -1,6 +1,7 @@
 //! What the operator's tools hear, verified as the robots verify it: a sample counts only
 //! when it came on its sender's key, under a valid seal of a roster robot, fresh and not a
-//! replay; a record only under its origin's signature; a plan only under the operator's.
+//! replay; a record only under its origin's signature (or, in an update from its origin, that
+//! update's seal, which covers it); a plan only under the operator's.
 //! Everything else is counted by kind and shown, never believed.
 
 use radsurf_proto::keys::{Key, Keys};
@@ -37,10 +38,16 @@ impl Listener {
         })
     }
 
-    /// The records whose origin's signature holds (the others counted by kind).
-    fn verified(&mut self, rs: Vec<SignedRecord>) -> Vec<SignedRecord> {
+    /// The records whose origin's signature holds (the others counted by kind). Those of
+    /// origin `sealed_by`, in whose valid seal they came, need no second check: the tools
+    /// pass no record on.
+    fn verified(&mut self, rs: Vec<SignedRecord>, sealed_by: Option<u32>) -> Vec<SignedRecord> {
         let mut ok = Vec::with_capacity(rs.len());
         for r in rs {
+            if sealed_by == Some(r.record.origin) {
+                ok.push(r);
+                continue;
+            }
             match self.gate.check_record(&r) {
                 Ok(()) => ok.push(r),
                 Err(e) => {
@@ -89,12 +96,12 @@ impl Listener {
                     claimed: s.id,
                 })
             }
-            Message::Records(rs) => Some((sender, Message::Records(self.verified(rs)))),
+            Message::Records(rs) => Some((sender, Message::Records(self.verified(rs, None)))),
             Message::Update { state, records } => Some((
                 sender,
                 Message::Update {
                     state,
-                    records: self.verified(records),
+                    records: self.verified(records, Some(sender)),
                 },
             )),
             Message::Plan(p) => match self.gate.check_plan(&p, now, false) {
@@ -113,5 +120,92 @@ impl Listener {
     /// Samples not believed, in all.
     pub fn ignored_total(&self) -> u64 {
         self.ignored.values().sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use radsurf_proto::trust::{Identity, Roster};
+    use radsurf_proto::{encode, Mode, State, WireRecord};
+
+    fn identity(id: u32) -> Identity {
+        Identity::from_seed([id as u8; 32])
+    }
+
+    fn record(origin: u32, seq: u64) -> WireRecord {
+        WireRecord {
+            origin,
+            seq,
+            t0: seq as f64,
+            t1: seq as f64 + 1.0,
+            p0: [1.0, 1.0],
+            p1: [2.0, 1.0],
+            counts: 3,
+            chi: 1.0,
+            standoff_m: 0.5,
+            background_cps: 2.0,
+        }
+    }
+
+    fn state(id: u32) -> State {
+        State {
+            id,
+            t: 1.0,
+            position: [1.0, 1.0],
+            mode: Mode::Surveying,
+            plan_version: 0,
+            digest: [0; 32],
+            versions: Vec::new(),
+            records: 0,
+            fraction_at_target: 0.0,
+            escapes: 0,
+            refused: 0,
+            equivocators: Vec::new(),
+            refused_plan: None,
+            alarms: 0,
+            changes: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn records_in_their_origins_update_ride_its_seal_and_others_are_checked() {
+        let operator = identity(100);
+        let roster = Roster {
+            swarm: "test".into(),
+            operator: operator.public(),
+            robots: [1, 2].iter().map(|&i| (i, identity(i).public())).collect(),
+        }
+        .sign(&operator)
+        .unwrap();
+        let keys = Keys::new("test").unwrap();
+        let mut l = Listener::new(keys.clone(), roster, 1.0).unwrap();
+        let good = |o: u32, s: u64| SignedRecord::sign(record(o, s), "test", &identity(o));
+        let broken = |o: u32, s: u64| {
+            let mut r = good(o, s);
+            r.sig.0[0] ^= 1;
+            r
+        };
+        // Robot 1's update: its own records pass on the seal (even one whose own signature
+        // would not hold: robot 1's key vouched for it); robot 2's broken one does not.
+        let update = Message::Update {
+            state: state(1),
+            records: vec![good(1, 0), broken(1, 1), good(2, 0), broken(2, 1)],
+        };
+        let sealed = Sealed::seal(update, 1, 1.0, 0, "test", &identity(1));
+        let (_, m) = l.open_reply(1, &encode(&sealed), 1.0).unwrap();
+        let kept: Vec<(u32, u64)> = m
+            .records()
+            .iter()
+            .map(|r| (r.record.origin, r.record.seq))
+            .collect();
+        assert_eq!(kept, [(1, 0), (1, 1), (2, 0)]);
+        assert_eq!(l.ignored_total(), 1);
+        // A batch of records is checked record by record, whoever sends it.
+        let batch = Message::Records(vec![good(1, 2), broken(1, 3)]);
+        let sealed = Sealed::seal(batch, 1, 1.0, 1, "test", &identity(1));
+        let (_, m) = l.open_reply(1, &encode(&sealed), 1.0).unwrap();
+        assert_eq!(m.records().len(), 1);
+        assert_eq!(l.ignored_total(), 2);
     }
 }
