@@ -114,6 +114,13 @@ fn base_counts(obs: &[Obs], ps: &Params) -> Vec<f64> {
     obs.iter().map(|o| expected(o, ps)).collect()
 }
 
+/// The sources `ps` but source `s`, in order.
+fn without(ps: &Params, s: usize) -> Params {
+    let mut rest = ps.clone();
+    rest.remove(s);
+    rest
+}
+
 /// Negative log-likelihood, up to a constant (`Σ mu - k ln mu`).
 fn nll(obs: &[Obs], ps: &Params) -> f64 {
     nll_on(obs, None, ps)
@@ -245,7 +252,7 @@ fn polish(obs: &[Obs], mut ps: Params, mut cur: f64) -> (Params, f64) {
         for s in 0..ps.len() {
             // The moves are short fits of source `s` alone, the others held; the best is
             // then fitted with all of them.
-            let others: Params = (0..ps.len()).filter(|&o| o != s).map(|o| ps[o]).collect();
+            let others = without(&ps, s);
             let base = base_counts(obs, &others);
             let here = nll_on(obs, Some(&base), &vec![ps[s]]);
             let mut best: Option<([f64; 3], f64)> = None;
@@ -458,7 +465,7 @@ pub fn locate_seeded(
             ranked.push((trial, score));
         }
         for s in 0..ps.len() {
-            let others: Params = (0..ps.len()).filter(|&o| o != s).map(|o| ps[o]).collect();
+            let others = without(&ps, s);
             let base = base_counts(&obs, &others);
             for (dx, dy) in [(1.5, 0.0), (0.0, 1.5), (1.06, 1.06), (1.06, -1.06)] {
                 let p = ps[s];

@@ -655,7 +655,7 @@ impl Tracker {
         });
         for g in cells {
             let obs = &self.obs;
-            let gone = self.cols.retain(g, |r, _| obs[r as usize].t0 >= t_s);
+            let gone = self.cols.retain(g, |r| obs[r as usize].t0 >= t_s);
             if gone == 0 {
                 continue;
             }
@@ -669,7 +669,7 @@ impl Tracker {
                     self.mu[r as usize] -= f64::from(v) * a;
                 }
             }
-            self.s[g] = self.cols.col(g).iter().map(|(_, v)| f64::from(v)).sum();
+            self.s[g] = self.cols.col(g).sum();
             self.refresh_cell(g);
             self.enqueue(g);
         }
@@ -721,8 +721,8 @@ impl Tracker {
                 continue;
             }
             let retired = &self.retired;
-            self.cols.retain(g, |r, _| !retired[r as usize]);
-            self.s[g] = self.cols.col(g).iter().map(|(_, v)| f64::from(v)).sum();
+            self.cols.retain(g, |r| !retired[r as usize]);
+            self.s[g] = self.cols.col(g).sum();
             self.refresh_cell(g);
             self.enqueue(g);
         }

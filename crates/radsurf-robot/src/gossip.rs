@@ -172,31 +172,27 @@ impl Robot {
         }
         let mut batch = Vec::new();
         let mut served = 0usize;
+        // Records taken on their origin's seal whose own signature does not hold.
+        let mut bad = Vec::new();
         'ranges: for rg in ranges {
-            let held: Vec<radsurf_proto::SignedRecord> = self
-                .map
-                .range(rg.origin, rg.from, rg.to)
-                .filter_map(|r| {
-                    let sig = self.sigs.get(&(r.origin, r.seq))?;
-                    Some(radsurf_proto::SignedRecord {
-                        record: crate::to_wire(r),
-                        sig: *sig,
-                    })
-                })
-                .collect();
-            for sr in held {
-                let key = (sr.record.origin, sr.record.seq);
-                if self.unchecked.contains(&key) {
-                    // Taken on its origin's seal: its own signature is what the peer will
-                    // check. One that does not hold is the origin's fault; it is not passed
-                    // on (nor checked again).
+            for r in self.map.range(rg.origin, rg.from, rg.to) {
+                let key = (r.origin, r.seq);
+                let Some(&sig) = self.sigs.get(&key) else {
+                    continue;
+                };
+                let sr = radsurf_proto::SignedRecord {
+                    record: crate::to_wire(r),
+                    sig,
+                };
+                // Taken on its origin's seal: its own signature is what the peer will check,
+                // once. One that does not hold is the origin's fault: it is not passed on
+                // (nor checked again).
+                if self.unchecked.remove(&key) {
                     if let Err(e) = self.gate.check_record(&sr) {
                         self.sigs.remove(&key);
-                        self.unchecked.remove(&key);
-                        self.note(e);
+                        bad.push(e);
                         continue;
                     }
-                    self.unchecked.remove(&key);
                 }
                 batch.push(sr);
                 served += 1;
@@ -210,6 +206,9 @@ impl Robot {
                     break 'ranges;
                 }
             }
+        }
+        for e in bad {
+            self.note(e);
         }
         if !batch.is_empty() {
             out.push((Destination::Peer(from), Message::Records(batch)));

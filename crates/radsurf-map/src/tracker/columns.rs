@@ -118,14 +118,14 @@ impl Columns {
         Col { cols: self, g }
     }
 
-    /// Keeps the entries of cell `g`'s column for which `keep(record, value)` holds, in
-    /// their order; returns how many went.
-    pub(super) fn retain(&mut self, g: usize, mut keep: impl FnMut(u32, f32) -> bool) -> usize {
+    /// Keeps the entries of cell `g`'s column whose record `keep` accepts, in their order;
+    /// returns how many went.
+    pub(super) fn retain(&mut self, g: usize, mut keep: impl FnMut(u32) -> bool) -> usize {
         let n = self.len[g] as usize;
         let mut w = 0;
         for i in 0..n {
             let e = self.chunk(self.chunks[g][i / CHUNK])[i % CHUNK];
-            if keep(e.0, e.1) {
+            if keep(e.0) {
                 if w != i {
                     let id = self.chunks[g][w / CHUNK];
                     self.chunk_mut(id)[w % CHUNK] = e;
@@ -167,6 +167,11 @@ impl<'a> Col<'a> {
     pub(super) fn iter(self) -> impl Iterator<Item = Entry> + 'a {
         self.slices().flat_map(|s| s.iter().copied())
     }
+
+    /// The column's exposure, the sum of its entries, in order.
+    pub(super) fn sum(self) -> f64 {
+        self.iter().map(|(_, v)| f64::from(v)).sum()
+    }
 }
 
 impl Column for Col<'_> {
@@ -195,7 +200,7 @@ mod tests {
             let mut plain: Vec<Vec<Entry>> = vec![Vec::new(); 4];
             for (i, &(g, r, retain)) in ops.iter().enumerate() {
                 if retain {
-                    let gone = cols.retain(g, |r2, _| r2 % 3 != r % 3);
+                    let gone = cols.retain(g, |r2| r2 % 3 != r % 3);
                     let before = plain[g].len();
                     plain[g].retain(|e| e.0 % 3 != r % 3);
                     prop_assert_eq!(gone, before - plain[g].len());
@@ -230,7 +235,7 @@ mod tests {
             odd,
             (0..n as u32).filter(|r| r % 2 == 1).collect::<Vec<_>>()
         );
-        assert_eq!(cols.retain(0, |r, _| r >= 10), 5);
+        assert_eq!(cols.retain(0, |r| r >= 10), 5);
         assert_eq!(cols.col(0).iter().next(), Some((10, 10.0)));
         assert_eq!(cols.len(0) + cols.len(1), n - 5);
     }
