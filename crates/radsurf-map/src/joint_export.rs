@@ -5,11 +5,13 @@
 //! bits so that two robots' snapshots can be compared exactly.
 
 use crate::export::{render, Frame, Overlay, Scale};
+use crate::field::ActivityField;
 use crate::joint::Reconstruction;
 use crate::locate::FoundSource;
-use crate::tracker::ATTRIBUTION_RADIUS_M;
+use crate::tracker::{Tracker, ATTRIBUTION_RADIUS_M};
+use radsurf_math::grid::Grid;
 use radsurf_math::polygon::ConvexPolygon;
-use radsurf_math::Point;
+use radsurf_math::{Calibration, Point};
 use serde::Serialize;
 use sha2::{Digest, Sha256};
 
@@ -192,12 +194,79 @@ impl JointSnapshot {
                 }
             }
         }
+        Self::finish(
+            name,
+            &g,
+            detection_limit,
+            [activity, upper, rate, cleared, exposure],
+            [region_cells, cleared_cells, explained_cells],
+        )
+    }
+
+    /// The layers of a robot's incremental map ([`Tracker`]): the live picture, not the
+    /// canonical one (two trackers that heard the same records in other orders differ in
+    /// the last bits). `activity` and `activity_upper95` are the tracker's estimates and
+    /// bounds, `count_rate` the forward model of its estimates read by detector `cal`,
+    /// `cleared` 1 where cleared, 0.5 where explained by a localised found source, 0
+    /// elsewhere (the tracker's own test, the one that ends a robot's work).
+    pub fn from_tracker(name: &str, t: &mut Tracker, cal: Calibration) -> Self {
+        let g = *t.grid();
+        let cells = t.cells();
+        let field = ActivityField::new(g, t.activities(), cal, t.config().joint.reach_m);
+        let n = g.len();
+        let mut layers: [Vec<Option<f64>>; 5] = std::array::from_fn(|_| vec![None; n]);
+        let (mut region_cells, mut cleared_cells, mut explained_cells) = (0usize, 0usize, 0usize);
+        for (k, c) in cells.iter().enumerate() {
+            let Some(c) = c else { continue };
+            region_cells += 1;
+            let why = !c.cleared && c.explained;
+            cleared_cells += usize::from(c.cleared || why);
+            explained_cells += usize::from(why);
+            let q = g.center(k % g.nx(), k / g.nx());
+            let values = [
+                c.activity,
+                c.upper95,
+                field.count_rate(q),
+                if c.cleared {
+                    1.0
+                } else if why {
+                    0.5
+                } else {
+                    0.0
+                },
+                c.exposure,
+            ];
+            for (layer, v) in layers.iter_mut().zip(values) {
+                layer[k] = Some(v);
+            }
+        }
+        Self::finish(
+            name,
+            &g,
+            t.config().detection_limit,
+            layers,
+            [region_cells, cleared_cells, explained_cells],
+        )
+    }
+
+    /// The snapshot of `layers` (activity, upper bound, count rate, cleared, exposure) on
+    /// grid `g`, with `counts` the region's cells, those cleared or explained, and those
+    /// explained only; and the digest of the layers' bits.
+    fn finish(
+        name: &str,
+        g: &Grid,
+        detection_limit: f64,
+        layers: [Vec<Option<f64>>; 5],
+        counts: [usize; 3],
+    ) -> Self {
         let mut h = Sha256::new();
-        for layer in [&activity, &upper, &rate, &cleared, &exposure] {
+        for layer in &layers {
             for v in layer.iter() {
                 h.update(v.map_or(u64::MAX, f64::to_bits).to_le_bytes());
             }
         }
+        let [activity, activity_upper95, count_rate, cleared, exposure] = layers;
+        let [region_cells, cleared_cells, explained_cells] = counts;
         Self {
             name: name.to_string(),
             origin: [g.origin().x, g.origin().y],
@@ -209,8 +278,8 @@ impl JointSnapshot {
             explained_fraction: explained_cells as f64 / region_cells.max(1) as f64,
             digest: h.finalize().iter().map(|b| format!("{b:02x}")).collect(),
             activity,
-            activity_upper95: upper,
-            count_rate: rate,
+            activity_upper95,
+            count_rate,
             cleared,
             exposure,
         }

@@ -38,7 +38,7 @@ use radsurf_math::exposure::{distance_to_segment, segment_exposure};
 use radsurf_math::grid::Grid;
 use radsurf_math::measurement::splitmix64;
 use radsurf_math::polygon::ConvexPolygon;
-use radsurf_math::special::normal_upper_tail;
+use radsurf_math::special::{normal_upper_tail, normal_upper_tail_inv};
 use radsurf_math::Point;
 use std::collections::VecDeque;
 
@@ -152,6 +152,8 @@ pub struct TrackedCell {
     pub information: f64,
     /// `P(a > L)` under the cell's conditional posterior.
     pub p_above: f64,
+    /// The upper 95% bound of that posterior (at most the prior's upper bound), cps at 1 m.
+    pub upper95: f64,
     /// `P(a > L) < 5%`.
     pub cleared: bool,
     /// Within the attribution radius of a found source.
@@ -1063,9 +1065,31 @@ impl Tracker {
             exposure: self.s[g],
             information: self.h[g],
             p_above,
+            upper95: self.upper95(g),
             cleared: p_above < CLEARED_BELOW,
             explained,
         }
+    }
+
+    /// Every grid cell, row-major, `None` outside the region: what a picture of this map
+    /// draws. The found sources are brought up to date first.
+    pub fn cells(&mut self) -> Vec<Option<TrackedCell>> {
+        let found = self.found();
+        (0..self.a.len())
+            .map(|g| self.inside[g].then(|| self.cell_with(g, found.explains(self.center_of(g)))))
+            .collect()
+    }
+
+    /// The upper 95% bound of cell `g`'s conditional posterior: the prior's upper bound
+    /// when nothing is known of it.
+    fn upper95(&self, g: usize) -> f64 {
+        let h = self.h[g];
+        let top = self.cfg.joint.alpha_max;
+        if h.is_nan() || h <= 0.0 {
+            return top;
+        }
+        let sd = 1.0 / h.sqrt();
+        truncated_normal_upper(self.a[g] + self.g[g] / h, sd, 0.05).min(top)
     }
 
     /// Whether cell `(i, j)` is in the region and still has work: neither cleared nor
@@ -1187,6 +1211,19 @@ impl Found {
         let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
         self.0.iter().any(|p| (*p - q).norm_squared() <= r2)
     }
+}
+
+/// The point above which the normal `N(m, sd^2)` truncated to `[0, inf)` puts `q` of its
+/// mass: `Q((x - m) / sd) = q Q(-m / sd)`. Where the whole normal lies so far below zero that
+/// its mass there underflows, the truncated one is exponential with rate `-m / sd^2`.
+fn truncated_normal_upper(m: f64, sd: f64, q: f64) -> f64 {
+    let mass = normal_upper_tail(-m / sd);
+    let x = if mass > 0.0 {
+        m + sd * normal_upper_tail_inv(q * mass)
+    } else {
+        -q.ln() * sd * sd / -m
+    };
+    x.max(0.0)
 }
 
 /// Whether a cell at zero whose data term has gradient `g` and curvature `h` there could

@@ -126,10 +126,105 @@ pub fn normal_upper_tail(x: f64) -> f64 {
     0.5 * erfc(x * std::f64::consts::FRAC_1_SQRT_2)
 }
 
+/// The point `x` where the standard normal's upper tail is `p`: `P(Z > x) = p`, for `p` in
+/// `(0, 1)` (`+inf` at 0, `-inf` at 1, NaN outside). Acklam's rational approximation of the
+/// normal quantile (relative error below 1.2e-9), which is finer than [`erfc`] itself.
+pub fn normal_upper_tail_inv(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] = [
+        7.784_695_709_041_462e-3,
+        3.224_671_290_700_398e-1,
+        2.445_134_137_142_996,
+        3.754_408_661_907_416,
+    ];
+    const LOW: f64 = 0.024_25;
+    if p.is_nan() || !(0.0..=1.0).contains(&p) {
+        return f64::NAN;
+    }
+    if p == 0.0 {
+        return f64::INFINITY;
+    }
+    if p == 1.0 {
+        return f64::NEG_INFINITY;
+    }
+    // The tail of a small probability `t`: the quantile of `t` is minus this.
+    let tail = |t: f64| {
+        let q = (-2.0 * t.ln()).sqrt();
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < LOW {
+        // Upper tail: x = -quantile(p).
+        -tail(p)
+    } else if p > 1.0 - LOW {
+        tail(1.0 - p)
+    } else {
+        // x = quantile(1 - p) = -quantile(p).
+        let q = p - 0.5;
+        let r = q * q;
+        -(((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    #[test]
+    fn the_tail_inverse_matches_tabulated_quantiles() {
+        // Normal quantiles from mpmath (erfinv at 50 digits) and standard tables, not this fit.
+        for (p, want) in [
+            (0.5, 0.0),
+            (0.05, 1.644_853_626_951_472_2),
+            (0.025, 1.959_963_984_540_054),
+            (0.001, 3.090_232_306_167_814),
+            (1e-10, 6.361_340_902_404_056),
+            (0.9, -1.281_551_565_544_600_4),
+            (0.99, -2.326_347_874_040_841),
+        ] {
+            let got = normal_upper_tail_inv(p);
+            assert!(
+                (got - want).abs() <= 1e-8 * want.abs().max(1.0),
+                "{p}: {got} vs {want}"
+            );
+        }
+        assert_eq!(normal_upper_tail_inv(0.0), f64::INFINITY);
+        assert_eq!(normal_upper_tail_inv(1.0), f64::NEG_INFINITY);
+        assert!(normal_upper_tail_inv(1.5).is_nan() && normal_upper_tail_inv(-0.1).is_nan());
+        // And it undoes the tail over the range the bounds use.
+        for k in 1..200 {
+            let p = f64::from(k) / 200.0;
+            assert_relative_eq!(
+                normal_upper_tail(normal_upper_tail_inv(p)),
+                p,
+                max_relative = 1e-6
+            );
+        }
+    }
 
     #[test]
     fn erfc_matches_tabulated_values() {

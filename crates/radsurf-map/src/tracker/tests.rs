@@ -538,3 +538,125 @@ proptest::proptest! {
         proptest::prop_assert_eq!(t.cleared(5), t.p_above(5) < CLEARED_BELOW);
     }
 }
+
+/// The truncated normal's 95% point by quadrature of its density (Simpson's rule on a fine
+/// grid out to 12 sd), not by the tail functions the code uses.
+fn upper_by_quadrature(m: f64, sd: f64, q: f64) -> f64 {
+    let hi = m.max(0.0) + 12.0 * sd;
+    let n = 200_000usize;
+    let dx = hi / n as f64;
+    let f = |x: f64| (-0.5 * ((x - m) / sd).powi(2)).exp();
+    let mut cdf = vec![0.0; n + 1];
+    for k in 1..=n {
+        let (a, b) = ((k - 1) as f64 * dx, k as f64 * dx);
+        cdf[k] = cdf[k - 1] + dx / 6.0 * (f(a) + 4.0 * f(0.5 * (a + b)) + f(b));
+    }
+    let target = (1.0 - q) * cdf[n];
+    let k = cdf.iter().position(|&c| c >= target).unwrap();
+    let t = (target - cdf[k - 1]) / (cdf[k] - cdf[k - 1]);
+    (k as f64 - 1.0 + t) * dx
+}
+
+#[test]
+fn the_upper_bound_puts_five_percent_of_the_truncated_normal_above_it() {
+    for (m, sd) in [
+        (50.0, 3.0),
+        (0.0, 10.0),
+        (-5.0, 10.0),
+        (-30.0, 4.0),
+        (2.0, 0.5),
+    ] {
+        let got = truncated_normal_upper(m, sd, 0.05);
+        let want = upper_by_quadrature(m, sd, 0.05);
+        assert!(
+            (got - want).abs() <= 1e-4 * sd,
+            "m {m} sd {sd}: {got} vs {want}"
+        );
+    }
+    // Far below zero the truncated normal is exponential with rate -m / sd^2.
+    let got = truncated_normal_upper(-1e4, 1.0, 0.05);
+    assert!((got - 20f64.ln() / 1e4).abs() < 1e-9, "{got}");
+}
+
+#[test]
+fn every_cell_of_the_picture_is_the_cell_asked_for_alone() {
+    let (grid, region) = square(30.0);
+    let truth = [(Point::new(15.3, 14.6), 300.0)];
+    let rs = lanes(30.0, 4.0, &truth, 3);
+    let mut t = Tracker::new(grid, region, config(40.0)).unwrap();
+    // Before any record every cell knows only the prior.
+    assert!(t
+        .cells()
+        .iter()
+        .all(|c| c.is_some_and(|c| c.upper95 == 1000.0)));
+    for r in &rs[..rs.len() / 2] {
+        t.add(r).unwrap();
+        t.step();
+    }
+    let cells = t.cells();
+    assert_eq!(cells.len(), grid.len());
+    for j in 0..grid.ny() {
+        for i in 0..grid.nx() {
+            let c = cells[j * grid.nx() + i];
+            assert_eq!(c, t.cell(i, j), "({i}, {j})");
+            if let Some(c) = c {
+                assert!(c.upper95 >= c.activity.min(1000.0) - 1e-9, "{c:?}");
+                assert!(c.upper95 <= 1000.0, "{c:?}");
+                // Cleared means less than 5% above the limit: the 95% bound is below it.
+                if c.cleared {
+                    assert!(c.upper95 < 40.0, "{c:?}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn the_live_picture_shows_the_trackers_cells_and_its_progress() {
+    let (grid, region) = square(40.0);
+    let truth = [(Point::new(20.3, 21.6), 400.0)];
+    let rs = lanes(40.0, 4.0, &truth, 5);
+    let mut t = Tracker::new(grid, region, config(40.0)).unwrap();
+    for r in &rs {
+        t.add(r).unwrap();
+        t.step();
+    }
+    t.settle(20);
+    let cal = radsurf_math::Calibration {
+        chi: 1.0,
+        background_cps: 2.0,
+        standoff_m: 0.5,
+    };
+    let snap = crate::JointSnapshot::from_tracker("test", &mut t, cal);
+    let (done, all) = t.progress();
+    assert!(
+        (snap.cleared_fraction - done as f64 / all as f64).abs() < 1e-12,
+        "{} vs {done}/{all}",
+        snap.cleared_fraction
+    );
+    // The source's cells are explained, not cleared; the rest of the square is cleared.
+    assert!(snap.explained_fraction > 0.0 && snap.cleared_fraction == 1.0);
+    let cells = t.cells();
+    for (k, c) in cells.iter().enumerate() {
+        assert_eq!(snap.activity[k], c.map(|c| c.activity));
+        assert_eq!(snap.activity_upper95[k], c.map(|c| c.upper95));
+    }
+    // The count rate five metres from the source within 15% of the truth's (the map's estimate
+    // of it), and at the far corner too.
+    let exact = |q: Point| 2.0 + 400.0 / ((q - truth[0].0).norm_squared() + 0.25);
+    let (i, j) = grid.cell_of(Point::new(25.3, 21.6)).unwrap();
+    let near = snap.count_rate[j * 40 + i].unwrap();
+    let q = grid.center(i, j);
+    assert!(
+        (near / exact(q) - 1.0).abs() < 0.15,
+        "{near} vs {}",
+        exact(q)
+    );
+    let far = snap.count_rate[0].unwrap();
+    assert!((far / exact(grid.center(0, 0)) - 1.0).abs() < 0.05, "{far}");
+    // The same tracker draws the same bits.
+    assert_eq!(
+        crate::JointSnapshot::from_tracker("test", &mut t, cal).digest,
+        snap.digest
+    );
+}
