@@ -2,12 +2,14 @@
 //!
 //! The process joins the swarm's bus as an observer, believing only what verifies (the
 //! operator tools' [`Listener`]): the robots' states (where each is, its mode and plan, when
-//! it was last heard) and every record, merged into one map. Every few seconds, when records
-//! came in, it solves the canonical joint map of what it holds (the same solve as `snapshot`)
-//! in a blocking task. An HTTP server (axum) serves one page and pushes to it, over
-//! server-sent events, the robots' states and Voronoi cells a few times a second, the new
-//! points of their tracks, and after each solve the tiles of the map layer the page shows
-//! whose values changed (never the whole map again). Commands from the page (region drawn
+//! it was last heard) and every record, merged into one map and into the joint map a robot
+//! carries (the incremental [`Tracker`], with the robots' bounded work per step). About once
+//! a second, when it moved, that map is drawn (its layers, its localised sources, the cleared
+//! fraction): the live picture. The snapshot download solves the canonical joint map of the
+//! records held, the same solve and files as `radsurf snapshot`. An HTTP server (axum) serves
+//! one page and pushes to it, over server-sent events, the robots' states and Voronoi cells a
+//! few times a second, the new points of their tracks, and after each drawing the tiles of the
+//! map layer the page shows whose values changed (never the whole map again). Commands from the page (region drawn
 //! on the map, focus point, target, pause, resume, recall, release) need the token the
 //! dashboard printed; the server checks them as a robot would, signs them with the operator
 //! key (which never leaves this process) and publishes them; the page shows which robots
@@ -31,9 +33,12 @@ use axum::{Json, Router};
 use base64::Engine as _;
 use radsurf_harness::map_config;
 use radsurf_map::export::Scale;
-use radsurf_map::{locate, FoundSource, JointLayer, JointSnapshot, LocateConfig, Map, Overlay};
+use radsurf_map::{
+    FoundSource, JointLayer, JointSnapshot, Map, Merged, Overlay, Tracker, TrackerConfig,
+};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::voronoi::{partition, Site};
+use radsurf_math::Calibration;
 use radsurf_math::Point;
 use radsurf_proto::{Command, Message, Mode, Plan, SignedPlan, SignedRecord, State};
 use radsurf_sim::Scenario;
@@ -56,15 +61,11 @@ pub struct DashboardArgs {
     /// Address to serve on (loopback by default: the page is for this machine unless asked).
     #[arg(long, default_value = "127.0.0.1:8080")]
     pub listen: SocketAddr,
-    /// Seconds between two solves of the joint map at least (a solve happens only when
-    /// records came in since the last).
-    #[arg(long, default_value_t = 3.0)]
-    pub solve_every: f64,
-    /// The share of one core the solves may take: after a solve of `d` seconds the next
-    /// waits `d * (1 / share - 1)` at least. Each solve starts from scratch, so a large map
-    /// is refreshed less often unless this is raised.
-    #[arg(long, default_value_t = 0.05)]
-    pub solve_share: f64,
+    /// Seconds between two drawings of the live map at least (it is drawn only when it
+    /// moved; a drawing of `d` seconds waits `20 d` before the next, so that a large map
+    /// takes at most 5% of a core to draw).
+    #[arg(long, default_value_t = 1.0)]
+    pub draw_every: f64,
     /// The token a page must hold to send commands (a random one is made if none is given;
     /// either way it is printed). Without it the page is read-only.
     #[arg(long)]
@@ -90,6 +91,19 @@ const TILE: usize = 64;
 
 /// Tiles per `tiles` event (a 1 km map at 1 m cells is 256 tiles of about 22 KB).
 const TILES_PER_EVENT: usize = 16;
+
+/// How often the live map works (its bounded steps) and, when due, is drawn.
+const LIVE_PERIOD: Duration = Duration::from_millis(250);
+
+/// Matrix entries the live map may visit per period: 400 000 a second, a few milliseconds
+/// of one core (a robot spends 50 000 per tick).
+const LIVE_WORK: usize = 100_000;
+
+/// Once no new record came for this long, the live map is settled once and then rests.
+const QUIET: Duration = Duration::from_secs(10);
+
+/// Passes of a settle at most.
+const SETTLE_PASSES: usize = 20;
 
 /// How often a page's stream looks for news (at most this many updates a second: 4).
 const PUSH_PERIOD: Duration = Duration::from_millis(250);
@@ -122,21 +136,19 @@ struct Robot {
     track_epoch: u64,
 }
 
-/// The latest joint map and what was found in it.
+/// The latest drawing of the live joint map and what was found in it.
 #[derive(Debug, Clone)]
-struct Solved {
-    /// Which solve this is (1, 2, ...): a page's stream sends each once.
+struct Drawn {
+    /// Which drawing this is (1, 2, ...): a page's stream sends each once.
     seq: u64,
     /// Its layers.
     snap: Arc<JointSnapshot>,
-    /// Sources found in the records (the snapshot's point-source fit).
+    /// The sources the map found and localised to the target (as the robots count them).
     found: Vec<FoundSource>,
-    /// How many records it was solved from.
+    /// How many records the map held.
     records: usize,
-    /// Wall seconds the solve took.
-    solve_s: f64,
-    /// Its summary (cleared fraction, digest).
-    summary: serde_json::Value,
+    /// Wall seconds the drawing took.
+    draw_s: f64,
 }
 
 /// A command sent from the page, and what the robots made of it.
@@ -163,19 +175,28 @@ pub struct View {
     scenario: Scenario,
     /// Every verified record heard, merged.
     map: Map,
+    /// The same records in the joint map a robot carries: what the page shows.
+    tracker: Tracker,
+    /// The detector whose count rate the `count_rate` layer predicts.
+    cal: Calibration,
+    /// Whether the tracker changed since it was last drawn.
+    dirty: bool,
+    /// When the last new record came (wall clock): the tracker works while records come, and
+    /// settles once they stop.
+    last_record: Option<Instant>,
+    /// Whether the tracker was settled after the records stopped.
+    settled: bool,
     /// Robots heard, by id.
     robots: BTreeMap<u32, Robot>,
     /// The newest plan version heard.
     plan_version: u64,
     /// The plan whose region, focus and target the map follows (version 0: the scenario's).
     plan: Plan,
-    /// Records merged since the last solve started.
-    unsolved: usize,
-    /// The latest joint map, if one was solved.
-    solved: Option<Solved>,
-    /// How many solves there have been.
-    solves: u64,
-    /// (simulated seconds, fraction of the region cleared) after each solve.
+    /// The latest drawing of the live map, if there was one.
+    drawn: Option<Drawn>,
+    /// How many drawings there have been.
+    drawings: u64,
+    /// (simulated seconds, fraction of the region cleared or explained) at each drawing.
     history: Vec<[f64; 2]>,
     /// A robot not heard for this long (wall) is shown lost.
     lost_after: Duration,
@@ -191,18 +212,27 @@ impl View {
     /// An empty view of `scenario`'s swarm.
     pub fn new(scenario: Scenario) -> Result<Self> {
         let map = Map::new(map_config(&scenario)?)?;
+        let tracker = Tracker::new(
+            *map.grid(),
+            scenario.region.clone(),
+            live_config(&scenario)?,
+        )?;
         // Three state periods of wall time, and never less than two seconds.
         let f = &scenario.file;
         let lost = (3.0 * f.control.state_period_s / f.time_scale).max(2.0);
         let plan = radsurf_harness::config::initial_plan(&scenario);
         Ok(Self {
             map,
+            tracker,
+            cal: scenario.calibration(),
+            dirty: false,
+            last_record: None,
+            settled: true,
             robots: BTreeMap::new(),
             plan_version: 0,
             plan,
-            unsolved: 0,
-            solved: None,
-            solves: 0,
+            drawn: None,
+            drawings: 0,
             history: Vec::new(),
             lost_after: Duration::from_secs_f64(lost),
             ignored: BTreeMap::new(),
@@ -250,17 +280,103 @@ impl View {
         }
     }
 
-    /// Merges verified records; those new to the map wait for the next solve.
+    /// Merges verified records, and those new to the map into the tracker (one that
+    /// replaced a conflicting record rebuilds it: the only exact way to take a record out).
     fn merge(&mut self, records: &[SignedRecord]) {
         for r in records {
-            if self.map.merge(&radsurf_robot::from_wire(&r.record)).is_ok() {
-                self.unsolved += 1;
+            let rec = radsurf_robot::from_wire(&r.record);
+            match self.map.merge(&rec) {
+                Ok(Merged::New) => {
+                    // The map took it, so it is a valid record: the tracker takes it too.
+                    let _ = self.tracker.add(&rec);
+                }
+                Ok(Merged::Replaced) => self.rebuild_tracker(),
+                _ => continue,
             }
+            self.dirty = true;
+            self.settled = false;
+            self.last_record = Some(Instant::now());
         }
     }
 
-    /// Follows a newer plan's region, focus and target (a retask): the map is rebuilt on
-    /// it from the records held, and the next solve covers the new region.
+    /// A new tracker over the plan's region, of every record held.
+    fn rebuild_tracker(&mut self) {
+        let cfg = *self.tracker.config();
+        if let Ok(mut t) = Tracker::new(*self.map.grid(), self.scenario.region.clone(), cfg) {
+            for r in self.map.records() {
+                let _ = t.add(r);
+            }
+            self.tracker = t;
+        }
+        self.dirty = true;
+        self.settled = false;
+    }
+
+    /// The tracker's work for one period: its bounded steps while records come, one settle
+    /// once they stopped for [`QUIET`] (the state a robot's map comes to rest in).
+    fn work(&mut self) {
+        match self.last_record {
+            Some(t) if t.elapsed() < QUIET => {
+                let mut spent = 0;
+                while spent < LIVE_WORK {
+                    let n = self.tracker.step();
+                    if n == 0 {
+                        break;
+                    }
+                    spent += n;
+                }
+                self.dirty = true;
+            }
+            _ if !self.settled => {
+                self.tracker.settle(SETTLE_PASSES);
+                self.settled = true;
+                self.dirty = true;
+            }
+            _ => {}
+        }
+    }
+
+    /// Draws the live map if it changed since the last drawing.
+    fn draw(&mut self) {
+        if !self.dirty {
+            return;
+        }
+        self.dirty = false;
+        let start = Instant::now();
+        let snap =
+            JointSnapshot::from_tracker(&self.scenario.file.name, &mut self.tracker, self.cal);
+        let found: Vec<FoundSource> = self
+            .tracker
+            .sources()
+            .iter()
+            .filter(|s| s.localised)
+            .map(|s| FoundSource {
+                position: [s.position.x, s.position.y],
+                activity: s.activity,
+                position_sd: s.position_sd,
+                activity_sd: s.activity_sd,
+            })
+            .collect();
+        self.drawings += 1;
+        let t = self.sim_time();
+        self.history.push([t, snap.cleared_fraction]);
+        if self.history.len() > HISTORY_POINTS {
+            let half = self.history.len() / 2;
+            let mut kept: Vec<[f64; 2]> = self.history[..half].iter().step_by(2).copied().collect();
+            kept.extend_from_slice(&self.history[half..]);
+            self.history = kept;
+        }
+        self.drawn = Some(Drawn {
+            seq: self.drawings,
+            snap: Arc::new(snap),
+            found,
+            records: self.map.len(),
+            draw_s: start.elapsed().as_secs_f64(),
+        });
+    }
+
+    /// Follows a newer plan's region, focus and target (a retask): the maps are rebuilt on
+    /// it from the records held, and the next drawing covers the new region.
     fn follow(&mut self, plan: &Plan) {
         if plan.version <= self.plan.version {
             return;
@@ -274,7 +390,7 @@ impl View {
             self.scenario.file.target.entropy_bits = plan.target_bits;
             self.plan = plan.clone();
             self.plan_version = self.plan_version.max(plan.version);
-            self.unsolved += 1;
+            self.rebuild_tracker();
         }
     }
 
@@ -355,13 +471,13 @@ impl View {
                 c.map(|c| serde_json::json!({"id": r.state.id, "polygon": c.to_xy()}))
             })
             .collect();
-        let map = self.solved.as_ref().map(|s| {
+        let map = self.drawn.as_ref().map(|s| {
             serde_json::json!({
                 "seq": s.seq,
                 "records": s.records,
-                "solve_s": s.solve_s,
-                "cleared_region_fraction": s.summary["cleared_region_fraction"],
-                "layers_digest": s.summary["layers_digest"],
+                "draw_s": s.draw_s,
+                "cleared_region_fraction": s.snap.cleared_fraction,
+                "layers_digest": s.snap.digest,
             })
         });
         let sent: Vec<serde_json::Value> = self
@@ -515,7 +631,7 @@ pub struct App {
     view: Shared,
     /// How commands are sent (`None`: the dashboard is read-only).
     commander: Option<Arc<Commander>>,
-    /// Bumped when the view changed (a message heard, a solve done): the streams push
+    /// Bumped when the view changed (a message heard, the map drawn): the streams push
     /// then, at most every [`PUSH_PERIOD`], instead of waiting for their next round.
     changed: tokio::sync::watch::Receiver<u64>,
 }
@@ -640,12 +756,12 @@ async fn layer(AxState(app): AxState<App>, Path(name): Path<String>) -> Response
     };
     let (snap, overlay, found) = {
         let v = lock(&app.view);
-        match &v.solved {
+        match &v.drawn {
             Some(s) => (s.snap.clone(), v.overlay(), s.found.clone()),
             None => {
                 return error(
                     StatusCode::SERVICE_UNAVAILABLE,
-                    "no map yet: no records heard, or the first solve is under way",
+                    "no map yet: no records heard, or the first drawing is under way",
                 )
             }
         }
@@ -670,11 +786,12 @@ async fn layer(AxState(app): AxState<App>, Path(name): Path<String>) -> Response
 /// Snapshots written so far by this process (each in a directory of its own).
 static SNAPSHOTS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
-/// The files `radsurf snapshot --joint` writes, of what the dashboard holds now, in one zip.
+/// The files `radsurf snapshot --joint` writes, of the records the dashboard holds now, in
+/// one zip: the canonical joint solve (the bits every robot holding these records gets), not
+/// the live picture.
 fn snapshot_zip(
     scenario: &Scenario,
     map: &mut Map,
-    solved: Option<&Solved>,
     overlay: &Overlay,
     plan: &Plan,
 ) -> Result<Vec<u8>> {
@@ -682,23 +799,12 @@ fn snapshot_zip(
     let n = SNAPSHOTS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let dir = std::env::temp_dir().join(format!("radsurf-dashboard-{}-{n}", std::process::id()));
     let result = (|| -> Result<Vec<u8>> {
-        let found = match solved {
-            Some(s) => s.found.clone(),
-            None => locate(map, &LocateConfig::default()),
-        };
+        let (found, joint) = sim_cmd::sources_and_joint(scenario, map, true)?;
+        let (snap, _) = joint.context("the joint map was asked for")?;
         let cell = sim_cmd::write_snapshot(&dir, scenario, map, &found, overlay, &[])?;
-        if let Some(s) = solved {
-            sim_cmd::write_joint(&dir, &s.snap, overlay)?;
-        }
+        sim_cmd::write_joint(&dir, &snap, overlay)?;
         if scenario.geo.is_some() {
-            crate::gis_cmd::write_gis(
-                &dir,
-                scenario,
-                map,
-                &cell,
-                &found,
-                solved.map(|s| &*s.snap),
-            )?;
+            crate::gis_cmd::write_gis(&dir, scenario, map, &cell, &found, Some(&snap))?;
         }
         let plan_json = serde_json::json!({
             "version": plan.version,
@@ -744,7 +850,7 @@ fn snapshot_zip(
 }
 
 async fn snapshot(AxState(app): AxState<App>) -> Response {
-    let (scenario, mut map, solved, overlay, plan) = {
+    let (scenario, mut map, overlay, plan) = {
         let v = lock(&app.view);
         if v.map.is_empty() {
             return error(
@@ -755,16 +861,13 @@ async fn snapshot(AxState(app): AxState<App>) -> Response {
         (
             v.scenario.clone(),
             v.map.clone(),
-            v.solved.clone(),
             v.overlay(),
             v.plan.clone(),
         )
     };
     let name = format!("radsurf-{}-snapshot.zip", scenario.file.name);
-    match tokio::task::spawn_blocking(move || {
-        snapshot_zip(&scenario, &mut map, solved.as_ref(), &overlay, &plan)
-    })
-    .await
+    match tokio::task::spawn_blocking(move || snapshot_zip(&scenario, &mut map, &overlay, &plan))
+        .await
     {
         Ok(Ok(bytes)) => (
             [
@@ -921,7 +1024,7 @@ async fn events(AxState(app): AxState<App>, Query(q): Query<EventsQuery>) -> Res
 }
 
 /// One page's update stream: the state when it changed, new track points, and after each
-/// solve the meta of the layer and the tiles whose values the page does not hold. Ends when
+/// drawing the meta of the layer and the tiles whose values the page does not hold. Ends when
 /// the page goes away.
 async fn push(app: App, layer: JointLayer, tx: mpsc::Sender<Event>) {
     let mut last_state = String::new();
@@ -929,15 +1032,15 @@ async fn push(app: App, layer: JointLayer, tx: mpsc::Sender<Event>) {
     let mut seq = 0u64;
     let mut held = TileHashes::default();
     loop {
-        let (mut state, news, solved) = {
+        let (mut state, news, drawn) = {
             let v = lock(&app.view);
-            // A solve this page has not had, with the cleared-fraction history to go with it.
-            let solved = v
-                .solved
+            // A drawing this page has not had, with the cleared-fraction history to go with it.
+            let drawn = v
+                .drawn
                 .clone()
                 .filter(|s| s.seq != seq)
                 .map(|s| (s, v.history.clone()));
-            (v.state_json(), v.track_news(&mut tracks), solved)
+            (v.state_json(), v.track_news(&mut tracks), drawn)
         };
         state["commands_allowed"] = serde_json::json!(app.commander.is_some());
         let state = state.to_string();
@@ -953,12 +1056,12 @@ async fn push(app: App, layer: JointLayer, tx: mpsc::Sender<Event>) {
                     .data(serde_json::Value::Object(news).to_string()),
             );
         }
-        if let Some((s, history)) = solved {
+        if let Some((s, history)) = drawn {
             seq = s.seq;
             let h = std::mem::take(&mut held);
             match tokio::task::spawn_blocking(move || {
                 let mut h = h;
-                let evs: Vec<Event> = solve_events(&s, layer, &history, &mut h)
+                let evs: Vec<Event> = map_events(&s, layer, &history, &mut h)
                     .into_iter()
                     .map(|(kind, data)| Event::default().event(kind).data(data.to_string()))
                     .collect();
@@ -995,11 +1098,11 @@ struct TileHashes {
     hashes: Vec<u64>,
 }
 
-/// The `solve` event (the layer's frame, scale, title and note, the sources found, the
+/// The `map` event (the layer's frame, scale, title and note, the sources found, the
 /// cleared-fraction history) and the `tiles` events of the tiles that changed for a page
 /// holding `held`; the last `tiles` event says `"last": true`.
-fn solve_events(
-    s: &Solved,
+fn map_events(
+    s: &Drawn,
     layer: JointLayer,
     history: &[[f64; 2]],
     held: &mut TileHashes,
@@ -1032,9 +1135,9 @@ fn solve_events(
         })).collect::<Vec<_>>(),
         "history": history,
         "records": s.records,
-        "solve_s": s.solve_s,
+        "draw_s": s.draw_s,
     });
-    let mut events = vec![("solve", meta)];
+    let mut events = vec![("map", meta)];
     let mut batch: Vec<serde_json::Value> = Vec::new();
     let b64 = base64::engine::general_purpose::STANDARD;
     for j in 0..ty {
@@ -1071,39 +1174,24 @@ fn solve_events(
     events
 }
 
-/// Solves the joint map of what the view holds, if records came in since the last solve.
-fn solve_once(view: &Shared) -> Result<()> {
-    let (scenario, mut map) = {
-        let mut v = lock(view);
-        if v.unsolved == 0 {
-            return Ok(());
-        }
-        v.unsolved = 0;
-        (v.scenario.clone(), v.map.clone())
-    };
-    let start = Instant::now();
-    let (found, joint) = sim_cmd::sources_and_joint(&scenario, &mut map, true)?;
-    let (snap, summary) = joint.context("the joint map was asked for")?;
+/// One period of the live map: the tracker's work, and a drawing when one is due. Returns
+/// whether it drew.
+fn live_once(view: &Shared, draw_due: bool) -> bool {
     let mut v = lock(view);
-    v.solves += 1;
-    let t = v.sim_time();
-    let fraction = summary["cleared_region_fraction"].as_f64().unwrap_or(0.0);
-    v.history.push([t, fraction]);
-    if v.history.len() > HISTORY_POINTS {
-        let half = v.history.len() / 2;
-        let mut kept: Vec<[f64; 2]> = v.history[..half].iter().step_by(2).copied().collect();
-        kept.extend_from_slice(&v.history[half..]);
-        v.history = kept;
+    v.work();
+    if !draw_due || !v.dirty {
+        return false;
     }
-    v.solved = Some(Solved {
-        seq: v.solves,
-        snap: Arc::new(snap),
-        found,
-        records: map.len(),
-        solve_s: start.elapsed().as_secs_f64(),
-        summary,
-    });
-    Ok(())
+    v.draw();
+    true
+}
+
+/// The settings of the live map: the robots' joint map of the scenario, whichever model the
+/// robots themselves run (the page always shows the joint map).
+fn live_config(s: &Scenario) -> Result<TrackerConfig> {
+    let mut joint = s.clone();
+    joint.file.map.model = radsurf_sim::MapModel::Joint;
+    radsurf_harness::config::tracker_config(&joint)?.context("the joint model has a tracker")
 }
 
 /// A fresh random token (128 bits, hex).
@@ -1214,27 +1302,30 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
             v.ignored = listener.ignored.clone();
         }
     });
-    let solve_view = view.clone();
-    let solve_changed = changed_tx.clone();
     anyhow::ensure!(
-        a.solve_share > 0.0 && a.solve_share <= 1.0,
-        "--solve-share must be in (0, 1], got {}",
-        a.solve_share
+        a.draw_every.is_finite() && a.draw_every > 0.0,
+        "--draw-every must be a positive number of seconds, got {}",
+        a.draw_every
     );
-    let every = Duration::from_secs_f64(a.solve_every.max(0.5));
-    let idle_per_busy = 1.0 / a.solve_share - 1.0;
+    let live_view = view.clone();
+    let live_changed = changed_tx.clone();
+    let every = Duration::from_secs_f64(a.draw_every);
     tokio::spawn(async move {
+        let mut next_draw = Instant::now();
         loop {
-            let v = solve_view.clone();
+            let v = live_view.clone();
+            let due = Instant::now() >= next_draw;
             let start = Instant::now();
-            match tokio::task::spawn_blocking(move || solve_once(&v)).await {
-                Ok(Ok(())) => solve_changed.send_modify(|n| *n += 1),
-                Ok(Err(e)) => eprintln!("joint solve failed: {e:#}"),
-                Err(e) => eprintln!("joint solve panicked: {e}"),
+            match tokio::task::spawn_blocking(move || live_once(&v, due)).await {
+                Ok(true) => {
+                    live_changed.send_modify(|n| *n += 1);
+                    // A drawing of a large map takes a while: at most 5% of a core on them.
+                    next_draw = Instant::now() + every.max(start.elapsed() * 20);
+                }
+                Ok(false) => {}
+                Err(e) => eprintln!("the live map panicked: {e}"),
             }
-            // At most `solve_share` of a core on solving: a large map's solve takes seconds,
-            // and it starts from scratch each time (the robots' incremental tracker does not).
-            tokio::time::sleep(every.max(start.elapsed().mul_f64(idle_per_busy))).await;
+            tokio::time::sleep(LIVE_PERIOD).await;
         }
     });
     match &token {
@@ -1396,7 +1487,7 @@ mod tests {
         assert_eq!(s, StatusCode::SERVICE_UNAVAILABLE);
         let (s, _) = get(&v, "/api/snapshot.zip").await;
         assert_eq!(s, StatusCode::SERVICE_UNAVAILABLE);
-        // Two robots and a record heard; then a solve.
+        // Two robots and a record heard; then the map drawn.
         {
             let mut w = lock(&v);
             w.on_message(&Message::Update {
@@ -1405,7 +1496,7 @@ mod tests {
             });
             w.on_message(&Message::State(state(2, 40.0, Mode::Complete)));
         }
-        solve_once(&v).unwrap();
+        assert!(live_once(&v, true));
         let (_, body) = get(&v, "/api/state").await;
         let j: serde_json::Value = serde_json::from_slice(&body).unwrap();
         assert_eq!(j["mission"], "surveying");
@@ -1448,7 +1539,15 @@ mod tests {
         let mut json = String::new();
         std::io::Read::read_to_string(&mut z.by_name("joint.json").unwrap(), &mut json).unwrap();
         let j: serde_json::Value = serde_json::from_str(&json).unwrap();
-        assert_eq!(j["digest"], lock(&v).solved.as_ref().unwrap().snap.digest);
+        // The canonical solve of the records held (what every robot's snapshot holds), not
+        // the live picture.
+        let canonical = {
+            let w = lock(&v);
+            let (_, joint) =
+                sim_cmd::sources_and_joint(&w.scenario, &mut w.map.clone(), true).unwrap();
+            joint.unwrap().0.digest
+        };
+        assert_eq!(j["digest"], canonical);
         // An unknown layer or path is a 404 that says what there is.
         let (s, body) = get(&v, "/api/layer/nonsense").await;
         assert_eq!(s, StatusCode::NOT_FOUND);
@@ -1658,14 +1757,14 @@ mod tests {
     #[test]
     fn a_page_is_sent_each_tile_once_and_then_only_the_tiles_that_changed() {
         let v = heard(5);
-        solve_once(&v).unwrap();
-        let s = lock(&v).solved.clone().unwrap();
+        assert!(live_once(&v, true));
+        let s = lock(&v).drawn.clone().unwrap();
         let (nx, ny) = (s.snap.nx, s.snap.ny);
         let all = nx.div_ceil(TILE) * ny.div_ceil(TILE);
         let mut held = TileHashes::default();
-        let first = solve_events(&s, JointLayer::Exposure, &[], &mut held);
+        let first = map_events(&s, JointLayer::Exposure, &[], &mut held);
         assert_eq!(tiles_sent(&first), all);
-        assert_eq!(first[0].0, "solve");
+        assert_eq!(first[0].0, "map");
         assert_eq!(first.last().unwrap().1["last"], true);
         // Each tile holds its cells' values as little-endian f32.
         let t = &first[1].1["tiles"][0];
@@ -1681,19 +1780,19 @@ mod tests {
             None => assert!(first_cell.is_nan()),
         }
         // The same map again: nothing to send but the end marker.
-        let again = solve_events(&s, JointLayer::Exposure, &[], &mut held);
+        let again = map_events(&s, JointLayer::Exposure, &[], &mut held);
         assert_eq!(tiles_sent(&again), 0);
         assert_eq!(again.len(), 2);
         // A record far away, in one tile: only the tiles its exposure reaches change.
         lock(&v).merge(&[record(2, 0, [90.0, 90.0], [90.5, 90.0], 2, 2.0)]);
-        solve_once(&v).unwrap();
-        let s2 = lock(&v).solved.clone().unwrap();
+        assert!(live_once(&v, true));
+        let s2 = lock(&v).drawn.clone().unwrap();
         assert_eq!(s2.seq, s.seq + 1);
-        let delta = solve_events(&s2, JointLayer::Exposure, &[], &mut held);
+        let delta = map_events(&s2, JointLayer::Exposure, &[], &mut held);
         let changed = tiles_sent(&delta);
         assert!(changed >= 1 && changed < all, "{changed} of {all}");
         // A page that connects late gets everything.
-        let late = solve_events(&s2, JointLayer::Exposure, &[], &mut TileHashes::default());
+        let late = map_events(&s2, JointLayer::Exposure, &[], &mut TileHashes::default());
         assert_eq!(tiles_sent(&late), all);
     }
 
@@ -1727,7 +1826,7 @@ mod tests {
     #[tokio::test]
     async fn the_stream_starts_with_the_state_and_the_whole_layer_and_knows_its_layers() {
         let v = heard(3);
-        solve_once(&v).unwrap();
+        assert!(live_once(&v, true));
         let (s, b) = get(&v, "/api/events?layer=nonsense").await;
         assert_eq!(s, StatusCode::NOT_FOUND);
         assert!(message(&b).contains("cleared"));
@@ -1757,7 +1856,7 @@ mod tests {
             .lines()
             .filter_map(|l| l.strip_prefix("event: "))
             .collect();
-        assert_eq!(&kinds[..3], &["state", "tracks", "solve"], "{kinds:?}");
+        assert_eq!(&kinds[..3], &["state", "tracks", "map"], "{kinds:?}");
         assert!(kinds[3..].iter().all(|k| *k == "tiles"));
         assert!(text.contains(r#""layer":"cleared""#));
         assert!(text.contains(r#""commands_allowed":false"#));
