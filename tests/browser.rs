@@ -424,7 +424,7 @@ async fn measure_first_paint_and_lag_on_the_square_km() {
     let _down = SwarmDown(dir.clone());
     assert!(up.status.success(), "{}", show(&up));
     wait_until(
-        "the dashboard's first solve of the square",
+        "the dashboard's first drawing of the square",
         Duration::from_secs(600),
         || {
             let (code, body) = radsurf_system_tests::http_get(&addr, "/api/state")?;
@@ -451,9 +451,13 @@ async fn measure_first_paint_and_lag_on_the_square_km() {
         )
         .await
         .unwrap();
+    // How long the dashboard took to draw its live map of the million cells, last time.
+    let draw_s = radsurf_system_tests::http_get(&addr, "/api/state")
+        .and_then(|(_, body)| serde_json::from_slice::<Value>(&body).ok())
+        .map(|v| v["map"]["draw_s"].clone());
     println!(
         "{}",
-        json!({"robots": robots, "time_scale": time_scale, "cells": 1_000_000, "first_paint_ms": paint, "lag_p99_ms": lag[0], "lag": lag[1]})
+        json!({"robots": robots, "time_scale": time_scale, "cells": 1_000_000, "first_paint_ms": paint, "lag_p99_ms": lag[0], "lag": lag[1], "draw_s": draw_s})
     );
     c.close().await.unwrap();
 }

@@ -210,43 +210,7 @@ impl JointSnapshot {
     /// `cleared` 1 where cleared, 0.5 where explained by a localised found source, 0
     /// elsewhere (the tracker's own test, the one that ends a robot's work).
     pub fn from_tracker(name: &str, t: &mut Tracker, cal: Calibration) -> Self {
-        let g = *t.grid();
-        let cells = t.cells();
-        let field = ActivityField::new(g, t.activities(), cal, t.config().joint.reach_m);
-        let n = g.len();
-        let mut layers: [Vec<Option<f64>>; 5] = std::array::from_fn(|_| vec![None; n]);
-        let (mut region_cells, mut cleared_cells, mut explained_cells) = (0usize, 0usize, 0usize);
-        for (k, c) in cells.iter().enumerate() {
-            let Some(c) = c else { continue };
-            region_cells += 1;
-            let why = !c.cleared && c.explained;
-            cleared_cells += usize::from(c.cleared || why);
-            explained_cells += usize::from(why);
-            let q = g.center(k % g.nx(), k / g.nx());
-            let values = [
-                c.activity,
-                c.upper95,
-                field.count_rate(q),
-                if c.cleared {
-                    1.0
-                } else if why {
-                    0.5
-                } else {
-                    0.0
-                },
-                c.exposure,
-            ];
-            for (layer, v) in layers.iter_mut().zip(values) {
-                layer[k] = Some(v);
-            }
-        }
-        Self::finish(
-            name,
-            &g,
-            t.config().detection_limit,
-            layers,
-            [region_cells, cleared_cells, explained_cells],
-        )
+        LiveLayers::take(t, cal).finish(name)
     }
 
     /// The snapshot of `layers` (activity, upper bound, count rate, cleared, exposure) on
@@ -337,6 +301,77 @@ impl JointSnapshot {
             tracks,
             overlay,
             sources,
+        )
+    }
+}
+
+/// What [`JointSnapshot::from_tracker`] reads from a tracker, taken quickly (while the
+/// tracker is borrowed, e.g. under a lock), and finished into a snapshot without it: the
+/// count rate over every cell and the digest are the slow part on a large map.
+#[derive(Debug, Clone)]
+pub struct LiveLayers {
+    /// The grid.
+    grid: Grid,
+    /// The detection limit the `cleared` layer used.
+    detection_limit: f64,
+    /// The tracker's estimates as a field, read by the scenario's detector.
+    field: ActivityField,
+    /// Activity, upper bound, cleared and exposure, `None` outside the region.
+    layers: [Vec<Option<f64>>; 4],
+    /// The region's cells, those cleared or explained, those explained only.
+    counts: [usize; 3],
+}
+
+impl LiveLayers {
+    /// Reads tracker `t` (its found sources brought up to date first).
+    pub fn take(t: &mut Tracker, cal: Calibration) -> Self {
+        let g = *t.grid();
+        let n = g.len();
+        let mut layers: [Vec<Option<f64>>; 4] = std::array::from_fn(|_| vec![None; n]);
+        let (mut region_cells, mut cleared_cells, mut explained_cells) = (0usize, 0usize, 0usize);
+        t.for_each_cell(|k, c| {
+            region_cells += 1;
+            let why = !c.cleared && c.explained;
+            cleared_cells += usize::from(c.cleared || why);
+            explained_cells += usize::from(why);
+            let cleared = if c.cleared {
+                1.0
+            } else if why {
+                0.5
+            } else {
+                0.0
+            };
+            for (layer, v) in layers
+                .iter_mut()
+                .zip([c.activity, c.upper95, cleared, c.exposure])
+            {
+                layer[k] = Some(v);
+            }
+        });
+        Self {
+            grid: g,
+            detection_limit: t.config().detection_limit,
+            field: ActivityField::new(g, t.activities(), cal, t.config().joint.reach_m),
+            layers,
+            counts: [region_cells, cleared_cells, explained_cells],
+        }
+    }
+
+    /// The snapshot: the count rate at every cell of the region, and the digest.
+    pub fn finish(self, name: &str) -> JointSnapshot {
+        let g = self.grid;
+        let [activity, upper, cleared, exposure] = self.layers;
+        let rate: Vec<Option<f64>> = activity
+            .iter()
+            .enumerate()
+            .map(|(k, a)| a.map(|_| self.field.count_rate(g.center(k % g.nx(), k / g.nx()))))
+            .collect();
+        JointSnapshot::finish(
+            name,
+            &g,
+            self.detection_limit,
+            [activity, upper, rate, cleared, exposure],
+            self.counts,
         )
     }
 }

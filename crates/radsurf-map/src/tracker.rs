@@ -1074,10 +1074,20 @@ impl Tracker {
     /// Every grid cell, row-major, `None` outside the region: what a picture of this map
     /// draws. The found sources are brought up to date first.
     pub fn cells(&mut self) -> Vec<Option<TrackedCell>> {
+        let mut out = vec![None; self.a.len()];
+        self.for_each_cell(|g, c| out[g] = Some(c));
+        out
+    }
+
+    /// Calls `f(grid index, cell)` for every cell of the region, row-major, with the found
+    /// sources brought up to date first ([`cells`](Self::cells) without the vector).
+    pub fn for_each_cell(&mut self, mut f: impl FnMut(usize, TrackedCell)) {
         let found = self.found();
-        (0..self.a.len())
-            .map(|g| self.inside[g].then(|| self.cell_with(g, found.explains(self.center_of(g)))))
-            .collect()
+        for g in 0..self.a.len() {
+            if self.inside[g] {
+                f(g, self.cell_with(g, found.explains(self.center_of(g))));
+            }
+        }
     }
 
     /// The upper 95% bound of cell `g`'s conditional posterior: the prior's upper bound

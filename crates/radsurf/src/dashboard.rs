@@ -34,7 +34,8 @@ use base64::Engine as _;
 use radsurf_harness::map_config;
 use radsurf_map::export::Scale;
 use radsurf_map::{
-    FoundSource, JointLayer, JointSnapshot, Map, Merged, Overlay, Tracker, TrackerConfig,
+    FoundSource, JointLayer, JointSnapshot, LiveLayers, Map, Merged, Overlay, Tracker,
+    TrackerConfig,
 };
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::voronoi::{partition, Site};
@@ -336,17 +337,10 @@ impl View {
         }
     }
 
-    /// Draws the live map if it changed since the last drawing.
-    fn draw(&mut self) {
-        if !self.dirty {
-            return;
-        }
-        self.dirty = false;
-        let start = Instant::now();
-        let snap =
-            JointSnapshot::from_tracker(&self.scenario.file.name, &mut self.tracker, self.cal);
-        let found: Vec<FoundSource> = self
-            .tracker
+    /// The sources the live map found and localised to the target (as the robots count
+    /// them).
+    fn found_sources(&mut self) -> Vec<FoundSource> {
+        self.tracker
             .sources()
             .iter()
             .filter(|s| s.localised)
@@ -356,9 +350,19 @@ impl View {
                 position_sd: s.position_sd,
                 activity_sd: s.activity_sd,
             })
-            .collect();
+            .collect()
+    }
+
+    /// Keeps a drawing of the live map.
+    fn keep(
+        &mut self,
+        snap: JointSnapshot,
+        found: Vec<FoundSource>,
+        records: usize,
+        t: f64,
+        draw_s: f64,
+    ) {
         self.drawings += 1;
-        let t = self.sim_time();
         self.history.push([t, snap.cleared_fraction]);
         if self.history.len() > HISTORY_POINTS {
             let half = self.history.len() / 2;
@@ -370,8 +374,8 @@ impl View {
             seq: self.drawings,
             snap: Arc::new(snap),
             found,
-            records: self.map.len(),
-            draw_s: start.elapsed().as_secs_f64(),
+            records,
+            draw_s,
         });
     }
 
@@ -1160,9 +1164,17 @@ fn map_events(
                 continue;
             }
             held.hashes[k] = hash;
-            batch.push(
-                serde_json::json!({"x0": x0, "y0": y0, "w": w, "h": h, "data": b64.encode(&bytes)}),
-            );
+            // A tile of one value (unmeasured ground, a layer's zeros: most of a large map
+            // early on) is sent as that value alone; NaN (outside the region) as null.
+            let first = &bytes[..4];
+            let tile = if bytes.chunks_exact(4).all(|c| c == first) {
+                let f = f32::from_le_bytes([first[0], first[1], first[2], first[3]]);
+                let fill = (!f.is_nan()).then_some(f);
+                serde_json::json!({"x0": x0, "y0": y0, "w": w, "h": h, "fill": fill})
+            } else {
+                serde_json::json!({"x0": x0, "y0": y0, "w": w, "h": h, "data": b64.encode(&bytes)})
+            };
+            batch.push(tile);
             if batch.len() == TILES_PER_EVENT {
                 let data = serde_json::json!({"seq": s.seq, "tiles": std::mem::take(&mut batch), "last": false});
                 events.push(("tiles", data));
@@ -1174,15 +1186,31 @@ fn map_events(
     events
 }
 
-/// One period of the live map: the tracker's work, and a drawing when one is due. Returns
-/// whether it drew.
+/// One period of the live map: the tracker's work, and a drawing when one is due and the
+/// map moved. The view is locked to read the tracker, not while the count rate over every
+/// cell and the digest are computed (a second on a million cells). Returns whether it drew.
 fn live_once(view: &Shared, draw_due: bool) -> bool {
-    let mut v = lock(view);
-    v.work();
-    if !draw_due || !v.dirty {
-        return false;
-    }
-    v.draw();
+    let start = Instant::now();
+    let (layers, found, name, records, t) = {
+        let mut v = lock(view);
+        v.work();
+        if !draw_due || !v.dirty {
+            return false;
+        }
+        v.dirty = false;
+        let cal = v.cal;
+        let layers = LiveLayers::take(&mut v.tracker, cal);
+        let found = v.found_sources();
+        (
+            layers,
+            found,
+            v.scenario.file.name.clone(),
+            v.map.len(),
+            v.sim_time(),
+        )
+    };
+    let snap = layers.finish(&name);
+    lock(view).keep(snap, found, records, t, start.elapsed().as_secs_f64());
     true
 }
 
@@ -1204,7 +1232,7 @@ pub fn run(a: DashboardArgs) -> Result<()> {
     let sw = operator::open(&a.dir)?;
     let view: Shared = Arc::new(Mutex::new(View::new(sw.scenario.clone())?));
     let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+        .worker_threads(1)
         .enable_all()
         .build()?;
     rt.block_on(serve(sw, view, a))
@@ -1766,19 +1794,42 @@ mod tests {
         assert_eq!(tiles_sent(&first), all);
         assert_eq!(first[0].0, "map");
         assert_eq!(first.last().unwrap().1["last"], true);
-        // Each tile holds its cells' values as little-endian f32.
-        let t = &first[1].1["tiles"][0];
-        let bytes = base64::engine::general_purpose::STANDARD
-            .decode(t["data"].as_str().unwrap())
-            .unwrap();
-        let cells = (t["w"].as_u64().unwrap() * t["h"].as_u64().unwrap()) as usize;
-        assert_eq!(bytes.len(), 4 * cells);
-        let first_cell = f32::from_le_bytes(bytes[..4].try_into().unwrap());
-        let want = s.snap.values(JointLayer::Exposure)[0].map(|v| v as f32);
-        match want {
-            Some(w) => assert_eq!(first_cell, w),
-            None => assert!(first_cell.is_nan()),
+        // Each tile holds its cells' values as little-endian f32, or the one value they all
+        // have: together, the layer's values.
+        let vals = s.snap.values(JointLayer::Exposure);
+        let mut fills = 0;
+        for t in first[1..]
+            .iter()
+            .flat_map(|(_, d)| d["tiles"].as_array().unwrap())
+        {
+            let n = |k: &str| t[k].as_u64().unwrap() as usize;
+            let (x0, y0, w, h) = (n("x0"), n("y0"), n("w"), n("h"));
+            let got: Vec<f32> = match t.get("fill") {
+                Some(f) => {
+                    fills += 1;
+                    vec![f.as_f64().map_or(f32::NAN, |f| f as f32); w * h]
+                }
+                None => base64::engine::general_purpose::STANDARD
+                    .decode(t["data"].as_str().unwrap())
+                    .unwrap()
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+                    .collect(),
+            };
+            assert_eq!(got.len(), w * h);
+            for y in 0..h {
+                for x in 0..w {
+                    let want = vals[(y0 + y) * nx + x0 + x].map_or(f32::NAN, |v| v as f32);
+                    let g = got[y * w + x];
+                    assert!(
+                        g == want || g.is_nan() && want.is_nan(),
+                        "({x0}+{x}, {y0}+{y})"
+                    );
+                }
+            }
         }
+        // The exposure of one robot's few records leaves most tiles at zero: sent as fills.
+        assert!(fills >= 1 && fills < all, "{fills} of {all}");
         // The same map again: nothing to send but the end marker.
         let again = map_events(&s, JointLayer::Exposure, &[], &mut held);
         assert_eq!(tiles_sent(&again), 0);
