@@ -23,7 +23,7 @@ pub use field::{peaks, ActivityField, Peak};
 pub use footprint::{Footprint, FootprintCache};
 pub use joint::{CellPosterior, Forget, JointConfig, JointError, KnownSource, Reconstruction};
 pub use joint_export::{JointLayer, JointSnapshot, LiveLayers};
-pub use locate::{diffuse, locate, locate_seeded, score, FoundSource, LocateConfig, Score};
+pub use locate::{diffuse, locate, locate_seeded, refine, score, FoundSource, LocateConfig, Score};
 pub use map::{CellCursor, CellState, Map, MapConfig, MapError, MapStats, Merged};
 pub use record::{Record, RecordError, RecordKey};
 pub use tracker::{Alarm, Patrol, RowCache, TrackedCell, TrackedSource, Tracker, TrackerConfig};

@@ -11,7 +11,8 @@
 use crate::map::Map;
 use crate::record::Record;
 use nalgebra::{DMatrix, DVector};
-use radsurf_math::exposure::{segment_exposure, segment_exposure_grad};
+use radsurf_math::exposure::{distance_to_segment, segment_exposure, segment_exposure_grad};
+use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::Point;
 use serde::Serialize;
 
@@ -498,7 +499,54 @@ pub fn locate_seeded(
     }
     let (ps, _) = polish(&obs, ps, cur);
     let (ps, _) = fit(&obs, ps, 60);
-    let (_, f) = fisher(&obs, &ps);
+    sources_of(&obs, &ps)
+}
+
+/// Records farther than this from every seed take no part in [`refine`]: a source's
+/// Fisher information falls as the sixth power of the distance.
+const REFINE_REACH_M: f64 = 20.0;
+
+/// The point-source fit of the sources `seeds` (`(position, activity)`) to `records`, with
+/// no search and no test: the seeds are fitted jointly from where they are (the likelihood
+/// of [`locate_seeded`], without its polish: a seed must start near its maximum, as a
+/// robot's map's clusters do), over the records within 20 m of a seed. For a live picture of sources found elsewhere (a
+/// robot's map's clusters of cells), at a fraction of a search's cost. A seed whose fit
+/// leaves `region` or does not converge to a finite activity is left out.
+pub fn refine<'a>(
+    records: impl IntoIterator<Item = &'a Record>,
+    seeds: &[(Point, f64)],
+    region: &ConvexPolygon,
+) -> Vec<FoundSource> {
+    let seeds: Vec<(Point, f64)> = seeds
+        .iter()
+        .filter(|(p, a)| p.x.is_finite() && p.y.is_finite() && a.is_finite() && *a > 0.0)
+        .copied()
+        .collect();
+    let obs: Vec<Obs> = records
+        .into_iter()
+        .map(Obs::from)
+        .filter(|o| {
+            seeds
+                .iter()
+                .any(|(p, _)| distance_to_segment(*p, o.p0, o.p1) <= REFINE_REACH_M)
+        })
+        .collect();
+    if obs.is_empty() || seeds.is_empty() {
+        return Vec::new();
+    }
+    let ps: Params = seeds.iter().map(|(p, a)| [p.x, p.y, a.ln()]).collect();
+    let (ps, _) = fit(&obs, ps, 60);
+    sources_of(&obs, &ps)
+        .into_iter()
+        .filter(|f| {
+            f.activity.is_finite() && region.contains(Point::new(f.position[0], f.position[1]))
+        })
+        .collect()
+}
+
+/// The sources `ps` with their standard deviations from the Fisher information.
+fn sources_of(obs: &[Obs], ps: &Params) -> Vec<FoundSource> {
+    let (_, f) = fisher(obs, ps);
     let cov = f.clone().try_inverse();
     ps.iter()
         .enumerate()

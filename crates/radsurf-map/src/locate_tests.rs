@@ -143,3 +143,33 @@ fn a_point_source_is_a_point_and_a_strip_of_ground_is_not() {
     assert!(found.len() >= 3, "{found:?}");
     assert!(flags.iter().any(|&d| d), "{flags:?} of {found:?}");
 }
+
+#[test]
+fn refining_seeds_a_metre_off_finds_what_the_search_finds() {
+    let truth = [(23.3, 31.7, 400.0)];
+    let mut map = survey(60.0, &truth, 5.0, 3);
+    let searched = locate(&mut map, &LocateConfig::default());
+    assert_eq!(searched.len(), 1, "{searched:?}");
+    // A cluster of cells a metre off, its activity 30% high: what a robot's map may say.
+    let seed = [(Point::new(24.0, 31.0), 520.0)];
+    let region = map.config().region.clone();
+    let refined = crate::locate::refine(map.records(), &seed, &region);
+    assert_eq!(refined.len(), 1, "{refined:?}");
+    let (a, b) = (refined[0], searched[0]);
+    // The same likelihood's maximum: the same place and activity, well within their sd.
+    assert!(
+        (a.position[0] - b.position[0]).abs() < 0.2 * b.position_sd[0].max(0.01),
+        "{a:?} vs {b:?}"
+    );
+    assert!(
+        (a.position[1] - b.position[1]).abs() < 0.2 * b.position_sd[1].max(0.01),
+        "{a:?} vs {b:?}"
+    );
+    assert!(
+        (a.activity - b.activity).abs() < 0.2 * b.activity_sd,
+        "{a:?} vs {b:?}"
+    );
+    // Nothing to refine, or no records: nothing.
+    assert!(crate::locate::refine(map.records(), &[], &region).is_empty());
+    assert!(crate::locate::refine(std::iter::empty(), &seed, &region).is_empty());
+}

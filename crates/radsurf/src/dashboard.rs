@@ -34,7 +34,7 @@ use base64::Engine as _;
 use radsurf_harness::map_config;
 use radsurf_map::export::Scale;
 use radsurf_map::{
-    FoundSource, JointLayer, JointSnapshot, LiveLayers, Map, Merged, Overlay, Tracker,
+    FoundSource, JointLayer, JointSnapshot, LiveLayers, Map, Merged, Overlay, Record, Tracker,
     TrackerConfig,
 };
 use radsurf_math::polygon::ConvexPolygon;
@@ -99,6 +99,9 @@ const LIVE_PERIOD: Duration = Duration::from_millis(250);
 /// Matrix entries the live map may visit per period: 400 000 a second, a few milliseconds
 /// of one core (a robot spends 50 000 per tick).
 const LIVE_WORK: usize = 100_000;
+
+/// The sources are fitted again this often at most (when records came).
+const FIT_EVERY: Duration = Duration::from_secs(10);
 
 /// Once no new record came for this long, the live map is settled once and then rests.
 const QUIET: Duration = Duration::from_secs(10);
@@ -187,6 +190,11 @@ pub struct View {
     last_record: Option<Instant>,
     /// Whether the tracker was settled after the records stopped.
     settled: bool,
+    /// Bumped by every new record and every rebuild: what the sources were fitted to.
+    generation: u64,
+    /// The live map's sources fitted as points to the records, and the generation they were
+    /// fitted at; `None` before the first fit.
+    fitted: Option<(u64, Vec<FoundSource>)>,
     /// Robots heard, by id.
     robots: BTreeMap<u32, Robot>,
     /// The newest plan version heard.
@@ -229,6 +237,8 @@ impl View {
             dirty: false,
             last_record: None,
             settled: true,
+            generation: 0,
+            fitted: None,
             robots: BTreeMap::new(),
             plan_version: 0,
             plan,
@@ -296,6 +306,7 @@ impl View {
             }
             self.dirty = true;
             self.settled = false;
+            self.generation += 1;
             self.last_record = Some(Instant::now());
         }
     }
@@ -311,6 +322,7 @@ impl View {
         }
         self.dirty = true;
         self.settled = false;
+        self.generation += 1;
     }
 
     /// The tracker's work for one period: its bounded steps while records come, one settle
@@ -337,9 +349,13 @@ impl View {
         }
     }
 
-    /// The sources the live map found and localised to the target (as the robots count
-    /// them).
+    /// The sources shown: the live map's found and localised ones (as the robots count
+    /// them), as the last fit placed them as points; before the first fit, the clusters of
+    /// cells themselves (their activities less exact than a point's).
     fn found_sources(&mut self) -> Vec<FoundSource> {
+        if let Some((_, f)) = &self.fitted {
+            return f.clone();
+        }
         self.tracker
             .sources()
             .iter()
@@ -1214,6 +1230,36 @@ fn live_once(view: &Shared, draw_due: bool) -> bool {
     true
 }
 
+/// Fits the sources the live map found and localised (its clusters of cells) as points to
+/// the records near them (`radsurf_map::refine`: the snapshots' likelihood, no search), if
+/// records came since the last fit; outside the view's lock. Returns whether it fitted.
+fn fit_once(view: &Shared) -> bool {
+    let (records, seeds, region, generation) = {
+        let mut v = lock(view);
+        if v.fitted.as_ref().is_some_and(|(g, _)| *g == v.generation) {
+            return false;
+        }
+        let seeds: Vec<(Point, f64)> = v
+            .tracker
+            .sources()
+            .iter()
+            .filter(|s| s.localised)
+            .map(|s| (s.position, s.activity))
+            .collect();
+        let records: Vec<Record> = if seeds.is_empty() {
+            Vec::new()
+        } else {
+            v.map.records().copied().collect()
+        };
+        (records, seeds, v.scenario.region.clone(), v.generation)
+    };
+    let found = radsurf_map::refine(&records, &seeds, &region);
+    let mut v = lock(view);
+    v.fitted = Some((generation, found));
+    v.dirty = true;
+    true
+}
+
 /// The settings of the live map: the robots' joint map of the scenario, whichever model the
 /// robots themselves run (the page always shows the joint map).
 fn live_config(s: &Scenario) -> Result<TrackerConfig> {
@@ -1340,7 +1386,18 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
     let every = Duration::from_secs_f64(a.draw_every);
     tokio::spawn(async move {
         let mut next_draw = Instant::now();
+        let mut next_fit = Instant::now();
         loop {
+            if Instant::now() >= next_fit {
+                let v = live_view.clone();
+                let start = Instant::now();
+                match tokio::task::spawn_blocking(move || fit_once(&v)).await {
+                    // At most 2% of a core on the fits, and one every FIT_EVERY at most.
+                    Ok(true) => next_fit = Instant::now() + FIT_EVERY.max(start.elapsed() * 50),
+                    Ok(false) => {}
+                    Err(e) => eprintln!("the source fit panicked: {e}"),
+                }
+            }
             let v = live_view.clone();
             let due = Instant::now() >= next_draw;
             let start = Instant::now();
@@ -1845,6 +1902,52 @@ mod tests {
         // A page that connects late gets everything.
         let late = map_events(&s2, JointLayer::Exposure, &[], &mut TileHashes::default());
         assert_eq!(tiles_sent(&late), all);
+    }
+
+    #[test]
+    fn the_sources_are_fitted_once_per_change_of_the_records_and_then_shown() {
+        // A 400 cps source between two lanes of records (noiseless counts, rounded).
+        let v = view();
+        let truth = Point::new(30.3, 22.4);
+        let mut records = Vec::new();
+        for (lane, y) in [20.0, 24.0].into_iter().enumerate() {
+            for k in 0..40u64 {
+                let x = 10.0 + k as f64;
+                let e = radsurf_math::exposure::segment_exposure(
+                    truth,
+                    Point::new(x, y),
+                    Point::new(x + 1.0, y),
+                    1.0,
+                    0.5,
+                );
+                let mean = 2.0 + 400.0 * e;
+                let seq = lane as u64 * 100 + k;
+                records.push(record(
+                    1,
+                    seq,
+                    [x, y],
+                    [x + 1.0, y],
+                    mean.round() as u64,
+                    2.0,
+                ));
+            }
+        }
+        lock(&v).merge(&records);
+        lock(&v).tracker.settle(20);
+        assert!(fit_once(&v));
+        let found = lock(&v).found_sources();
+        assert_eq!(found.len(), 1, "{found:?}");
+        let f = found[0];
+        assert!((f.position[0] - truth.x).abs() < 0.3, "{f:?}");
+        assert!((f.position[1] - truth.y).abs() < 0.3, "{f:?}");
+        assert!((f.activity / 400.0 - 1.0).abs() < 0.1, "{f:?}");
+        // Nothing new: no fit. A new record: fitted again.
+        assert!(!fit_once(&v));
+        lock(&v).merge(&[record(2, 0, [90.0, 90.0], [90.5, 90.0], 2, 2.0)]);
+        assert!(fit_once(&v));
+        // The drawing shows the fitted sources.
+        assert!(live_once(&v, true));
+        assert_eq!(lock(&v).drawn.as_ref().unwrap().found, found);
     }
 
     #[test]
