@@ -38,8 +38,40 @@ pub fn segment_exposure(q: Point, p0: Point, p1: Point, duration: f64, standoff:
     let x = (len - l0) / b;
     let y = -l0 / b;
     // atan(x) - atan(y) for x > y, without catastrophic loss when the segment is short.
-    let angle = f64::atan2(len / b, 1.0 + x * y);
+    let angle = angle(len / b, 1.0 + x * y);
     duration / (len * b) * angle
+}
+
+/// The arctangent's odd series `sum (-1)^k t^(2k+1) / (2k+1)`, `k = 0..=11`: for `t <= 1/4`
+/// the first term left out is below `4^-24 / 25` of the sum, under an ulp.
+const ATAN_SERIES: [f64; 12] = [
+    1.0,
+    -1.0 / 3.0,
+    1.0 / 5.0,
+    -1.0 / 7.0,
+    1.0 / 9.0,
+    -1.0 / 11.0,
+    1.0 / 13.0,
+    -1.0 / 15.0,
+    1.0 / 17.0,
+    -1.0 / 19.0,
+    1.0 / 21.0,
+    -1.0 / 23.0,
+];
+
+/// `atan2(y, x)` for `y >= 0`: by [`ATAN_SERIES`] where `y <= x / 4` (every point more than
+/// about four segment lengths away: most of a record's model row), else by `atan2`. Within
+/// an ulp or two of `atan2`, at a fraction of its cost.
+#[inline]
+fn angle(y: f64, x: f64) -> f64 {
+    if x > 0.0 && (0.0..=0.25 * x).contains(&y) {
+        let t = y / x;
+        let t2 = t * t;
+        let p = ATAN_SERIES.iter().rev().fold(0.0, |acc, c| acc * t2 + c);
+        t * p
+    } else {
+        f64::atan2(y, x)
+    }
 }
 
 /// [`segment_exposure`] and its gradient with respect to `q`, from the same arctangent: along
@@ -79,7 +111,7 @@ pub fn segment_exposure_grad(
     let b = b2.sqrt();
     let x = (len - l0) / b;
     let y = -l0 / b;
-    let angle = f64::atan2(len / b, 1.0 + x * y);
+    let angle = angle(len / b, 1.0 + x * y);
     let (a0, a1) = (l0 * l0 + b2, (len - l0) * (len - l0) + b2);
     let df_dl0 = 1.0 / a0 - 1.0 / a1;
     let i2 = ((len - l0) / a1 + l0 / a0) / (2.0 * b2) + angle / (2.0 * b2 * b);
@@ -114,6 +146,12 @@ mod tests {
 
     proptest::proptest! {
         #[test]
+        fn the_series_angle_is_atan2_within_two_ulps(y in 0.0f64..10.0, x in -10.0f64..10.0) {
+            let (a, b) = (angle(y, x), f64::atan2(y, x));
+            proptest::prop_assert!((a - b).abs() <= 4.5e-16 * b.abs(), "{} vs {}", a, b);
+        }
+
+        #[test]
         fn the_gradient_is_the_central_difference(
             qx in -20.0f64..20.0, qy in -20.0f64..20.0,
             x0 in -10.0f64..10.0, y0 in -10.0f64..10.0,
@@ -136,6 +174,19 @@ mod tests {
             proptest::prop_assert!((g[0] - fd(hstep, 0.0)).abs() <= 1e-6 * scale, "{:?} vs {}", g, fd(hstep, 0.0));
             proptest::prop_assert!((g[1] - fd(0.0, hstep)).abs() <= 1e-6 * scale, "{:?} vs {}", g, fd(0.0, hstep));
         }
+    }
+
+    #[test]
+    fn the_series_angle_at_its_seam_and_below() {
+        // Reference arctangents from mpmath (atan at 50 digits), not this series.
+        for (t, want) in [
+            (0.25, 0.244_978_663_126_864_15),
+            (0.1, 0.099_668_652_491_162_03),
+            (1e-3, 9.999_996_666_668_666e-4),
+        ] {
+            assert_relative_eq!(angle(t, 1.0), want, max_relative = 3e-16);
+        }
+        assert_eq!(angle(0.0, 1.0), 0.0);
     }
 
     /// Composite Simpson's rule on the time integral, independent of the closed form.
