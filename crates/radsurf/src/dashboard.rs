@@ -34,8 +34,8 @@ use base64::Engine as _;
 use radsurf_harness::map_config;
 use radsurf_map::export::Scale;
 use radsurf_map::{
-    FoundSource, JointLayer, JointSnapshot, LiveLayers, Map, Merged, Overlay, Record, Tracker,
-    TrackerConfig,
+    FoundSource, JointLayer, JointSnapshot, LiveLayers, Map, Merged, Overlay, Record, RecordError,
+    RecordKey, Tracker, TrackerConfig,
 };
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::voronoi::{partition, Site};
@@ -96,9 +96,9 @@ const TILES_PER_EVENT: usize = 16;
 /// How often the live map works (its bounded steps) and, when due, is drawn.
 const LIVE_PERIOD: Duration = Duration::from_millis(250);
 
-/// Matrix entries the live map may visit per period: 400 000 a second, a few milliseconds
+/// Matrix entries the live map may visit per period: 200 000 a second, a few milliseconds
 /// of one core (a robot spends 50 000 per tick).
-const LIVE_WORK: usize = 100_000;
+const LIVE_WORK: usize = 50_000;
 
 /// The sources are fitted again this often at most (when records came).
 const FIT_EVERY: Duration = Duration::from_secs(10);
@@ -177,8 +177,8 @@ struct Sent {
 pub struct View {
     /// The scenario the swarm runs (region, grid, detector), following retasks.
     scenario: Scenario,
-    /// Every verified record heard, merged.
-    map: Map,
+    /// Every verified record heard.
+    map: Held,
     /// The same records in the joint map a robot carries: what the page shows.
     tracker: Tracker,
     /// The detector whose count rate the `count_rate` layer predicts.
@@ -220,12 +220,9 @@ pub struct View {
 impl View {
     /// An empty view of `scenario`'s swarm.
     pub fn new(scenario: Scenario) -> Result<Self> {
-        let map = Map::new(map_config(&scenario)?)?;
-        let tracker = Tracker::new(
-            *map.grid(),
-            scenario.region.clone(),
-            live_config(&scenario)?,
-        )?;
+        let map = Held::default();
+        let grid = map_config(&scenario)?.grid()?;
+        let tracker = Tracker::new(grid, scenario.region.clone(), live_config(&scenario)?)?;
         // Three state periods of wall time, and never less than two seconds.
         let f = &scenario.file;
         let lost = (3.0 * f.control.state_period_s / f.time_scale).max(2.0);
@@ -314,7 +311,8 @@ impl View {
     /// A new tracker over the plan's region, of every record held.
     fn rebuild_tracker(&mut self) {
         let cfg = *self.tracker.config();
-        if let Ok(mut t) = Tracker::new(*self.map.grid(), self.scenario.region.clone(), cfg) {
+        let grid = map_config(&self.scenario).ok().and_then(|c| c.grid().ok());
+        if let Some(Ok(mut t)) = grid.map(|g| Tracker::new(g, self.scenario.region.clone(), cfg)) {
             for r in self.map.records() {
                 let _ = t.add(r);
             }
@@ -404,14 +402,21 @@ impl View {
         let Ok(region) = ConvexPolygon::from_xy(&plan.region) else {
             return;
         };
-        if let Ok(m) = self.map.rebuilt(region.clone(), plan.target_bits) {
-            self.map = m;
-            self.scenario.region = region;
-            self.scenario.file.target.entropy_bits = plan.target_bits;
-            self.plan = plan.clone();
-            self.plan_version = self.plan_version.max(plan.version);
-            self.rebuild_tracker();
+        let mut followed = self.scenario.clone();
+        followed.region = region;
+        followed.file.target.entropy_bits = plan.target_bits;
+        // A region whose grid cannot be made is not followed (a convex one always can).
+        if map_config(&followed)
+            .ok()
+            .and_then(|c| c.grid().ok())
+            .is_none()
+        {
+            return;
         }
+        self.scenario = followed;
+        self.plan = plan.clone();
+        self.plan_version = self.plan_version.max(plan.version);
+        self.rebuild_tracker();
     }
 
     /// The robots heard within the liveliness limit.
@@ -870,7 +875,7 @@ fn snapshot_zip(
 }
 
 async fn snapshot(AxState(app): AxState<App>) -> Response {
-    let (scenario, mut map, overlay, plan) = {
+    let (scenario, held, overlay, plan) = {
         let v = lock(&app.view);
         if v.map.is_empty() {
             return error(
@@ -886,8 +891,11 @@ async fn snapshot(AxState(app): AxState<App>) -> Response {
         )
     };
     let name = format!("radsurf-{}-snapshot.zip", scenario.file.name);
-    match tokio::task::spawn_blocking(move || snapshot_zip(&scenario, &mut map, &overlay, &plan))
-        .await
+    match tokio::task::spawn_blocking(move || {
+        let mut map = held.map(&scenario)?;
+        snapshot_zip(&scenario, &mut map, &overlay, &plan)
+    })
+    .await
     {
         Ok(Ok(bytes)) => (
             [
@@ -1268,6 +1276,54 @@ fn live_config(s: &Scenario) -> Result<TrackerConfig> {
     radsurf_harness::config::tracker_config(&joint)?.context("the joint model has a tracker")
 }
 
+/// Every verified record heard, by key, with the robots' maps' rule for two different
+/// records under one key (the one with the smaller canonical bytes is kept, whatever the
+/// order they came in: `Map::merge`'s). The dashboard shows the joint map only, so it keeps
+/// no per-cell model: a [`Map`] of these records is made for a snapshot.
+#[derive(Debug, Clone, Default)]
+struct Held(BTreeMap<RecordKey, Record>);
+
+impl Held {
+    /// Takes a record as `Map::merge` would.
+    fn merge(&mut self, r: &Record) -> Result<Merged, RecordError> {
+        r.validate()?;
+        let m = match self.0.get(&r.key()) {
+            None => Merged::New,
+            Some(old) if old.canonical_bytes() == r.canonical_bytes() => Merged::Duplicate,
+            Some(old) if r.canonical_bytes() < old.canonical_bytes() => Merged::Replaced,
+            Some(_) => Merged::Conflicting,
+        };
+        if matches!(m, Merged::New | Merged::Replaced) {
+            self.0.insert(r.key(), *r);
+        }
+        Ok(m)
+    }
+
+    fn get(&self, key: RecordKey) -> Option<&Record> {
+        self.0.get(&key)
+    }
+
+    fn records(&self) -> impl Iterator<Item = &Record> {
+        self.0.values()
+    }
+
+    fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// The map of `s`'s region of these records.
+    fn map(&self, s: &Scenario) -> Result<Map> {
+        let mut map = Map::new(map_config(s)?)?;
+        let (_, errors) = map.merge_all(self.records());
+        anyhow::ensure!(errors.is_empty(), "records the map refused: {errors:?}");
+        Ok(map)
+    }
+}
+
 /// A fresh random token (128 bits, hex).
 fn new_token() -> String {
     format!("{:032x}", rand::random::<u128>())
@@ -1367,8 +1423,15 @@ async fn serve(sw: Swarm, view: Shared, a: DashboardArgs) -> Result<()> {
                 .queued_bytes
                 .fetch_sub(payload.len(), std::sync::atomic::Ordering::Relaxed);
             let now = radsurfd::clock::sim_now(epoch, scale);
-            let opened = listener.open(&key, &payload, now);
             let mut v = lock(&bus_view);
+            // Most records come again in the robots' answers to each other: those held are
+            // not checked again.
+            let held = |r: &SignedRecord| {
+                v.map
+                    .get((r.record.origin, r.record.seq))
+                    .is_some_and(|h| *h == radsurf_robot::from_wire(&r.record))
+            };
+            let opened = listener.open_skipping(&key, &payload, now, &held);
             if let Some((_, msg)) = opened {
                 v.on_message(&msg);
                 bus_changed.send_modify(|n| *n += 1);
@@ -1629,7 +1692,8 @@ mod tests {
         let canonical = {
             let w = lock(&v);
             let (_, joint) =
-                sim_cmd::sources_and_joint(&w.scenario, &mut w.map.clone(), true).unwrap();
+                sim_cmd::sources_and_joint(&w.scenario, &mut w.map.map(&w.scenario).unwrap(), true)
+                    .unwrap();
             joint.unwrap().0.digest
         };
         assert_eq!(j["digest"], canonical);
@@ -1657,7 +1721,7 @@ mod tests {
         w.follow(&plan(5, 40.0));
         assert_eq!(w.scenario.region.area(), 1600.0);
         assert_eq!(w.state_json()["plan"]["region"][1][0], 40.0);
-        assert_eq!(w.map.config().region.area(), 1600.0);
+        assert_eq!(w.tracker.grid().nx(), 40);
         assert_eq!(w.state_json()["plan_version"], 5);
         w.follow(&plan(4, 20.0));
         assert_eq!(w.scenario.region.area(), 1600.0);
@@ -1781,7 +1845,7 @@ mod tests {
         assert_eq!(plan.plan.version, j["version"].as_u64().unwrap());
         let st = lock(&v).state_json();
         assert_eq!(st["plan"]["version"], plan.plan.version);
-        assert_eq!(lock(&v).map.config().region.area(), 2500.0);
+        assert_eq!(lock(&v).tracker.grid().nx(), 50);
         assert_eq!(st["commands"][0]["waiting"], serde_json::json!([1]));
         let mut adopted = state(1, 11.0, Mode::Surveying);
         adopted.plan_version = plan.plan.version;

@@ -40,10 +40,19 @@ impl Listener {
 
     /// The records whose origin's signature holds (the others counted by kind). Those of
     /// origin `sealed_by`, in whose valid seal they came, need no second check: the tools
-    /// pass no record on.
-    fn verified(&mut self, rs: Vec<SignedRecord>, sealed_by: Option<u32>) -> Vec<SignedRecord> {
+    /// pass no record on. Those `held` says the caller already holds, the same bytes, are
+    /// dropped unchecked: they would change nothing.
+    fn verified(
+        &mut self,
+        rs: Vec<SignedRecord>,
+        sealed_by: Option<u32>,
+        held: &dyn Fn(&SignedRecord) -> bool,
+    ) -> Vec<SignedRecord> {
         let mut ok = Vec::with_capacity(rs.len());
         for r in rs {
+            if held(&r) {
+                continue;
+            }
             if sealed_by == Some(r.record.origin) {
                 ok.push(r);
                 continue;
@@ -66,15 +75,38 @@ impl Listener {
     /// The sender and message of a sample on `key` at simulated time `now`, if it is to be
     /// believed; records inside without their origin's signature are removed.
     pub fn open(&mut self, key: &str, payload: &[u8], now: f64) -> Option<(u32, Message)> {
+        self.open_skipping(key, payload, now, &|_| false)
+    }
+
+    /// [`open`](Self::open), with the records `held` says the caller already holds (the
+    /// same bytes) dropped before their signatures are checked: a tool that merges every
+    /// record hears most of them again in the robots' anti-entropy answers to each other.
+    pub fn open_skipping(
+        &mut self,
+        key: &str,
+        payload: &[u8],
+        now: f64,
+        held: &dyn Fn(&SignedRecord) -> bool,
+    ) -> Option<(u32, Message)> {
         let on = match self.keys.parse(key)? {
             Key::Command | Key::Alive(_) => return None,
             k => k.robot()?,
         };
-        self.open_reply(on, payload, now)
+        self.open_reply_skipping(on, payload, now, held)
     }
 
     /// As [`Listener::open`], for a query's reply from robot `from`.
     pub fn open_reply(&mut self, from: u32, payload: &[u8], now: f64) -> Option<(u32, Message)> {
+        self.open_reply_skipping(from, payload, now, &|_| false)
+    }
+
+    fn open_reply_skipping(
+        &mut self,
+        from: u32,
+        payload: &[u8],
+        now: f64,
+        held: &dyn Fn(&SignedRecord) -> bool,
+    ) -> Option<(u32, Message)> {
         let sealed = match decode::<Sealed>(payload) {
             Ok(s) => s,
             Err(e) => return self.ignore(Refused::Undecodable(e.to_string())),
@@ -96,12 +128,12 @@ impl Listener {
                     claimed: s.id,
                 })
             }
-            Message::Records(rs) => Some((sender, Message::Records(self.verified(rs, None)))),
+            Message::Records(rs) => Some((sender, Message::Records(self.verified(rs, None, held)))),
             Message::Update { state, records } => Some((
                 sender,
                 Message::Update {
                     state,
-                    records: self.verified(records, Some(sender)),
+                    records: self.verified(records, Some(sender), held),
                 },
             )),
             Message::Plan(p) => match self.gate.check_plan(&p, now, false) {
@@ -207,5 +239,14 @@ mod tests {
         let (_, m) = l.open_reply(1, &encode(&sealed), 1.0).unwrap();
         assert_eq!(m.records().len(), 1);
         assert_eq!(l.ignored_total(), 2);
+        // Records the caller holds are dropped unchecked (a broken copy of one is not even
+        // counted: it would change nothing); the others are checked as ever.
+        let batch = Message::Records(vec![good(1, 4), broken(1, 5), broken(2, 6)]);
+        let sealed = Sealed::seal(batch, 1, 1.0, 2, "test", &identity(1));
+        let held = |r: &SignedRecord| r.record.seq <= 5;
+        let key = keys.records(1);
+        let (_, m) = l.open_skipping(&key, &encode(&sealed), 1.0, &held).unwrap();
+        assert!(m.records().is_empty(), "{m:?}");
+        assert_eq!(l.ignored_total(), 3);
     }
 }
