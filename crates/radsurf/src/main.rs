@@ -33,7 +33,8 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommand),
-    /// Serve the live picture of the running swarm to a browser (read-only).
+    /// Serve the live picture of the running swarm to a browser, and its commands (with the
+    /// token it prints; without it the page is read-only).
     Dashboard(dashboard::DashboardArgs),
     /// A table of the running swarm's robots.
     Status {
