@@ -4,7 +4,7 @@
 //! operator tools' [`Listener`]): the robots' states (where each is, its mode and plan, when
 //! it was last heard) and every record, merged into one map and into the joint map a robot
 //! carries (the incremental [`Tracker`], with the robots' bounded work per step). About once
-//! a second, when it moved, that map is drawn (its layers, its localised sources, the cleared
+//! a second, when it moved, that map is drawn (its layers, its sources, the cleared
 //! fraction): the live picture. The snapshot download solves the canonical joint map of the
 //! records held, the same solve and files as `radsurf snapshot`. An HTTP server (axum) serves
 //! one page and pushes to it, over server-sent events, the robots' states and Voronoi cells a
@@ -147,7 +147,7 @@ struct Drawn {
     seq: u64,
     /// Its layers.
     snap: Arc<JointSnapshot>,
-    /// The sources the map found and localised to the target (as the robots count them).
+    /// The sources the map found, fitted as points (located to the target or not yet).
     found: Vec<FoundSource>,
     /// How many records the map held.
     records: usize,
@@ -347,9 +347,9 @@ impl View {
         }
     }
 
-    /// The sources shown: the live map's found and localised ones (as the robots count
-    /// them), as the last fit placed them as points; before the first fit, the clusters of
-    /// cells themselves (their activities less exact than a point's).
+    /// The sources shown: the live map's clusters of at least the detection limit, located
+    /// or not yet (the ellipses say how well), as the last fit placed them as points; before
+    /// the first fit, the clusters themselves (their activities less exact than a point's).
     fn found_sources(&mut self) -> Vec<FoundSource> {
         if let Some((_, f)) = &self.fitted {
             return f.clone();
@@ -357,7 +357,6 @@ impl View {
         self.tracker
             .sources()
             .iter()
-            .filter(|s| s.localised)
             .map(|s| FoundSource {
                 position: [s.position.x, s.position.y],
                 activity: s.activity,
@@ -1238,9 +1237,10 @@ fn live_once(view: &Shared, draw_due: bool) -> bool {
     true
 }
 
-/// Fits the sources the live map found and localised (its clusters of cells) as points to
-/// the records near them (`radsurf_map::refine`: the snapshots' likelihood, no search), if
-/// records came since the last fit; outside the view's lock. Returns whether it fitted.
+/// Fits the sources the live map found (its clusters of cells of at least the detection
+/// limit, localised to the target or not yet) as points to the records near them
+/// (`radsurf_map::refine`: the snapshots' likelihood, no search), if records came since the
+/// last fit; outside the view's lock. Returns whether it fitted.
 fn fit_once(view: &Shared) -> bool {
     let (records, seeds, region, generation) = {
         let mut v = lock(view);
@@ -1251,7 +1251,6 @@ fn fit_once(view: &Shared) -> bool {
             .tracker
             .sources()
             .iter()
-            .filter(|s| s.localised)
             .map(|s| (s.position, s.activity))
             .collect();
         let records: Vec<Record> = if seeds.is_empty() {
