@@ -509,8 +509,8 @@ const REFINE_REACH_M: f64 = 20.0;
 /// The point-source fit of the sources `seeds` (`(position, activity)`) to `records`, with
 /// no search and no test: the seeds are fitted jointly from where they are (the likelihood
 /// of [`locate_seeded`], without its polish: a seed must start near its maximum, as a
-/// robot's map's clusters do), over the records within 20 m of a seed. For a live picture of sources found elsewhere (a
-/// robot's map's clusters of cells), at a fraction of a search's cost. A seed whose fit
+/// robot's map's clusters of cells do), over the records within 20 m of a seed. For a live
+/// picture of sources found elsewhere, at a fraction of a search's cost. A seed whose fit
 /// leaves `region` or does not converge to a finite activity is left out.
 pub fn refine<'a>(
     records: impl IntoIterator<Item = &'a Record>,

@@ -80,6 +80,20 @@ pub enum Merged {
     Conflicting,
 }
 
+impl Merged {
+    /// How record `r` merges into a set that holds `old` under its key: the rule every map
+    /// keeps (of two different records under one key, the smaller canonical bytes stay,
+    /// whatever the order they came in).
+    pub fn of(old: Option<&Record>, r: &Record) -> Self {
+        match old {
+            None => Merged::New,
+            Some(old) if old.canonical_bytes() == r.canonical_bytes() => Merged::Duplicate,
+            Some(old) if r.canonical_bytes() < old.canonical_bytes() => Merged::Replaced,
+            Some(_) => Merged::Conflicting,
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 struct Tile {
     /// Σ w chi exposure, fixed point.
@@ -354,13 +368,12 @@ impl Map {
     /// Merges one record. Invalid records are refused and change nothing.
     pub fn merge(&mut self, r: &Record) -> Result<Merged, RecordError> {
         r.validate()?;
-        if let Some(old) = self.records.get(&r.key()).copied() {
-            if old.canonical_bytes() == r.canonical_bytes() {
-                return Ok(Merged::Duplicate);
-            }
-            // Keep the smaller canonical bytes, so every robot keeps the same one whatever
-            // order they heard them in; integer sums make taking one back exact.
-            if r.canonical_bytes() < old.canonical_bytes() {
+        let old = self.records.get(&r.key()).copied();
+        match Merged::of(old.as_ref(), r) {
+            Merged::New => {}
+            Merged::Replaced => {
+                // Integer sums make taking the old one back exact.
+                let old = old.expect("a replaced record was held");
                 self.apply(&old, -1);
                 self.digest_add(&old, false);
                 self.apply(r, 1);
@@ -368,7 +381,7 @@ impl Map {
                 self.records.insert(r.key(), *r);
                 return Ok(Merged::Replaced);
             }
-            return Ok(Merged::Conflicting);
+            m => return Ok(m),
         }
         self.apply(r, 1);
         self.digest_add(r, true);

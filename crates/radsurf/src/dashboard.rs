@@ -291,6 +291,7 @@ impl View {
     /// Merges verified records, and those new to the map into the tracker (one that
     /// replaced a conflicting record rebuilds it: the only exact way to take a record out).
     fn merge(&mut self, records: &[SignedRecord]) {
+        let mut changed = false;
         for r in records {
             let rec = radsurf_robot::from_wire(&r.record);
             match self.map.merge(&rec) {
@@ -301,6 +302,9 @@ impl View {
                 Ok(Merged::Replaced) => self.rebuild_tracker(),
                 _ => continue,
             }
+            changed = true;
+        }
+        if changed {
             self.dirty = true;
             self.settled = false;
             self.generation += 1;
@@ -308,16 +312,27 @@ impl View {
         }
     }
 
-    /// A new tracker over the plan's region, of every record held.
-    fn rebuild_tracker(&mut self) {
-        let cfg = *self.tracker.config();
-        let grid = map_config(&self.scenario).ok().and_then(|c| c.grid().ok());
-        if let Some(Ok(mut t)) = grid.map(|g| Tracker::new(g, self.scenario.region.clone(), cfg)) {
-            for r in self.map.records() {
-                let _ = t.add(r);
-            }
-            self.tracker = t;
+    /// A tracker over `s`'s region, with the live map's settings, of every record held;
+    /// `None` if no grid can be made of that region.
+    fn tracker_of(&self, s: &Scenario) -> Option<Tracker> {
+        let grid = map_config(s).ok()?.grid().ok()?;
+        let mut t = Tracker::new(grid, s.region.clone(), *self.tracker.config()).ok()?;
+        for r in self.map.records() {
+            let _ = t.add(r);
         }
+        Some(t)
+    }
+
+    /// The live map rebuilt from every record held (the tracker, or one new to it, changed).
+    fn rebuild_tracker(&mut self) {
+        if let Some(t) = self.tracker_of(&self.scenario) {
+            self.set_tracker(t);
+        }
+    }
+
+    /// Puts tracker `t` in place: it is to be worked, drawn and fitted again.
+    fn set_tracker(&mut self, t: Tracker) {
+        self.tracker = t;
         self.dirty = true;
         self.settled = false;
         self.generation += 1;
@@ -405,17 +420,13 @@ impl View {
         followed.region = region;
         followed.file.target.entropy_bits = plan.target_bits;
         // A region whose grid cannot be made is not followed (a convex one always can).
-        if map_config(&followed)
-            .ok()
-            .and_then(|c| c.grid().ok())
-            .is_none()
-        {
+        let Some(t) = self.tracker_of(&followed) else {
             return;
-        }
+        };
         self.scenario = followed;
         self.plan = plan.clone();
         self.plan_version = self.plan_version.max(plan.version);
-        self.rebuild_tracker();
+        self.set_tracker(t);
     }
 
     /// The robots heard within the liveliness limit.
@@ -1275,9 +1286,8 @@ fn live_config(s: &Scenario) -> Result<TrackerConfig> {
     radsurf_harness::config::tracker_config(&joint)?.context("the joint model has a tracker")
 }
 
-/// Every verified record heard, by key, with the robots' maps' rule for two different
-/// records under one key (the one with the smaller canonical bytes is kept, whatever the
-/// order they came in: `Map::merge`'s). The dashboard shows the joint map only, so it keeps
+/// Every verified record heard, by key, with the maps' rule for two different records under
+/// one key ([`Merged::of`]). The dashboard shows the joint map only, so it keeps
 /// no per-cell model: a [`Map`] of these records is made for a snapshot.
 #[derive(Debug, Clone, Default)]
 struct Held(BTreeMap<RecordKey, Record>);
@@ -1286,12 +1296,7 @@ impl Held {
     /// Takes a record as `Map::merge` would.
     fn merge(&mut self, r: &Record) -> Result<Merged, RecordError> {
         r.validate()?;
-        let m = match self.0.get(&r.key()) {
-            None => Merged::New,
-            Some(old) if old.canonical_bytes() == r.canonical_bytes() => Merged::Duplicate,
-            Some(old) if r.canonical_bytes() < old.canonical_bytes() => Merged::Replaced,
-            Some(_) => Merged::Conflicting,
-        };
+        let m = Merged::of(self.0.get(&r.key()), r);
         if matches!(m, Merged::New | Merged::Replaced) {
             self.0.insert(r.key(), *r);
         }

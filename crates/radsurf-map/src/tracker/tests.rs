@@ -343,7 +343,7 @@ fn changing(change: bool) -> TrackerConfig {
     }
 }
 
-/// Adds records and works as a robot would, then settles.
+/// Adds records and works as a robot would.
 fn feed(t: &mut Tracker, rs: &[Record]) {
     for r in rs {
         t.add(r).unwrap();
@@ -589,10 +589,7 @@ fn every_cell_of_the_picture_is_the_cell_asked_for_alone() {
         .cells()
         .iter()
         .all(|c| c.is_some_and(|c| c.upper95 == 1000.0)));
-    for r in &rs[..rs.len() / 2] {
-        t.add(r).unwrap();
-        t.step();
-    }
+    feed(&mut t, &rs[..rs.len() / 2]);
     let cells = t.cells();
     assert_eq!(cells.len(), grid.len());
     for j in 0..grid.ny() {
@@ -617,10 +614,7 @@ fn the_live_picture_shows_the_trackers_cells_and_its_progress() {
     let truth = [(Point::new(20.3, 21.6), 400.0)];
     let rs = lanes(40.0, 4.0, &truth, 5);
     let mut t = Tracker::new(grid, region, config(40.0)).unwrap();
-    for r in &rs {
-        t.add(r).unwrap();
-        t.step();
-    }
+    feed(&mut t, &rs);
     t.settle(20);
     let cal = radsurf_math::Calibration {
         chi: 1.0,
