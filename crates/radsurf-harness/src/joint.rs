@@ -2,7 +2,7 @@
 //! (DESIGN.md's scoring keys `phantom_activity_fraction`, `count_rate_rel_rmse`, `areas`).
 
 use crate::HarnessError;
-use radsurf_map::change::{Change, ChangeConfig, Evidence};
+use radsurf_map::change::{Change, ChangeConfig, Judged, Segment};
 use radsurf_map::tracker::ATTRIBUTION_RADIUS_M;
 use radsurf_map::{
     locate_seeded, ActivityField, Forget, FoundSource, JointConfig, KnownSource, LocateConfig, Map,
@@ -131,22 +131,38 @@ pub fn canonical_with(
                     .iter()
                     .map(|f| (f.before_s, f.center, f.radius_m))
                     .collect();
-                let evidence: Vec<Evidence> = sorted
+                let segments: Vec<Segment> = sorted
                     .iter()
                     .zip(r.expected_counts())
                     .filter(|(rec, _)| !forgotten(rec, &discs))
-                    .map(|(rec, &mu)| Evidence {
-                        mid: midpoint(rec),
+                    .map(|(rec, &mu)| Segment {
+                        p0: Point::new(rec.p0[0], rec.p0[1]),
+                        p1: Point::new(rec.p1[0], rec.p1[1]),
                         t0: rec.t0,
+                        duration: rec.t1 - rec.t0,
+                        chi: rec.chi,
+                        standoff: rec.standoff_m,
                         k: rec.counts as f64,
                         mu,
                     })
                     .collect();
+                let held: Vec<Point> = found
+                    .iter()
+                    .map(|f| Point::new(f.position[0], f.position[1]))
+                    .collect();
+                let activity = cell_and_point_activity(&r.field(), &grid);
+                let judged = Judged {
+                    segments: &segments,
+                    detection_limit: limit,
+                    held: &held,
+                    activity: &activity,
+                    prior: cfg,
+                };
                 let last = radsurf_map::change::epoch_of(t_s, &cc);
                 let mut known = changes.clone();
                 let mut fresh = Vec::new();
                 // Oldest first: a later alarm near an earlier one of this look is its echo.
-                for c in radsurf_map::change::detect(&evidence, 1..=last, &cc) {
+                for c in radsurf_map::change::judge(&judged, 1..=last, &cc) {
                     if fresh.len() + changes.len() < MAX_CHANGES
                         && !radsurf_map::change::echoes(&c, &known, &cc)
                     {

@@ -32,6 +32,9 @@
 use radsurf_math::Point;
 use std::collections::BTreeMap;
 
+mod onset;
+pub use onset::{onsets, Segment};
+
 /// The change test's settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ChangeConfig {
@@ -201,19 +204,9 @@ pub fn epoch_of(t: f64, cfg: &ChangeConfig) -> i64 {
     (t / cfg.epoch_s).floor() as i64
 }
 
-/// The alarms of `evidence` (the records still weighted, with their expected counts under
-/// one fitted map) in epochs `epochs` (inclusive range; older epochs are the reference only).
-/// Per block, each epoch is judged against all the block's epochs before it, and the
-/// strongest alarm stands (the map must be solved again with what it forgets before later
-/// epochs can be judged).
-/// Alarms of one epoch closer than [`ChangeConfig::forget_m`] plus [`ChangeConfig::reach_m`]
-/// to a stronger one are one change seen from two neighbourhoods: only the stronger is kept. The result is ordered by time,
-/// then by place, and is a function of the set of records, not of their order.
-pub fn detect(
-    evidence: &[Evidence],
-    epochs: std::ops::RangeInclusive<i64>,
-    cfg: &ChangeConfig,
-) -> Vec<Change> {
+/// The sums of every block's neighbourhood per epoch, through epoch `last`, keyed by
+/// (block, epoch) in order.
+fn bins(evidence: &[Evidence], last: i64, cfg: &ChangeConfig) -> BTreeMap<((i64, i64), i64), Sums> {
     let mut bins: BTreeMap<((i64, i64), i64), Sums> = BTreeMap::new();
     let span = (cfg.reach_m / cfg.block_m).ceil() as i64;
     for e in evidence {
@@ -221,7 +214,7 @@ pub fn detect(
             continue;
         }
         let epoch = epoch_of(e.t0, cfg);
-        if epoch > *epochs.end() {
+        if epoch > last {
             continue;
         }
         // Every block whose centre lies within the neighbourhood's reach of the record.
@@ -243,6 +236,23 @@ pub fn detect(
             }
         }
     }
+    bins
+}
+
+/// The alarms of `evidence` (the records still weighted, with their expected counts under
+/// one fitted map) in epochs `epochs` (inclusive range; older epochs are the reference only).
+/// Per block, each epoch is judged against all the block's epochs before it, and the
+/// strongest alarm stands (the map must be solved again with what it forgets before later
+/// epochs can be judged).
+/// Alarms of one epoch closer than [`ChangeConfig::forget_m`] plus [`ChangeConfig::reach_m`]
+/// to a stronger one are one change seen from two neighbourhoods: only the stronger is kept. The result is ordered by time,
+/// then by place, and is a function of the set of records, not of their order.
+pub fn detect(
+    evidence: &[Evidence],
+    epochs: std::ops::RangeInclusive<i64>,
+    cfg: &ChangeConfig,
+) -> Vec<Change> {
+    let bins = bins(evidence, *epochs.end(), cfg);
     // Per block, its strongest alarm: under a map that compromises between two worlds, the
     // old world's epochs differ among themselves too (their records lie nearer or farther
     // from where the fit put the compromise), weakly; the change itself stands out.
@@ -305,6 +315,55 @@ pub fn detect(
             .then(a.center.y.total_cmp(&b.center.y))
     });
     kept
+}
+
+/// What the map sees to judge change by: the records, the sources it holds, its activity
+/// and its prior (the onset test's).
+#[derive(Debug, Clone, Copy)]
+pub struct Judged<'a> {
+    /// The records still weighted, with their expected counts under the fitted map.
+    pub segments: &'a [Segment],
+    /// The weakest source that must not be missed, cps at 1 m.
+    pub detection_limit: f64,
+    /// Where the map holds sources.
+    pub held: &'a [Point],
+    /// The map's activities: `(place, cps at 1 m)` of every cell (or point) holding some.
+    pub activity: &'a [(Point, f64)],
+    /// The map's model and prior (what one unknown holding activity costs).
+    pub prior: &'a crate::JointConfig,
+}
+
+/// Both change tests of epochs `epochs`: the block test ([`detect`]) and the onset test
+/// ([`onsets`]); an onset that a block alarm already stands for ([`echoes`]) is one change.
+/// Ordered by time, then place.
+pub fn judge(
+    map: &Judged<'_>,
+    epochs: std::ops::RangeInclusive<i64>,
+    cfg: &ChangeConfig,
+) -> Vec<Change> {
+    let evidence: Vec<Evidence> = map.segments.iter().map(Segment::evidence).collect();
+    let mut found = detect(&evidence, epochs.clone(), cfg);
+    let blocks = found.len();
+    for c in onsets(
+        map.segments,
+        epochs,
+        cfg,
+        map.detection_limit,
+        map.held,
+        map.activity,
+        map.prior,
+    ) {
+        if !echoes(&c, &found[..blocks], cfg) {
+            found.push(c);
+        }
+    }
+    found.sort_by(|a, b| {
+        a.t_s
+            .total_cmp(&b.t_s)
+            .then(a.center.x.total_cmp(&b.center.x))
+            .then(a.center.y.total_cmp(&b.center.y))
+    });
+    found
 }
 
 /// Whether alarm `c` is an echo of an earlier change in `known`: of the same epoch and

@@ -95,6 +95,13 @@ pub struct JointConfig {
 }
 
 impl JointConfig {
+    /// What the sparsity prior charges one cell holding `x > 0` cps at 1 m, nats.
+    pub fn prior_cost(&self, x: f64) -> f64 {
+        prior_cost(x, self.nu, self.eps, self.spike)
+    }
+}
+
+impl JointConfig {
     /// The defaults for a detector of efficiency `chi` at `standoff_m` over a background of
     /// `background_cps`, with the prior's upper bound `alpha_max`.
     pub fn new(

@@ -27,7 +27,7 @@
 //! records within reach, the other cells fixed). A robot is done when every cell of the
 //! region is cleared or explained.
 
-use crate::change::{self, Change, ChangeConfig, Evidence};
+use crate::change::{self, Change, ChangeConfig, Segment};
 use crate::footprint::{Fingerprint, Memo};
 use crate::joint::{
     coordinate_update, derivatives3, expected_background, JointConfig, JointError, SparsityPrior,
@@ -679,8 +679,11 @@ impl Tracker {
         taken
     }
 
-    /// The change test of epochs `epochs` on the records that still count.
+    /// The change tests of epochs `epochs` on the records that still count: the block test
+    /// and the onset test ([`change::onsets`]), away from the sources the map holds.
     fn detect(&self, epochs: std::ops::RangeInclusive<i64>, cfg: &ChangeConfig) -> Vec<Change> {
+        // The sources as last found (not refreshed here: the test does not move the map).
+        let held: Vec<Point> = self.sources.iter().flatten().map(|s| s.position).collect();
         // Records forgotten near an alarm are not evidence any more: their expected counts
         // hold the old world there by construction.
         let forgotten = |r: usize| {
@@ -689,16 +692,34 @@ impl Tracker {
                 .iter()
                 .any(|a| o.t0 < a.change.t_s && (m - a.focus).norm() <= cfg.forget_m)
         };
-        let evidence: Vec<Evidence> = (0..self.obs.len())
+        let segments: Vec<Segment> = (0..self.obs.len())
             .filter(|&r| !self.retired[r] && !forgotten(r))
-            .map(|r| Evidence {
-                mid: self.obs[r].mid(),
-                t0: self.obs[r].t0,
-                k: self.k[r],
-                mu: self.mu[r],
+            .map(|r| {
+                let o = &self.obs[r];
+                Segment {
+                    p0: o.p0,
+                    p1: o.p1,
+                    t0: o.t0,
+                    duration: o.dt,
+                    chi: o.chi,
+                    standoff: o.standoff,
+                    k: self.k[r],
+                    mu: self.mu[r],
+                }
             })
             .collect();
-        change::detect(&evidence, epochs, cfg)
+        let activity: Vec<(Point, f64)> = (0..self.a.len())
+            .filter(|&g| self.a[g] > 0.0)
+            .map(|g| (self.center_of(g), self.a[g]))
+            .collect();
+        let judged = change::Judged {
+            segments: &segments,
+            detection_limit: self.cfg.detection_limit,
+            held: &held,
+            activity: &activity,
+            prior: &self.cfg.joint,
+        };
+        change::judge(&judged, epochs, cfg)
     }
 
     /// Takes the weight of records `which` (indices, not yet retired): out of every column

@@ -409,6 +409,42 @@ fn a_source_that_appears_on_cleared_ground_is_an_alarm_and_mapped_from_the_new_r
 }
 
 #[test]
+fn a_source_that_appears_between_the_patrols_lanes_is_an_onset_and_opens_its_ground() {
+    // appearing_patrol seed 2: after the source appeared, the patrol passed it only 5-10 m
+    // off. The map then explained the new counts with faint cells along the new tracks,
+    // each below what the older records cleared, and the block test's sums agreed (G 25):
+    // the cells stayed cleared and no robot came back.
+    let (grid, region) = square(40.0);
+    let new = (Point::new(20.0, 22.0), 300.0);
+    let run = |change: bool| {
+        let mut t = Tracker::new(grid, region.clone(), changing(change)).unwrap();
+        feed(&mut t, &lanes_at(40.0, 4.0, 2.0, &[], 0.0, 0, 1));
+        t.settle(10);
+        // Lanes 12 m apart, 6 m either side of the new source, then a while for the epochs
+        // to be judged.
+        feed(&mut t, &lanes_at(40.0, 12.0, 4.0, &[new], 600.0, 1000, 2));
+        let mut tail = lanes_at(40.0, 40.0, 39.0, &[new], 900.0, 4000, 3);
+        tail.truncate(20);
+        feed(&mut t, &tail);
+        let open = (0..40)
+            .flat_map(|i| (0..40).map(move |j| (i, j)))
+            .filter(|&(i, j)| (grid.center(i, j) - new.0).norm() <= 3.0)
+            .filter(|&(i, j)| !t.cell(i, j).unwrap().cleared)
+            .count();
+        (t.alarms().to_vec(), open)
+    };
+    let (alarms, open) = run(true);
+    assert_eq!(alarms.len(), 1, "{alarms:?}");
+    let a = alarms[0].change;
+    assert_eq!((a.kind, a.t_s), (ChangeKind::Rise, 600.0), "{a:?}");
+    assert!((a.center - new.0).norm() <= 4.0, "{a:?}");
+    assert!(open >= 20, "{open} cells within 3 m uncleared");
+    let (alarms, open) = run(false);
+    assert!(alarms.is_empty());
+    assert_eq!(open, 0, "without the test the old records keep it cleared");
+}
+
+#[test]
 fn passes_at_new_offsets_beside_a_strong_static_source_raise_no_alarm() {
     let (grid, region) = square(40.0);
     for (k, truth) in [
