@@ -206,7 +206,7 @@ pub fn epoch_of(t: f64, cfg: &ChangeConfig) -> i64 {
 
 /// The sums of every block's neighbourhood per epoch, through epoch `last`, keyed by
 /// (block, epoch) in order.
-fn bins(evidence: &[Evidence], last: i64, cfg: &ChangeConfig) -> BTreeMap<((i64, i64), i64), Sums> {
+fn bins(evidence: &[Evidence], last: i64, cfg: &ChangeConfig) -> Bins {
     let mut bins: BTreeMap<((i64, i64), i64), Sums> = BTreeMap::new();
     let span = (cfg.reach_m / cfg.block_m).ceil() as i64;
     for e in evidence {
@@ -252,7 +252,18 @@ pub fn detect(
     epochs: std::ops::RangeInclusive<i64>,
     cfg: &ChangeConfig,
 ) -> Vec<Change> {
-    let bins = bins(evidence, *epochs.end(), cfg);
+    detect_in(&bins(evidence, *epochs.end(), cfg), epochs, cfg)
+}
+
+/// Every block's sums per epoch, as [`bins`] makes them.
+type Bins = BTreeMap<((i64, i64), i64), Sums>;
+
+/// [`detect`] on the sums `bins` of its evidence.
+fn detect_in(
+    bins: &Bins,
+    epochs: std::ops::RangeInclusive<i64>,
+    cfg: &ChangeConfig,
+) -> Vec<Change> {
     // Per block, its strongest alarm: under a map that compromises between two worlds, the
     // old world's epochs differ among themselves too (their records lie nearer or farther
     // from where the fit put the compromise), weakly; the change itself stands out.
@@ -260,7 +271,7 @@ pub fn detect(
     let mut block: Option<(i64, i64)> = None;
     let mut old = Sums::default();
     let mut best: Option<(f64, Change)> = None;
-    for (&(b, epoch), &sums) in &bins {
+    for (&(b, epoch), &sums) in bins {
         if block != Some(b) {
             alarms.extend(best.take());
             block = Some(b);
@@ -342,9 +353,11 @@ pub fn judge(
     cfg: &ChangeConfig,
 ) -> Vec<Change> {
     let evidence: Vec<Evidence> = map.segments.iter().map(Segment::evidence).collect();
-    let mut found = detect(&evidence, epochs.clone(), cfg);
+    let bins = bins(&evidence, *epochs.end(), cfg);
+    let mut found = detect_in(&bins, epochs.clone(), cfg);
     let blocks = found.len();
-    for c in onsets(
+    for c in onset::onsets_in(
+        &bins,
         map.segments,
         epochs,
         cfg,

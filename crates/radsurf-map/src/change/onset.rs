@@ -31,7 +31,7 @@
 //! within [`EXCLUDE_M`] of a source the map already holds (its own error at close range is
 //! the block test's business).
 
-use super::{bins, epoch_of, test, ChangeConfig, ChangeKind, Evidence};
+use super::{bins, epoch_of, test, Bins, ChangeConfig, ChangeKind, Evidence};
 use crate::change::Change;
 use radsurf_math::exposure::segment_exposure;
 use radsurf_math::Point;
@@ -204,6 +204,32 @@ pub fn onsets(
     activity: &[(Point, f64)],
     prior: &crate::JointConfig,
 ) -> Vec<Change> {
+    let evidence: Vec<Evidence> = segments.iter().map(Segment::evidence).collect();
+    let bins = bins(&evidence, *epochs.end(), cfg);
+    onsets_in(
+        &bins,
+        segments,
+        epochs,
+        cfg,
+        min_activity,
+        held,
+        activity,
+        prior,
+    )
+}
+
+/// [`onsets`] with the block test's sums `bins` of the same records.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn onsets_in(
+    bins: &Bins,
+    segments: &[Segment],
+    epochs: std::ops::RangeInclusive<i64>,
+    cfg: &ChangeConfig,
+    min_activity: f64,
+    held: &[Point],
+    activity: &[(Point, f64)],
+    prior: &crate::JointConfig,
+) -> Vec<Change> {
     let cost = |x: f64| prior.prior_cost(x);
     let segments: Vec<&Segment> = segments
         .iter()
@@ -217,7 +243,6 @@ pub fn onsets(
         })
         .collect();
     // The screen: neighbourhoods whose epoch's sums lean up, per epoch.
-    let evidence: Vec<Evidence> = segments.iter().map(|s| s.evidence()).collect();
     let screen = ChangeConfig {
         min_g: SCREEN_G,
         min_ratio: 1.0,
@@ -226,7 +251,7 @@ pub fn onsets(
     let mut leaning: BTreeMap<i64, Vec<Point>> = BTreeMap::new();
     let mut block = None;
     let mut old = (0.0, 0.0);
-    for (&(b, epoch), sums) in &bins(&evidence, *epochs.end(), cfg) {
+    for (&(b, epoch), sums) in bins {
         if block != Some(b) {
             block = Some(b);
             old = (0.0, 0.0);
