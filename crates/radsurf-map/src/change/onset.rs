@@ -299,6 +299,7 @@ pub(super) fn onsets_in(
     };
     let around = cfg.reach_m + cfg.block_m;
     let steps = (around / LATTICE_M).ceil() as i64;
+    let mut base = vec![0.0; segments.len()];
     let mut alarms: Vec<Change> = Vec::new();
     for (&epoch, centres) in &leaning {
         let tau = epoch as f64 * cfg.epoch_s;
@@ -315,8 +316,7 @@ pub(super) fn onsets_in(
                 .copied()
                 .collect();
             let records = near(c, around + RECORD_REACH_M);
-            // Per record (by its place in `records`): expected counts without the disc.
-            let mut base: BTreeMap<usize, f64> = BTreeMap::new();
+            // Per record of `records` (by its index): expected counts without the disc.
             // The map's disc, as a gain over the disc left empty.
             let mut disc_gain = 0.0;
             for &i in &records {
@@ -331,7 +331,7 @@ pub(super) fn onsets_in(
                 // background never reads zero.
                 let b = (s.mu - inside).max(1e-3 * s.mu);
                 disc_gain += s.k * (s.mu / b).ln() - (s.mu - b);
-                base.insert(i, b);
+                base[i] = b;
             }
             // Gains are posterior: each unknown holding activity pays the prior.
             let disc_gain = disc_gain - disc.iter().map(|&(_, a)| cost(a)).sum::<f64>();
@@ -354,7 +354,7 @@ pub(super) fn onsets_in(
                         .map(|&i| {
                             let s = segments[i];
                             let e = s.chi * segment_exposure(x, s.p0, s.p1, s.duration, s.standoff);
-                            (s.k, base[&i], e, s.t0 >= tau)
+                            (s.k, base[i], e, s.t0 >= tau)
                         })
                         .collect();
                     let f = fits(&rows);
@@ -489,6 +489,12 @@ mod tests {
         assert_eq!((a.kind, a.t_s), (ChangeKind::Rise, 600.0));
         assert!((a.center - x).norm() <= LATTICE_M * 1.5, "{a:?}");
         assert!(a.g >= 40.0 && a.ratio > 3.0, "{a:?}");
+        // The records' order changes no more than the sums' last bits.
+        let mut reversed = records(&world);
+        reversed.reverse();
+        let b = judge(&reversed, &[]);
+        assert_eq!((b.len(), b[0].center, b[0].t_s), (1, a.center, a.t_s));
+        approx::assert_relative_eq!(b[0].g, a.g, max_relative = 1e-9);
     }
 
     #[test]
