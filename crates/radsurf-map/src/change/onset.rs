@@ -87,9 +87,11 @@ impl Segment {
     }
 }
 
-/// `max_{a >= 0} sum [k ln(1 + a s / mu) - a s]` over `(k, mu, s)`: the activity and the
-/// gain in log likelihood of a source of exposures `s` over the map alone.
-fn fit(rows: &[(f64, f64, f64)]) -> (f64, f64) {
+/// `max_{0 <= a <= amax} sum [k ln(1 + a s / mu) - a s]` over `(k, mu, s)`: the activity and
+/// the gain in log likelihood of a source of exposures `s` over the map alone, within the
+/// prior's interval (a candidate that the records barely reach would otherwise take any
+/// activity at all to explain their excess).
+fn fit(rows: &[(f64, f64, f64)], amax: f64) -> (f64, f64) {
     let (kk, ss): (f64, f64) = rows
         .iter()
         .fold((0.0, 0.0), |(a, b), &(k, _, s)| (a + k, b + s));
@@ -107,9 +109,16 @@ fn fit(rows: &[(f64, f64, f64)]) -> (f64, f64) {
         return (0.0, 0.0);
     }
     // Concave: the root of the slope lies in (0, K / S] (the slope is below K / a - S).
-    let (mut lo, mut hi) = (0.0, kk / ss);
+    let (mut lo, mut hi) = (0.0, (kk / ss).min(amax));
     let mut a = hi / 2.0;
+    if slope(hi).0 >= 0.0 {
+        a = hi;
+        lo = hi;
+    }
     for _ in 0..60 {
+        if lo == hi {
+            break;
+        }
         let (d1, d2) = slope(a);
         if d1 > 0.0 {
             lo = a;
@@ -155,15 +164,15 @@ struct Fits {
 }
 
 /// The fits at one candidate of its records `(k, base, exposure, from the onset on)`.
-fn fits(rows: &[(f64, f64, f64, bool)]) -> Fits {
+fn fits(rows: &[(f64, f64, f64, bool)], amax: f64) -> Fits {
     let new: Vec<(f64, f64, f64)> = rows
         .iter()
         .filter(|r| r.3)
         .map(|&(k, mu, e, _)| (k, mu, e))
         .collect();
     let all: Vec<(f64, f64, f64)> = rows.iter().map(|&(k, mu, e, _)| (k, mu, e)).collect();
-    let (a_new, gain_new) = fit(&new);
-    let (a_all, gain_all) = fit(&all);
+    let (a_new, gain_new) = fit(&new, amax);
+    let (a_all, gain_all) = fit(&all, amax);
     let mut f = Fits {
         a_new,
         gain_new,
@@ -336,6 +345,28 @@ pub(super) fn onsets_in(
             // Gains are posterior: each unknown holding activity pays the prior.
             let disc_gain = disc_gain - disc.iter().map(|&(_, a)| cost(a)).sum::<f64>();
             let mut best_static = disc_gain.max(0.0);
+            let rows_at = |x: Point| -> Vec<(f64, f64, f64, bool)> {
+                records
+                    .iter()
+                    .filter(|&&i| (segments[i].mid() - x).norm() <= RECORD_REACH_M)
+                    .map(|&i| {
+                        let s = segments[i];
+                        let e = s.chi * segment_exposure(x, s.p0, s.p1, s.duration, s.standoff);
+                        (s.k, base[i], e, s.t0 >= tau)
+                    })
+                    .collect()
+            };
+            // A source the map holds may be stronger than it holds it (a strong one first
+            // approached, before the map has caught up): more of it is a static explanation
+            // too, wherever the lattice lies.
+            for &h in held {
+                if (h - c).norm() <= around + RECORD_REACH_M {
+                    let f = fits(&rows_at(h), prior.alpha_max);
+                    if f.a_all > 0.0 {
+                        best_static = best_static.max(f.gain_all - cost(f.a_all));
+                    }
+                }
+            }
             let mut best: Option<(f64, Point, Fits)> = None;
             let (cx, cy) = (
                 (c.x / LATTICE_M).round() as i64,
@@ -347,17 +378,7 @@ pub(super) fn onsets_in(
                     if (x - c).norm() > around {
                         continue;
                     }
-                    // (k, base, exposure, from tau on) of every record within reach.
-                    let rows: Vec<(f64, f64, f64, bool)> = records
-                        .iter()
-                        .filter(|&&i| (segments[i].mid() - x).norm() <= RECORD_REACH_M)
-                        .map(|&i| {
-                            let s = segments[i];
-                            let e = s.chi * segment_exposure(x, s.p0, s.p1, s.duration, s.standoff);
-                            (s.k, base[i], e, s.t0 >= tau)
-                        })
-                        .collect();
-                    let f = fits(&rows);
+                    let f = fits(&rows_at(x), prior.alpha_max);
                     if f.a_all > 0.0 {
                         best_static = best_static.max(f.gain_all - cost(f.a_all));
                     }
@@ -513,7 +534,7 @@ mod tests {
     #[test]
     fn the_fit_is_the_poisson_maximum_with_an_offset() {
         // One record: k s / (mu + a s) = s gives a = (k - mu) / s.
-        let (a, gain) = fit(&[(10.0, 2.0, 0.5)]);
+        let (a, gain) = fit(&[(10.0, 2.0, 0.5)], 1000.0);
         approx::assert_relative_eq!(a, 16.0, max_relative = 1e-9);
         approx::assert_relative_eq!(gain, 10.0 * 5f64.ln() - 8.0, max_relative = 1e-9);
         // Two: k1 s1 / (m1 + a s1) + k2 s2 / (m2 + a s2) = s1 + s2 is a quadratic in a.
@@ -525,9 +546,13 @@ mod tests {
         let qb = s * (m1 * s2 + m2 * s1) - k1 * s1 * s2 - k2 * s2 * s1;
         let qc = s * m1 * m2 - k1 * s1 * m2 - k2 * s2 * m1;
         let root = (-qb + (qb * qb - 4.0 * qa * qc).sqrt()) / (2.0 * qa);
-        let (a, _) = fit(&[(k1, m1, s1), (k2, m2, s2)]);
+        let (a, _) = fit(&[(k1, m1, s1), (k2, m2, s2)], 1000.0);
         approx::assert_relative_eq!(a, root, max_relative = 1e-8);
         // Fewer counts than the offset: no source.
-        assert_eq!(fit(&[(1.0, 2.0, 0.5)]), (0.0, 0.0));
+        assert_eq!(fit(&[(1.0, 2.0, 0.5)], 1000.0), (0.0, 0.0));
+        // At most the prior's upper bound: there the gain is the bound's.
+        let (a, gain) = fit(&[(10.0, 2.0, 0.5)], 4.0);
+        assert_eq!(a, 4.0);
+        approx::assert_relative_eq!(gain, 10.0 * 2f64.ln() - 2.0, max_relative = 1e-12);
     }
 }
