@@ -46,9 +46,6 @@ pub const RECORD_REACH_M: f64 = 16.0;
 /// A neighbourhood's sums must lean up by at least this `G` for its surroundings to be
 /// searched: cheap, and well below the alarm's own threshold.
 pub const SCREEN_G: f64 = 10.0;
-/// An onset screened at an epoch is dated to the likeliest of it and at most this many
-/// later epochs.
-pub const LATER_EPOCHS: i64 = 4;
 /// Candidates this close to a source the map holds are not searched, metres.
 pub const EXCLUDE_M: f64 = 4.0;
 
@@ -166,12 +163,11 @@ struct Fits {
     old_m: f64,
 }
 
-/// The fits at one candidate of its records `(k, base, exposure, start time)` for an onset
-/// at `tau`.
-fn fits(rows: &[(f64, f64, f64, f64)], tau: f64, amax: f64) -> Fits {
+/// The fits at one candidate of its records `(k, base, exposure, from the onset on)`.
+fn fits(rows: &[(f64, f64, f64, bool)], amax: f64) -> Fits {
     let new: Vec<(f64, f64, f64)> = rows
         .iter()
-        .filter(|r| r.3 >= tau)
+        .filter(|r| r.3)
         .map(|&(k, mu, e, _)| (k, mu, e))
         .collect();
     let all: Vec<(f64, f64, f64)> = rows.iter().map(|&(k, mu, e, _)| (k, mu, e)).collect();
@@ -189,9 +185,9 @@ fn fits(rows: &[(f64, f64, f64, f64)], tau: f64, amax: f64) -> Fits {
         old_k: 0.0,
         old_m: 0.0,
     };
-    for &(k, mu, e, t0) in rows {
+    for &(k, mu, e, is_new) in rows {
         let m = mu + a_new * e;
-        if t0 >= tau {
+        if is_new {
             f.new_k += k;
             f.new_m += m;
         } else {
@@ -315,12 +311,7 @@ pub(super) fn onsets_in(
     let mut base = vec![0.0; segments.len()];
     let mut alarms: Vec<Change> = Vec::new();
     for (&epoch, centres) in &leaning {
-        // The change came at this epoch or at a later one tested: its time is fitted too
-        // (a neighbourhood leaning up by chance an epoch or more before a real change would
-        // otherwise date it early, before what the records in between did not see).
-        let taus: Vec<f64> = (epoch..=(epoch + LATER_EPOCHS).min(*epochs.end()))
-            .map(|e| e as f64 * cfg.epoch_s)
-            .collect();
+        let tau = epoch as f64 * cfg.epoch_s;
         for &c in centres {
             // The disc around the block without the map's activity in it (but the sources it
             // holds): what the older records said of it, if nothing was there before.
@@ -354,14 +345,14 @@ pub(super) fn onsets_in(
             // Gains are posterior: each unknown holding activity pays the prior.
             let disc_gain = disc_gain - disc.iter().map(|&(_, a)| cost(a)).sum::<f64>();
             let mut best_static = disc_gain.max(0.0);
-            let rows_at = |x: Point| -> Vec<(f64, f64, f64, f64)> {
+            let rows_at = |x: Point| -> Vec<(f64, f64, f64, bool)> {
                 records
                     .iter()
                     .filter(|&&i| (segments[i].mid() - x).norm() <= RECORD_REACH_M)
                     .map(|&i| {
                         let s = segments[i];
                         let e = s.chi * segment_exposure(x, s.p0, s.p1, s.duration, s.standoff);
-                        (s.k, base[i], e, s.t0)
+                        (s.k, base[i], e, s.t0 >= tau)
                     })
                     .collect()
             };
@@ -370,13 +361,13 @@ pub(super) fn onsets_in(
             // too, wherever the lattice lies.
             for &h in held {
                 if (h - c).norm() <= around + RECORD_REACH_M {
-                    let f = fits(&rows_at(h), taus[0], prior.alpha_max);
+                    let f = fits(&rows_at(h), prior.alpha_max);
                     if f.a_all > 0.0 {
                         best_static = best_static.max(f.gain_all - cost(f.a_all));
                     }
                 }
             }
-            let mut best: Vec<Option<(f64, Point, Fits)>> = vec![None; taus.len()];
+            let mut best: Option<(f64, Point, Fits)> = None;
             let (cx, cy) = (
                 (c.x / LATTICE_M).round() as i64,
                 (c.y / LATTICE_M).round() as i64,
@@ -387,35 +378,22 @@ pub(super) fn onsets_in(
                     if (x - c).norm() > around {
                         continue;
                     }
-                    let rows = rows_at(x);
-                    let away = !held.iter().any(|h| (*h - x).norm() <= EXCLUDE_M);
-                    for (n, &tau) in taus.iter().enumerate() {
-                        let f = fits(&rows, tau, prior.alpha_max);
-                        if n == 0 && f.a_all > 0.0 {
-                            best_static = best_static.max(f.gain_all - cost(f.a_all));
-                        }
-                        let admissible = away
-                            && f.a_new >= min_activity
-                            && f.old_predicted >= cfg.min_excess
-                            && f.old_excess <= f.old_predicted / cfg.min_ratio;
-                        let gain = f.gain_new - cost(f.a_new);
-                        if admissible && best[n].is_none_or(|(g, _, _)| gain > g) {
-                            best[n] = Some((gain, x, f));
-                        }
+                    let f = fits(&rows_at(x), prior.alpha_max);
+                    if f.a_all > 0.0 {
+                        best_static = best_static.max(f.gain_all - cost(f.a_all));
+                    }
+                    let admissible = f.a_new >= min_activity
+                        && f.old_predicted >= cfg.min_excess
+                        && f.old_excess <= f.old_predicted / cfg.min_ratio
+                        && !held.iter().any(|h| (*h - x).norm() <= EXCLUDE_M);
+                    let gain = f.gain_new - cost(f.a_new);
+                    if admissible && best.is_none_or(|(g, _, _)| gain > g) {
+                        best = Some((gain, x, f));
                     }
                 }
             }
-            // The likeliest time (of equals, the latest: it forgets the fewest records).
-            let mut chosen: Option<(f64, f64, Point, Fits)> = None;
-            for (n, b) in best.iter().enumerate() {
-                if let Some((gain, x, f)) = *b {
-                    let g = 2.0 * (gain - best_static);
-                    if chosen.is_none_or(|(cg, _, _, _)| g >= cg) {
-                        chosen = Some((g, taus[n], x, f));
-                    }
-                }
-            }
-            if let Some((g, tau, x, f)) = chosen {
+            if let Some((gain, x, f)) = best {
+                let g = 2.0 * (gain - best_static);
                 if g >= cfg.min_g {
                     alarms.push(Change {
                         center: x,
@@ -435,12 +413,11 @@ pub(super) fn onsets_in(
             .then(a.center.x.total_cmp(&b.center.x))
             .then(a.center.y.total_cmp(&b.center.y))
     });
-    // Whatever time each was dated to: one place, one change.
     let mut kept: Vec<Change> = Vec::new();
     for a in alarms {
         if !kept
             .iter()
-            .any(|k| (k.center - a.center).norm() <= cfg.forget_m + cfg.reach_m)
+            .any(|k| k.t_s == a.t_s && (k.center - a.center).norm() <= cfg.forget_m + cfg.reach_m)
         {
             kept.push(a);
         }
