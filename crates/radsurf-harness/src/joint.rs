@@ -562,6 +562,18 @@ mod tests {
     /// Noisy records of lanes 4 m apart from `y0` over the 40 m square at 1 m/s from time
     /// `t0`, over the sources `truth` present then, origin `origin`.
     fn lanes(y0: f64, truth: &[(Point, f64)], t0: f64, origin: u32, seed: u64) -> Vec<Record> {
+        lanes_every(y0, 4.0, truth, t0, origin, seed)
+    }
+
+    /// [`lanes`] `spacing` apart.
+    fn lanes_every(
+        y0: f64,
+        spacing: f64,
+        truth: &[(Point, f64)],
+        t0: f64,
+        origin: u32,
+        seed: u64,
+    ) -> Vec<Record> {
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
         let mut out = Vec::new();
         let mut y = y0;
@@ -589,7 +601,7 @@ mod tests {
                 });
                 seq += 1;
             }
-            y += 4.0;
+            y += spacing;
         }
         out
     }
@@ -621,6 +633,42 @@ mod tests {
             }
         }
         (far, near)
+    }
+
+    #[test]
+    fn the_canonical_map_notices_a_source_that_appeared_between_the_new_lanes() {
+        // appearing_patrol seed 2 in small: ground cleared by lanes 4 m apart, then a source
+        // appears and the next lanes pass it only 6 m off on either side (the onset test's
+        // case: faint cells along the new lanes would explain their counts).
+        let s = quick("");
+        let new = (Point::new(20.0, 22.0), 300.0);
+        let run = |s: &Scenario| {
+            let mut map = Map::new(crate::config::map_config(s).unwrap()).unwrap();
+            map.merge_all(&lanes(2.0, &[], 0.0, 1, 1));
+            map.merge_all(&lanes_every(4.0, 12.0, &[new], 600.0, 2, 2));
+            canonical(s, &mut map).unwrap()
+        };
+        let c = run(&s);
+        // Centred where the solve first put activity near it; what it forgets covers it.
+        let forget = ChangeConfig::default().forget_m;
+        assert!(
+            c.changes
+                .iter()
+                .any(|ch| ch.kind == radsurf_map::ChangeKind::Rise
+                    && ch.t_s >= 600.0
+                    && (ch.center - new.0).norm() < forget),
+            "{:?}",
+            c.changes
+        );
+        let (_, near) = activity(&c, &[new.0], new.0);
+        let mut off = s.clone();
+        off.file.map.change_test = false;
+        let stale = run(&off);
+        let (_, held) = activity(&stale, &[new.0], new.0);
+        assert!(
+            near > held + 0.2 * new.1,
+            "{near} cps near it, {held} without the test"
+        );
     }
 
     #[test]
