@@ -310,8 +310,18 @@ fn detect_in(
             .then(a.center.x.total_cmp(&b.center.x))
             .then(a.center.y.total_cmp(&b.center.y))
     });
+    one_per_place(alarms.into_iter().map(|(_, a)| a), cfg)
+}
+
+/// Of `strongest_first`, the alarms with no stronger one of the same epoch closer than
+/// [`ChangeConfig::forget_m`] plus [`ChangeConfig::reach_m`] (one change seen from several
+/// neighbourhoods), in [`by_time_then_place`] order.
+fn one_per_place(
+    strongest_first: impl IntoIterator<Item = Change>,
+    cfg: &ChangeConfig,
+) -> Vec<Change> {
     let mut kept: Vec<Change> = Vec::new();
-    for (_, a) in alarms {
+    for a in strongest_first {
         if !kept
             .iter()
             .any(|k| k.t_s == a.t_s && (k.center - a.center).norm() <= cfg.forget_m + cfg.reach_m)
@@ -319,13 +329,16 @@ fn detect_in(
             kept.push(a);
         }
     }
-    kept.sort_by(|a, b| {
-        a.t_s
-            .total_cmp(&b.t_s)
-            .then(a.center.x.total_cmp(&b.center.x))
-            .then(a.center.y.total_cmp(&b.center.y))
-    });
+    kept.sort_by(by_time_then_place);
     kept
+}
+
+/// Alarms in order of time, then of place.
+fn by_time_then_place(a: &Change, b: &Change) -> std::cmp::Ordering {
+    a.t_s
+        .total_cmp(&b.t_s)
+        .then(a.center.x.total_cmp(&b.center.x))
+        .then(a.center.y.total_cmp(&b.center.y))
 }
 
 /// What the map sees to judge change by: the records, the sources it holds, its activity
@@ -370,12 +383,7 @@ pub fn judge(
             found.push(c);
         }
     }
-    found.sort_by(|a, b| {
-        a.t_s
-            .total_cmp(&b.t_s)
-            .then(a.center.x.total_cmp(&b.center.x))
-            .then(a.center.y.total_cmp(&b.center.y))
-    });
+    found.sort_by(by_time_then_place);
     found
 }
 

@@ -31,7 +31,7 @@
 //! within [`EXCLUDE_M`] of a source the map already holds (its own error at close range is
 //! the block test's business).
 
-use super::{bins, epoch_of, test, Bins, ChangeConfig, ChangeKind, Evidence};
+use super::{bins, epoch_of, one_per_place, test, Bins, ChangeConfig, ChangeKind, Evidence};
 use crate::change::Change;
 use radsurf_math::exposure::segment_exposure;
 use radsurf_math::Point;
@@ -413,22 +413,7 @@ pub(super) fn onsets_in(
             .then(a.center.x.total_cmp(&b.center.x))
             .then(a.center.y.total_cmp(&b.center.y))
     });
-    let mut kept: Vec<Change> = Vec::new();
-    for a in alarms {
-        if !kept
-            .iter()
-            .any(|k| k.t_s == a.t_s && (k.center - a.center).norm() <= cfg.forget_m + cfg.reach_m)
-        {
-            kept.push(a);
-        }
-    }
-    kept.sort_by(|a, b| {
-        a.t_s
-            .total_cmp(&b.t_s)
-            .then(a.center.x.total_cmp(&b.center.x))
-            .then(a.center.y.total_cmp(&b.center.y))
-    });
-    kept
+    one_per_place(alarms, cfg)
 }
 
 #[cfg(test)]
