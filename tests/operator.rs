@@ -122,6 +122,43 @@ fn swarm_run_maps_the_quick_scenario_with_three_daemons() {
     // The daemons are gone: nothing is left listening for this swarm.
     let status = radsurf(&["status", "--swarm-dir", &dir.join("out/swarm")]);
     assert!(!status.status.success(), "{}", show(&status));
+
+    // Run again into the same directory: a new mission, not the last one resumed from its
+    // journals (which, under a new epoch, once made a swarm "complete" after 45 simulated
+    // seconds with 14% of the region cleared).
+    let again = radsurf(&[
+        "swarm",
+        "run",
+        "--scenario",
+        &scenario("quick"),
+        "--robots",
+        "3",
+        "--out",
+        &dir.join("out"),
+        "--swarm",
+        &swarm,
+        "--json",
+        "--joint",
+    ]);
+    assert!(again.status.success(), "{}", show(&again));
+    let w: serde_json::Value = serde_json::from_slice(&again.stdout).expect("one JSON object");
+    assert_eq!(w["complete"], true, "{w}");
+    assert!(w["fraction_done"].as_f64().unwrap() >= 0.999, "{w}");
+    assert!(
+        w["joint"]["cleared_region_fraction"].as_f64().unwrap() >= 0.95,
+        "{w}"
+    );
+    for id in 1..=3 {
+        let log = std::fs::read_to_string(dir.0.join(format!("out/swarm/robot-{id}.log")))
+            .unwrap_or_default();
+        assert!(log.contains("restored=0"), "robot {id}: {log}");
+    }
+    assert!(
+        String::from_utf8_lossy(&again.stderr)
+            .contains("removed an earlier run's journals (3 robot(s))"),
+        "{}",
+        show(&again)
+    );
 }
 
 /// `status --json` of the swarm, once every one of `n` robots is in it.
@@ -193,6 +230,27 @@ fn operator_commands_against_a_running_swarm() {
             assert!(!r[field].is_null(), "{field} missing in {r}");
         }
     }
+    // A second swarm into the same directory while this one runs is refused, and names
+    // the way out; the running one is untouched.
+    let again = radsurf(&[
+        "swarm",
+        "run",
+        "--scenario",
+        &scenario("quick"),
+        "--robots",
+        "3",
+        "--out",
+        &out_dir,
+        "--swarm",
+        &swarm,
+    ]);
+    assert!(!again.status.success(), "{}", show(&again));
+    assert!(
+        String::from_utf8_lossy(&again.stderr).contains("a swarm still runs from"),
+        "{}",
+        show(&again)
+    );
+    assert_eq!(status_of(&dir, 3).len(), 3);
     let table = radsurf(&["status", "--swarm-dir", &dir]);
     assert!(table.status.success(), "{}", show(&table));
     let text = String::from_utf8_lossy(&table.stdout);

@@ -250,6 +250,13 @@ fn launch(a: &RunArgs) -> Result<(Scenario, Daemons, Vec<String>, f64, SignedRos
     Keys::new(&a.swarm)?;
     let bin = daemon_binary()?;
     let state_dir = a.out.join("swarm");
+    let removed = fresh_state(&state_dir)?;
+    if removed > 0 {
+        eprintln!(
+            "removed an earlier run's journals ({removed} robot(s)) from {}: this run starts a new mission",
+            state_dir.display()
+        );
+    }
     std::fs::create_dir_all(&state_dir)
         .with_context(|| format!("cannot create {}", state_dir.display()))?;
     let scenario_file = state_dir.join("scenario.toml");
@@ -341,6 +348,54 @@ fn spawn_daemon(
         .stderr(log)
         .spawn()
         .with_context(|| format!("cannot start {}", bin.display()))
+}
+
+/// Makes state directory `dir` ready for a new swarm. Refuses while daemons of an earlier
+/// `swarm up` there still run. Removes an earlier run's robot state (each `robot-N`
+/// directory: journal and replay windows): it belongs to another epoch of simulated time,
+/// and a daemon would resume from it, records stamped up to that mission's end mixed into
+/// a mission that has just begun. Keys and the roster stay. Returns how many robots' state
+/// it removed.
+fn fresh_state(dir: &std::path::Path) -> Result<usize> {
+    if dir.join("pids").exists() {
+        let running: Vec<String> = read_pids(dir)?
+            .into_iter()
+            .filter(|&(_, p)| is_daemon(p))
+            .map(|(id, p)| format!("robot {id} (pid {p})"))
+            .collect();
+        anyhow::ensure!(
+            running.is_empty(),
+            "a swarm still runs from {}: {}; stop it with `radsurf swarm down --swarm-dir {}` or choose another --out",
+            dir.display(),
+            running.join(", "),
+            dir.display()
+        );
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(0);
+    };
+    let mut removed = 0;
+    for e in entries {
+        let e = e.with_context(|| format!("cannot list {}", dir.display()))?;
+        let name = e.file_name();
+        let robot = name
+            .to_str()
+            .and_then(|n| n.strip_prefix("robot-"))
+            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()));
+        if robot && e.file_type()?.is_dir() {
+            std::fs::remove_dir_all(e.path())
+                .with_context(|| format!("cannot remove {}", e.path().display()))?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
+/// Whether process `p` runs and is a `radsurfd` (a stale `pids` file's number may have gone
+/// to another program since).
+fn is_daemon(p: u32) -> bool {
+    pid_alive(p)
+        && std::fs::read_to_string(format!("/proc/{p}/comm")).is_ok_and(|c| c.trim() == "radsurfd")
 }
 
 /// The `pids` file of a state directory: one `robot pid` line per daemon.
