@@ -132,6 +132,14 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         let c = joint::canonical_with(&s, &mut map, &cfg)?;
         (c.map, c.found, c.solve_s)
     };
+    anyhow::ensure!(
+        r.nonzeros > 0,
+        "none of the {} records in {} sees a cell of scenario `{}`'s region (within the model's reach, {:.1} m): are they another scenario's?",
+        records.len(),
+        a.records.display(),
+        s.file.name,
+        r.config().reach_m
+    );
     let latest = records.iter().map(|r| r.t1).fold(0.0, f64::max);
     let sc = joint::score_at(&s, &r.field(), latest);
     let limit = s.file.target.detection_limit_cps;
@@ -176,7 +184,7 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         println!("{v}");
     } else {
         println!(
-            "{} records, {} cells ({} model entries, reach {:.1} m): {} sweeps{} in {:.3} s; total activity {:.1}; phantom {:.3}; count-rate rel. RMSE {:.3}; {} of {} cells cleared at {} cps",
+            "{} records, {} cells seen ({} model entries, reach {:.1} m): {} sweeps{} in {:.3} s; total activity {:.1}; phantom {:.3}; count-rate rel. RMSE {:.3}; {} of them cleared at {} cps, {:.1}% of the region",
             records.len(),
             r.cells().count(),
             r.nonzeros,
@@ -188,8 +196,8 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
             sc.phantom_activity_fraction,
             sc.count_rate_rel_rmse,
             cleared,
-            r.cells().count(),
-            limit
+            limit,
+            100.0 * snap.cleared_fraction
         );
         for x in &sc.sources {
             println!(

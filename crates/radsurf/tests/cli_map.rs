@@ -158,6 +158,31 @@ fn reconstruct_reads_the_peers_csv_and_scores_the_joint_map() {
         "origin,seq,t0,t1,x0,y0,x1,y1,counts\n1,0,0,1,0,0,1,0,many\n",
     )
     .unwrap();
+    // (With RUST_BACKTRACE set, as on many developers' machines: the message, no backtrace.)
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_radsurf"))
+        .args([
+            "map",
+            "reconstruct",
+            "--scenario",
+            &shipped("quick"),
+            "--records",
+            csv.to_str().unwrap(),
+        ])
+        .env("RUST_BACKTRACE", "1")
+        .env_remove("RUST_LIB_BACKTRACE")
+        .output()
+        .expect("run radsurf");
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("line 2") && err.contains("counts"), "{err}");
+    assert!(!err.contains("backtrace"), "{err}");
+    // Records that see no cell of the region (another scenario's) are refused, not mapped
+    // into "0 of 0 cells cleared".
+    std::fs::write(
+        &csv,
+        "origin,seq,t0,t1,x0,y0,x1,y1,counts\n1,0,0,1,500,500,501,500,3\n",
+    )
+    .unwrap();
     let o = radsurf(&[
         "map",
         "reconstruct",
@@ -168,7 +193,10 @@ fn reconstruct_reads_the_peers_csv_and_scores_the_joint_map() {
     ]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("line 2") && err.contains("counts"), "{err}");
+    assert!(
+        err.contains("sees a cell of scenario `quick`'s region"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
