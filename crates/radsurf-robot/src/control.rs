@@ -396,9 +396,10 @@ pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vecto
             }
             // Finish the step in progress before looking at the gradient again: the drive
             // turns in place, so re-aiming every second on a gradient that jitters from
-            // cell to cell spends the time turning.
+            // cell to cell spends the time turning. But not its last second of travel: the
+            // robot would slow to arrive exactly, and the next step starts from here as well.
             if let Some(target) = robot.ctl.step {
-                if (target - robot.position).norm() > 0.05
+                if (target - robot.position).norm() > robot.cfg.max_speed
                     && cell.is_none_or(|c| c.contains(target))
                 {
                     return robot.towards(target);
