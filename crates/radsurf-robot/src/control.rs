@@ -511,6 +511,28 @@ mod tests {
     }
 
     #[test]
+    fn the_last_second_of_a_gradient_step_is_not_driven_at_reduced_speed() {
+        // A step 0.6 m from its end: the robot does not slow to arrive exactly there (on a
+        // 2.5 m step, a third of its time at 0.6 of the speed); the next move starts here.
+        let p = Point::new(30.5, 30.5);
+        let mut r = Robot::new(config(Strategy::Surf), p).unwrap();
+        let cell = r.region.clone();
+        let near = Point::new(31.1, 30.5);
+        r.ctl.step = Some(near);
+        let v = velocity(&mut r, Some(&cell));
+        assert!((v.norm() - r.cfg.max_speed).abs() < 1e-9, "{v:?}");
+        assert_ne!(r.ctl.step, Some(near));
+        // Farther than a second of travel, the step in progress is followed, at top speed.
+        let far = Point::new(33.0, 30.5);
+        r.ctl.step = Some(far);
+        r.ctl.waypoint = None;
+        let v = velocity(&mut r, Some(&cell));
+        let want = (far - p) * (r.cfg.max_speed / (far - p).norm());
+        assert!((v - want).norm() < 1e-9, "{v:?}");
+        assert_eq!(r.ctl.step, Some(far));
+    }
+
+    #[test]
     fn an_escape_ends_on_arrival_and_the_next_one_moves_on() {
         // Work is left only where the robot stands and around it (nothing measured). An
         // escape waypoint reached is dropped although its cell is unfinished, and a new
