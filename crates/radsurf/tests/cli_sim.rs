@@ -297,3 +297,28 @@ fn robots_map_and_finish_with_the_joint_model_when_the_scenario_says_so() {
     assert!(!bad.status.success());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn lanes_across_a_road_spill_raise_no_change_alarm() {
+    // road_spill with the lawnmower, seed 1: a world that does not change. The onset test
+    // once took a lane along the spilled road, reading more than the map's cells of it from
+    // the lanes before, for a point source that had appeared there: one false alarm, and
+    // the canonical map, its older records there forgotten, at a count-rate error of 1.98.
+    let v = json(&[
+        "sim",
+        "--scenario",
+        &shipped("road_spill"),
+        "--strategy",
+        "lawnmower",
+        "--seed",
+        "1",
+        "--json",
+        "--sources-every",
+        "0",
+        "--score-every",
+        "0",
+    ]);
+    assert_eq!(v["complete"], true, "{v}");
+    assert_eq!(v["false_alarms"], 0, "{v}");
+    assert!(v["count_rate_rel_rmse"].as_f64().unwrap() < 0.2, "{v}");
+}

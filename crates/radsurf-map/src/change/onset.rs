@@ -48,7 +48,6 @@ pub const RECORD_REACH_M: f64 = 16.0;
 pub const SCREEN_G: f64 = 10.0;
 /// Candidates this close to a source the map holds are not searched, metres.
 pub const EXCLUDE_M: f64 = 4.0;
-
 /// One record as the onset test sees it: its segment, counts and expected counts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Segment {
@@ -382,10 +381,29 @@ pub(super) fn onsets_in(
                     if f.a_all > 0.0 {
                         best_static = best_static.max(f.gain_all - cost(f.a_all));
                     }
+                    // The test's premise is ground the map counts as empty: where it holds
+                    // the detection limit or more (away from its sources) within the
+                    // neighbourhood's reach, the older records said something is there, and
+                    // changes of it are the block test's. On extended ground, a point fitted
+                    // to new lanes across it beats every static point (measured: road_spill
+                    // with the lawnmower, seeds 1 and 2, one and two false alarms, the first
+                    // one's canonical map then at a count-rate error of 1.98, not 0.07).
+                    let held_near = || -> f64 {
+                        activity
+                            .iter()
+                            .filter(|(q, a)| {
+                                *a > 0.0
+                                    && (*q - x).norm() <= around
+                                    && !held.iter().any(|h| (*h - *q).norm() <= EXCLUDE_M)
+                            })
+                            .map(|q| q.1)
+                            .sum()
+                    };
                     let admissible = f.a_new >= min_activity
                         && f.old_predicted >= cfg.min_excess
                         && f.old_excess <= f.old_predicted / cfg.min_ratio
-                        && !held.iter().any(|h| (*h - x).norm() <= EXCLUDE_M);
+                        && !held.iter().any(|h| (*h - x).norm() <= EXCLUDE_M)
+                        && held_near() < min_activity;
                     let gain = f.gain_new - cost(f.a_new);
                     if admissible && best.is_none_or(|(g, _, _)| gain > g) {
                         best = Some((gain, x, f));
@@ -514,6 +532,57 @@ mod tests {
             ]
         };
         assert!(judge(&records(&world), &[]).is_empty());
+    }
+
+    #[test]
+    fn where_the_map_holds_the_limit_or_more_the_onset_test_is_silent() {
+        // The appearance above, on ground where the map holds 45 cps spread over nine cells
+        // (at least the 40 cps limit): the older records said something is there, and
+        // changes of it are the block test's (a point fitted to new lanes across extended
+        // ground beats every static point: road_spill's false alarms). With 35 cps there,
+        // below the limit, the appearance is still an onset.
+        let x = Point::new(20.0, 20.0);
+        let world = |t: f64| if t >= 600.0 { vec![(x, 300.0)] } else { vec![] };
+        let spread = |total: f64| -> Vec<(Point, f64)> {
+            (-1..=1)
+                .flat_map(|i| {
+                    (-1..=1).map(move |j| {
+                        (
+                            Point::new(20.5 + f64::from(i), 20.5 + f64::from(j)),
+                            total / 9.0,
+                        )
+                    })
+                })
+                .collect()
+        };
+        for (total, onsets_expected) in [(45.0, 0), (35.0, 1)] {
+            let held = spread(total);
+            let mut segments = records(&world);
+            for s in &mut segments {
+                s.mu += held
+                    .iter()
+                    .map(|&(q, a)| a * segment_exposure(q, s.p0, s.p1, s.duration, s.standoff))
+                    .sum::<f64>();
+                s.k += held
+                    .iter()
+                    .map(|&(q, a)| a * segment_exposure(q, s.p0, s.p1, s.duration, s.standoff))
+                    .sum::<f64>();
+            }
+            let alarms = onsets(
+                &segments,
+                1..=11,
+                &ChangeConfig::default(),
+                40.0,
+                &[],
+                &held,
+                &crate::JointConfig::new(1000.0, 1.0, 0.5, BG).unwrap(),
+            );
+            assert_eq!(
+                alarms.len(),
+                onsets_expected,
+                "{total} cps held: {alarms:?}"
+            );
+        }
     }
 
     #[test]
