@@ -60,11 +60,10 @@ fn assert_joint_files(dir: &std::path::Path) {
     );
 }
 
-#[test]
-fn swarm_run_maps_the_quick_scenario_with_three_daemons() {
-    let dir = Scratch::new("swarm-run");
-    let swarm = format!("sysrun{}", std::process::id());
-    let out = radsurf(&[
+/// `swarm run` of the quick scenario's three robots into `out`, as swarm `swarm`, its
+/// report as JSON with the joint map.
+fn swarm_run_quick(out: &str, swarm: &str) -> std::process::Output {
+    radsurf(&[
         "swarm",
         "run",
         "--scenario",
@@ -72,12 +71,19 @@ fn swarm_run_maps_the_quick_scenario_with_three_daemons() {
         "--robots",
         "3",
         "--out",
-        &dir.join("out"),
+        out,
         "--swarm",
-        &swarm,
+        swarm,
         "--json",
         "--joint",
-    ]);
+    ])
+}
+
+#[test]
+fn swarm_run_maps_the_quick_scenario_with_three_daemons() {
+    let dir = Scratch::new("swarm-run");
+    let swarm = format!("sysrun{}", std::process::id());
+    let out = swarm_run_quick(&dir.join("out"), &swarm);
     assert!(out.status.success(), "{}", show(&out));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
     assert_eq!(v["robots"], 3, "{v}");
@@ -126,20 +132,7 @@ fn swarm_run_maps_the_quick_scenario_with_three_daemons() {
     // Run again into the same directory: a new mission, not the last one resumed from its
     // journals (which, under a new epoch, once made a swarm "complete" after 45 simulated
     // seconds with 14% of the region cleared).
-    let again = radsurf(&[
-        "swarm",
-        "run",
-        "--scenario",
-        &scenario("quick"),
-        "--robots",
-        "3",
-        "--out",
-        &dir.join("out"),
-        "--swarm",
-        &swarm,
-        "--json",
-        "--joint",
-    ]);
+    let again = swarm_run_quick(&dir.join("out"), &swarm);
     assert!(again.status.success(), "{}", show(&again));
     let w: serde_json::Value = serde_json::from_slice(&again.stdout).expect("one JSON object");
     assert_eq!(w["complete"], true, "{w}");
@@ -232,18 +225,7 @@ fn operator_commands_against_a_running_swarm() {
     }
     // A second swarm into the same directory while this one runs is refused, and names
     // the way out; the running one is untouched.
-    let again = radsurf(&[
-        "swarm",
-        "run",
-        "--scenario",
-        &scenario("quick"),
-        "--robots",
-        "3",
-        "--out",
-        &out_dir,
-        "--swarm",
-        &swarm,
-    ]);
+    let again = swarm_run_quick(&out_dir, &swarm);
     assert!(!again.status.success(), "{}", show(&again));
     assert!(
         String::from_utf8_lossy(&again.stderr).contains("a swarm still runs from"),

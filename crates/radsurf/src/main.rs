@@ -125,7 +125,7 @@ enum BenchCommand {
 }
 
 fn main() -> Result<()> {
-    quiet_error_backtraces();
+    radsurfd::quiet_error_backtraces();
     let cli = Cli::parse();
     match cli.command {
         Command::Math(cmd) => math_cmd::run(cmd),
@@ -148,15 +148,5 @@ fn main() -> Result<()> {
         Command::Watch { dir, updates } => operator::watch(dir, updates),
         Command::Retask { dir, wait, command } => operator::retask(dir, wait, command),
         Command::Snapshot { dir, out, joint } => operator::snapshot(dir, out, joint),
-    }
-}
-
-/// An error's report is for the person at the console: its chain of causes, not a backtrace
-/// (anyhow captures one whenever `RUST_BACKTRACE` is set, as it often is on developers'
-/// machines, and prints it under the message). `RUST_LIB_BACKTRACE=1` brings it back;
-/// panics keep theirs. Called first, before any thread starts.
-fn quiet_error_backtraces() {
-    if std::env::var_os("RUST_LIB_BACKTRACE").is_none() {
-        std::env::set_var("RUST_LIB_BACKTRACE", "0");
     }
 }

@@ -152,47 +152,33 @@ fn reconstruct_reads_the_peers_csv_and_scores_the_joint_map() {
         .map(|&k| activity[k].as_f64().unwrap())
         .fold(0.0, f64::max);
     assert!((most - 150.0).abs() < 20.0, "{most}");
-    // Bad input: a clear error naming the line, and nothing written.
-    std::fs::write(
-        &csv,
-        "origin,seq,t0,t1,x0,y0,x1,y1,counts\n1,0,0,1,0,0,1,0,many\n",
-    )
-    .unwrap();
-    // (With RUST_BACKTRACE set, as on many developers' machines: the message, no backtrace.)
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_radsurf"))
-        .args([
-            "map",
-            "reconstruct",
-            "--scenario",
-            &shipped("quick"),
-            "--records",
-            csv.to_str().unwrap(),
-        ])
-        .env("RUST_BACKTRACE", "1")
-        .env_remove("RUST_LIB_BACKTRACE")
-        .output()
-        .expect("run radsurf");
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
+    // Bad input is refused: stderr of the reconstruction of `contents`, which fails (with
+    // RUST_BACKTRACE set, as on many developers' machines).
+    let refused = |contents: &str| -> String {
+        std::fs::write(&csv, contents).unwrap();
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_radsurf"))
+            .args([
+                "map",
+                "reconstruct",
+                "--scenario",
+                &shipped("quick"),
+                "--records",
+                csv.to_str().unwrap(),
+            ])
+            .env("RUST_BACKTRACE", "1")
+            .env_remove("RUST_LIB_BACKTRACE")
+            .output()
+            .expect("run radsurf");
+        assert!(!o.status.success());
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    // A clear error naming the line, nothing written, and the message without a backtrace.
+    let err = refused("origin,seq,t0,t1,x0,y0,x1,y1,counts\n1,0,0,1,0,0,1,0,many\n");
     assert!(err.contains("line 2") && err.contains("counts"), "{err}");
     assert!(!err.contains("backtrace"), "{err}");
     // Records that see no cell of the region (another scenario's) are refused, not mapped
     // into "0 of 0 cells cleared".
-    std::fs::write(
-        &csv,
-        "origin,seq,t0,t1,x0,y0,x1,y1,counts\n1,0,0,1,500,500,501,500,3\n",
-    )
-    .unwrap();
-    let o = radsurf(&[
-        "map",
-        "reconstruct",
-        "--scenario",
-        &shipped("quick"),
-        "--records",
-        csv.to_str().unwrap(),
-    ]);
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = refused("origin,seq,t0,t1,x0,y0,x1,y1,counts\n1,0,0,1,500,500,501,500,3\n");
     assert!(
         err.contains("sees a cell of scenario `quick`'s region"),
         "{err}"

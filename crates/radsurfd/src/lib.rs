@@ -80,3 +80,13 @@ pub fn peer_config(listen: &str, connect: &[String]) -> anyhow::Result<zenoh::Co
     set("scouting/multicast/enabled", "false".into())?;
     Ok(z)
 }
+
+/// Makes an error's report its chain of causes, without a backtrace: anyhow captures one
+/// whenever `RUST_BACKTRACE` is set (as it often is on developers' machines) and prints it
+/// under the message. `RUST_LIB_BACKTRACE=1` brings it back; panics keep theirs. For the
+/// binaries' `main`, first, before any thread starts.
+pub fn quiet_error_backtraces() {
+    if std::env::var_os("RUST_LIB_BACKTRACE").is_none() {
+        std::env::set_var("RUST_LIB_BACKTRACE", "0");
+    }
+}

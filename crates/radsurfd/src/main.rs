@@ -56,12 +56,7 @@ struct Args {
 }
 
 fn main() -> Result<()> {
-    // An error's report is its chain of causes, not a backtrace (anyhow captures one
-    // whenever RUST_BACKTRACE is set); RUST_LIB_BACKTRACE=1 brings it back, panics keep
-    // theirs. First, before any thread starts.
-    if std::env::var_os("RUST_LIB_BACKTRACE").is_none() {
-        std::env::set_var("RUST_LIB_BACKTRACE", "0");
-    }
+    radsurfd::quiet_error_backtraces();
     let args = Args::parse();
     tracing_subscriber::fmt()
         .with_env_filter(

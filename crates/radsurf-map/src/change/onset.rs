@@ -48,6 +48,21 @@ pub const RECORD_REACH_M: f64 = 16.0;
 pub const SCREEN_G: f64 = 10.0;
 /// Candidates this close to a source the map holds are not searched, metres.
 pub const EXCLUDE_M: f64 = 4.0;
+
+/// The map's activity `activity` within `r` of `p`, away from the sources it holds (`held`):
+/// the ground the test takes out of the expected counts, and the ground whose activity says
+/// it is not empty.
+fn ground_near<'a>(
+    activity: &'a [(Point, f64)],
+    held: &'a [Point],
+    p: Point,
+    r: f64,
+) -> impl Iterator<Item = (Point, f64)> + 'a {
+    activity.iter().copied().filter(move |&(q, a)| {
+        a > 0.0 && (q - p).norm() <= r && !held.iter().any(|h| (*h - q).norm() <= EXCLUDE_M)
+    })
+}
+
 /// One record as the onset test sees it: its segment, counts and expected counts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Segment {
@@ -314,15 +329,7 @@ pub(super) fn onsets_in(
         for &c in centres {
             // The disc around the block without the map's activity in it (but the sources it
             // holds): what the older records said of it, if nothing was there before.
-            let disc: Vec<(Point, f64)> = activity
-                .iter()
-                .filter(|(q, a)| {
-                    *a > 0.0
-                        && (*q - c).norm() <= around
-                        && !held.iter().any(|h| (*h - *q).norm() <= EXCLUDE_M)
-                })
-                .copied()
-                .collect();
+            let disc: Vec<(Point, f64)> = ground_near(activity, held, c, around).collect();
             let records = near(c, around + RECORD_REACH_M);
             // Per record of `records` (by its index): expected counts without the disc.
             // The map's disc, as a gain over the disc left empty.
@@ -388,22 +395,14 @@ pub(super) fn onsets_in(
                     // to new lanes across it beats every static point (measured: road_spill
                     // with the lawnmower, seeds 1 and 2, one and two false alarms, the first
                     // one's canonical map then at a count-rate error of 1.98, not 0.07).
-                    let held_near = || -> f64 {
-                        activity
-                            .iter()
-                            .filter(|(q, a)| {
-                                *a > 0.0
-                                    && (*q - x).norm() <= around
-                                    && !held.iter().any(|h| (*h - *q).norm() <= EXCLUDE_M)
-                            })
-                            .map(|q| q.1)
-                            .sum()
-                    };
                     let admissible = f.a_new >= min_activity
                         && f.old_predicted >= cfg.min_excess
                         && f.old_excess <= f.old_predicted / cfg.min_ratio
                         && !held.iter().any(|h| (*h - x).norm() <= EXCLUDE_M)
-                        && held_near() < min_activity;
+                        && ground_near(activity, held, x, around)
+                            .map(|g| g.1)
+                            .sum::<f64>()
+                            < min_activity;
                     let gain = f.gain_new - cost(f.a_new);
                     if admissible && best.is_none_or(|(g, _, _)| gain > g) {
                         best = Some((gain, x, f));
@@ -558,15 +557,14 @@ mod tests {
         for (total, onsets_expected) in [(45.0, 0), (35.0, 1)] {
             let held = spread(total);
             let mut segments = records(&world);
+            // Held all along: the records read it, and the map expects it.
             for s in &mut segments {
-                s.mu += held
+                let e: f64 = held
                     .iter()
                     .map(|&(q, a)| a * segment_exposure(q, s.p0, s.p1, s.duration, s.standoff))
-                    .sum::<f64>();
-                s.k += held
-                    .iter()
-                    .map(|&(q, a)| a * segment_exposure(q, s.p0, s.p1, s.duration, s.standoff))
-                    .sum::<f64>();
+                    .sum();
+                s.mu += e;
+                s.k += e;
             }
             let alarms = onsets(
                 &segments,
