@@ -1222,7 +1222,7 @@ pub(crate) fn coordinate_update(
     }
     let (g0, h0) = derivatives(c, mu, k, now, 0.0);
     let mut best = 0.0;
-    if g0 > 0.0 && h0 > 0.0 {
+    if g0 > 0.0 && h0 > 0.0 && !below_spike(c, mu, k, now, (g0, h0), amax, spike) {
         // Newton on the interior optimum of data + prior, from the current value or the data
         // term's own Newton step from zero.
         let mut x = if now > 0.0 { now } else { (g0 / h0).min(amax) };
@@ -1254,6 +1254,41 @@ pub(crate) fn coordinate_update(
     let d = best - now;
     c.each(|r, v| mu[r] += v * d);
     best
+}
+
+/// Whether the data term of a cell (at zero: gradient `g0`, curvature `h0`) can gain no more
+/// than `spike` over `[0, amax]`, by a bound that costs one pass without logarithms: then
+/// no activity pays the prior, and the Newton steps and the exact gain are saved.
+///
+/// The data term `D(x) = ell(x) - ell(0)` is concave and its curvature's magnitude
+/// `h(x) = sum A^2 k / (o + A x)^2` falls with `x`. At `X = min(2 g0 / h0, amax)`: on
+/// `[0, X]`, `D(x) <= g0 x - h(X) x^2 / 2`; beyond `X`, if `D'(X) <= 0`, `D` falls. So
+/// `sup D` is at most the quadratic's largest value on `[0, X]`.
+#[inline]
+fn below_spike(
+    col: impl Column,
+    mu: &[f64],
+    k: &[f64],
+    now: f64,
+    (g0, h0): (f64, f64),
+    amax: f64,
+    spike: f64,
+) -> bool {
+    if spike <= 0.0 {
+        return false;
+    }
+    let x = (2.0 * g0 / h0).min(amax);
+    if x.is_nan() || x <= 0.0 {
+        return false;
+    }
+    let (g, h) = derivatives(col, mu, k, now, x);
+    if x < amax && g > 0.0 {
+        return false;
+    }
+    let peak = (g0 / h).min(x);
+    let bound = g0 * peak - 0.5 * h * peak * peak;
+    // A margin for rounding: the exact gain is summed in another order.
+    bound.is_finite() && bound + 1e-9 * (1.0 + spike) <= spike
 }
 
 /// Nodes of the one-dimensional posterior.
@@ -1891,6 +1926,48 @@ mod tests {
                 .unwrap();
             assert_eq!(r.sources(), [held], "seed {seed}");
             assert_relative_eq!(r.total_activity(), 300.0, max_relative = 0.15);
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+        /// The cheap rejection never rejects a cell whose data term can gain more than the
+        /// spike: its bound against the data term's exact maximum over `[0, amax]`, found
+        /// by bisection on the (decreasing) derivative, apart from the code under test.
+        #[test]
+        fn the_spike_bound_holds_for_any_column(
+            entries in proptest::collection::vec((1e-4f64..0.5, 0.5f64..50.0, 0u32..120), 1..60),
+            now in 0.0f64..50.0,
+            amax in 5.0f64..5000.0,
+            spike in 0.5f64..12.0,
+        ) {
+            let rows: Vec<u32> = (0..entries.len() as u32).collect();
+            let vals: Vec<f64> = entries.iter().map(|e| e.0).collect();
+            let others: Vec<f64> = entries.iter().map(|e| e.1).collect();
+            let k: Vec<f64> = entries.iter().map(|e| f64::from(e.2)).collect();
+            let mu: Vec<f64> = vals.iter().zip(&others).map(|(v, o)| o + v * now).collect();
+            let col = (&rows[..], &vals[..]);
+            let (g0, h0) = derivatives(col, &mu, &k, now, 0.0);
+            proptest::prop_assume!(g0 > 0.0 && h0 > 0.0);
+            if below_spike(col, &mu, &k, now, (g0, h0), amax, spike) {
+                let slope = |x: f64| -> f64 {
+                    entries.iter().map(|&(v, o, n)| v * f64::from(n) / (o + v * x) - v).sum()
+                };
+                let (mut lo, mut hi) = (0.0, amax);
+                if slope(amax) < 0.0 {
+                    for _ in 0..200 {
+                        let m = 0.5 * (lo + hi);
+                        if slope(m) > 0.0 { lo = m } else { hi = m }
+                    }
+                } else {
+                    lo = amax;
+                }
+                let gain: f64 = entries
+                    .iter()
+                    .map(|&(v, o, n)| f64::from(n) * (v * lo / o).ln_1p() - v * lo)
+                    .sum();
+                proptest::prop_assert!(gain <= spike + 1e-9, "gain {gain} over spike {spike}");
+            }
         }
     }
 }
