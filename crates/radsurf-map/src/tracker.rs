@@ -34,7 +34,7 @@ use crate::joint::{
 };
 use crate::record::Record;
 use nalgebra::{Matrix3, Vector3};
-use radsurf_math::exposure::{distance_to_segment, segment_exposure};
+use radsurf_math::exposure::{distance_to_segment, segment_exposure, ExposureRow};
 use radsurf_math::grid::Grid;
 use radsurf_math::measurement::splitmix64;
 use radsurf_math::polygon::ConvexPolygon;
@@ -401,10 +401,13 @@ impl Tracker {
         };
         let ri = self.k.len() as u32;
         let k = r.counts as f64;
+        // The cells holding nothing add nothing: skipped (adding `+0.0` is exact), the sum is
+        // the same to the bit at a fraction of its dependent additions.
         let m = base
             + row
                 .0
                 .iter()
+                .filter(|&&(g, _)| self.a[g as usize] != 0.0)
                 .map(|&(g, v)| f64::from(v) * self.a[g as usize])
                 .sum::<f64>();
         self.obs.push(o);
@@ -439,14 +442,38 @@ impl Tracker {
         let nx = self.grid.nx();
         let mut row = Vec::new();
         let grid = self.grid;
+        // The entry as the per-point functions give it; the row's shortcut gives the same
+        // bits wherever it is clear of the reach and of an `f32` rounding boundary by far
+        // more than its error (1e-14), and defers to them elsewhere.
+        let exact = |q: Point| {
+            (distance_to_segment(q, o.p0, o.p1) <= reach)
+                .then(|| (o.chi * segment_exposure(q, o.p0, o.p1, o.dt, o.standoff)) as f32)
+        };
+        let fast = ExposureRow::new(o.p0, o.p1, o.dt, o.standoff);
+        let reach2 = reach * reach;
         grid.for_each_span(&self.region, Some((c, reach + half)), |j, cols| {
             for i in cols {
                 let q = grid.center(i, j);
-                if distance_to_segment(q, o.p0, o.p1) > reach {
-                    continue;
-                }
-                let v = (o.chi * segment_exposure(q, o.p0, o.p1, o.dt, o.standoff)) as f32;
-                if v > 0.0 && v.is_finite() {
+                let v = match &fast {
+                    Some(f) => {
+                        let d2 = f.distance2(q);
+                        if (d2 - reach2).abs() <= 1e-9 * reach2 {
+                            exact(q)
+                        } else if d2 > reach2 {
+                            None
+                        } else {
+                            let e = o.chi * f.exposure(q);
+                            let (lo, hi) = ((e * (1.0 - 1e-12)) as f32, (e * (1.0 + 1e-12)) as f32);
+                            if lo == hi {
+                                Some(lo)
+                            } else {
+                                exact(q)
+                            }
+                        }
+                    }
+                    None => exact(q),
+                };
+                if let Some(v) = v.filter(|v| *v > 0.0 && v.is_finite()) {
                     row.push(((j * nx + i) as u32, v));
                 }
             }

@@ -127,6 +127,76 @@ pub fn segment_exposure_grad(
     )
 }
 
+/// One moving detector's exposure to many points (a record's row of a model matrix): what
+/// [`segment_exposure`] and [`distance_to_segment`] compute per point from the segment alone,
+/// computed once, and each point's exposure with two divisions and a square root (against
+/// seven and two). The value is [`segment_exposure`]'s to within `1e-14` relative, not to the
+/// bit: `atan2(L / b, 1 + x y)` is taken as `atan2(L b, b^2 - l0 (L - l0))`, the same angle.
+/// `None` for a detector at rest or without standoff (no such shortcut: use the functions).
+#[derive(Debug, Clone, Copy)]
+pub struct ExposureRow {
+    /// Start of the segment.
+    p0: Point,
+    /// End of the segment.
+    p1: Point,
+    /// `p1 - p0`.
+    d: nalgebra::Vector2<f64>,
+    /// The segment's length `L`.
+    len: f64,
+    /// `1 / L`.
+    inv_len: f64,
+    /// The standoff squared.
+    s2: f64,
+    /// The record's duration, seconds.
+    duration: f64,
+}
+
+impl ExposureRow {
+    /// The row of a detector that moved from `p0` to `p1` in `duration` seconds at
+    /// `standoff` metres; `None` if it did not move or has no standoff.
+    pub fn new(p0: Point, p1: Point, duration: f64, standoff: f64) -> Option<Self> {
+        let d = p1 - p0;
+        let len = d.norm();
+        (len > 0.0 && len.is_finite() && standoff > 0.0).then(|| Self {
+            p0,
+            p1,
+            d,
+            len,
+            inv_len: 1.0 / len,
+            s2: standoff * standoff,
+            duration,
+        })
+    }
+
+    /// The squared distance from `q` to the segment.
+    #[inline]
+    pub fn distance2(&self, q: Point) -> f64 {
+        let w = q - self.p0;
+        let along = w.dot(&self.d) * self.inv_len;
+        if along <= 0.0 {
+            w.norm_squared()
+        } else if along >= self.len {
+            (q - self.p1).norm_squared()
+        } else {
+            let h = (self.d.x * w.y - self.d.y * w.x) * self.inv_len;
+            h * h
+        }
+    }
+
+    /// The exposure of point `q`, seconds per square metre.
+    #[inline]
+    pub fn exposure(&self, q: Point) -> f64 {
+        let w = q - self.p0;
+        let l0 = w.dot(&self.d) * self.inv_len;
+        let h = (self.d.x * w.y - self.d.y * w.x) * self.inv_len;
+        let b2 = h * h + self.s2;
+        let b = b2.sqrt();
+        let num = self.len * b;
+        let den = b2 - l0 * (self.len - l0);
+        self.duration * angle(num, den) / num
+    }
+}
+
 /// Distance from `q` to the segment `[p0, p1]`.
 #[inline]
 pub fn distance_to_segment(q: Point, p0: Point, p1: Point) -> f64 {
@@ -149,6 +219,27 @@ mod tests {
         fn the_series_angle_is_atan2_within_two_ulps(y in 0.0f64..10.0, x in -10.0f64..10.0) {
             let (a, b) = (angle(y, x), f64::atan2(y, x));
             proptest::prop_assert!((a - b).abs() <= 4.5e-16 * b.abs(), "{} vs {}", a, b);
+        }
+
+        /// The row's exposure and distance against the per-point functions, which compute
+        /// them another way (`atan2` of other arguments; the projection clamped).
+        #[test]
+        fn a_rows_exposure_is_the_functions_within_1e_14(
+            qx in -60.0f64..60.0, qy in -60.0f64..60.0,
+            x0 in -10.0f64..10.0, y0 in -10.0f64..10.0,
+            dx in -3.0f64..3.0, dy in -3.0f64..3.0,
+            short in proptest::bool::weighted(0.2),
+            standoff in 0.05f64..2.0, duration in 0.01f64..3.0,
+        ) {
+            let scale = if short { 1e-4 } else { 1.0 };
+            let (p0, q) = (Point::new(x0, y0), Point::new(qx, qy));
+            let p1 = Point::new(x0 + scale * dx, y0 + scale * dy);
+            proptest::prop_assume!(p1 != p0);
+            let row = ExposureRow::new(p0, p1, duration, standoff).unwrap();
+            let (fast, exact) = (row.exposure(q), segment_exposure(q, p0, p1, duration, standoff));
+            proptest::prop_assert!((fast - exact).abs() <= 1e-14 * exact, "{} vs {}", fast, exact);
+            let (d2, d) = (row.distance2(q), distance_to_segment(q, p0, p1));
+            proptest::prop_assert!((d2.sqrt() - d).abs() <= 1e-12 * d.max(1e-6), "{} vs {}", d2.sqrt(), d);
         }
 
         #[test]
