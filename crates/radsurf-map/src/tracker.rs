@@ -50,6 +50,13 @@ use columns::Columns;
 pub const ATTRIBUTION_RADIUS_M: f64 = 3.0;
 /// The clearing test's level: a cell is cleared when `P(a > L) < CLEARED_BELOW`.
 pub const CLEARED_BELOW: f64 = 0.05;
+/// `z` with a standard normal upper tail of [`CLEARED_BELOW`]: `P(Z > z) = 0.05`.
+const Z_AT_LEVEL: f64 = 1.644_853_626_951_472_2;
+/// `z` with an upper tail of half [`CLEARED_BELOW`], `P(Z > z) = 0.025`.
+const Z_AT_HALF_LEVEL: f64 = 1.959_963_984_540_054;
+/// How far from those a `z` must be for the comparison on `z` to stand for the tail's (the
+/// tail's relative error is below 1e-14; a millionth in `z` moves it by 1e-7 of itself).
+const Z_MARGIN: f64 = 1e-6;
 /// The information a cell should reach before it can clear, in standard deviations of the
 /// limit: `L sqrt(h) >= PLANNING_Z` clears a cell whose data put it `1.645` sd above zero (95%
 /// of empty cells) at the 5% level (`1.96 + 1.645`).
@@ -1087,6 +1094,14 @@ impl Tracker {
         let m = self.a[g] + self.g[g] / h;
         let z = (self.cfg.detection_limit - m) / sd;
         if z > 8.0 && m >= 0.0 {
+            return true;
+        }
+        // The same two tests on `z` itself, without the error function, where `z` is clear of
+        // the tail's thresholds by far more than the tail's error.
+        if z < Z_AT_LEVEL - Z_MARGIN {
+            return false;
+        }
+        if m >= 0.0 && z > Z_AT_HALF_LEVEL + Z_MARGIN {
             return true;
         }
         let top = normal_upper_tail(z);

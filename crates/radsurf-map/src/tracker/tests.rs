@@ -575,6 +575,36 @@ proptest::proptest! {
     }
 }
 
+proptest::proptest! {
+    /// Near the thresholds the clearing test compares `z` with (the tail at the level and at
+    /// half of it), it still gives `p_above`'s answer.
+    #[test]
+    fn the_clearing_shortcut_agrees_with_p_above_at_its_thresholds(
+        half in proptest::bool::ANY,
+        dz in -3e-6f64..3e-6,
+        log_h in -8.0f64..2.0,
+        limit in 1.0f64..100.0,
+    ) {
+        let (grid, region) = square(4.0);
+        let mut t = Tracker::new(grid, region, config(limit)).unwrap();
+        let z = if half { Z_AT_HALF_LEVEL } else { Z_AT_LEVEL } + dz;
+        let h = log_h.exp();
+        let m = limit - z / h.sqrt();
+        t.h[5] = h;
+        t.g[5] = m * h;
+        proptest::prop_assert_eq!(t.cleared(5), t.p_above(5) < CLEARED_BELOW);
+    }
+}
+
+#[test]
+fn the_clearing_thresholds_are_the_tails_quantiles() {
+    use radsurf_math::special::normal_upper_tail;
+    assert!(normal_upper_tail(Z_AT_LEVEL - Z_MARGIN) > CLEARED_BELOW);
+    assert!(normal_upper_tail(Z_AT_LEVEL + Z_MARGIN) < CLEARED_BELOW);
+    assert!(normal_upper_tail(Z_AT_HALF_LEVEL - Z_MARGIN) > 0.5 * CLEARED_BELOW);
+    assert!(normal_upper_tail(Z_AT_HALF_LEVEL + Z_MARGIN) < 0.5 * CLEARED_BELOW);
+}
+
 /// The truncated normal's 95% point by quadrature of its density (Simpson's rule on a fine
 /// grid out to 12 sd), not by the tail functions the code uses.
 fn upper_by_quadrature(m: f64, sd: f64, q: f64) -> f64 {
