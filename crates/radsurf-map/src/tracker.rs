@@ -1104,6 +1104,12 @@ impl Tracker {
         if m >= 0.0 && z > Z_AT_HALF_LEVEL + Z_MARGIN {
             return true;
         }
+        // With the mean below zero, `P = Q(c + z0) / Q(z0)` (`c = L / sd`, `z0 = -m / sd > 0`)
+        // falls with `z0` (`Q` is log-concave): at most `2 Q(c)`, below the level where `c`
+        // is above the half level's threshold.
+        if m < 0.0 && self.cfg.detection_limit / sd > Z_AT_HALF_LEVEL + Z_MARGIN {
+            return true;
+        }
         let top = normal_upper_tail(z);
         if top >= CLEARED_BELOW {
             return false;

@@ -584,6 +584,7 @@ proptest::proptest! {
         dz in -3e-6f64..3e-6,
         log_h in -8.0f64..2.0,
         limit in 1.0f64..100.0,
+        below in 1e-4f64..3.0,
     ) {
         let (grid, region) = square(4.0);
         let mut t = Tracker::new(grid, region, config(limit)).unwrap();
@@ -592,6 +593,10 @@ proptest::proptest! {
         let m = limit - z / h.sqrt();
         t.h[5] = h;
         t.g[5] = m * h;
+        proptest::prop_assert_eq!(t.cleared(5), t.p_above(5) < CLEARED_BELOW);
+        // A mean below zero, the limit at that many sd: `P` is `2 Q(z)` at most.
+        t.h[5] = (z / limit).powi(2);
+        t.g[5] = -below * limit * t.h[5];
         proptest::prop_assert_eq!(t.cleared(5), t.p_above(5) < CLEARED_BELOW);
     }
 }
