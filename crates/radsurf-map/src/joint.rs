@@ -281,7 +281,7 @@ fn forget_columns(
             for &f in &hits {
                 if forget[f].older(&records[r]) {
                     keep = false;
-                    base[r] += cols.vals[e] * frozen[f].get(&g).copied().unwrap_or(0.0);
+                    base[r] += f64::from(cols.vals[e]) * frozen[f].get(&g).copied().unwrap_or(0.0);
                     break;
                 }
             }
@@ -315,8 +315,9 @@ struct Columns {
     start: Vec<usize>,
     /// Record index of each entry.
     rows: Vec<u32>,
-    /// `A_rj` of each entry.
-    vals: Vec<f64>,
+    /// `A_rj` of each entry (`f32`, as the tracker's: the model's own accuracy is coarser,
+    /// and a sweep reads every entry: a third less memory to stream).
+    vals: Vec<f32>,
 }
 
 fn build(
@@ -355,7 +356,7 @@ fn build(
     }
     let n = count[total];
     let mut rows = vec![0u32; n];
-    let mut vals = vec![0.0f64; n];
+    let mut vals = vec![0.0f32; n];
     let mut fill = count.clone();
     let mut degenerate = false;
     for (ri, r) in records.iter().enumerate() {
@@ -365,7 +366,7 @@ fn build(
         for &g in &cells_of[first[ri]..first[ri + 1]] {
             let g = g as usize;
             let q = grid.center(g % grid.nx(), g / grid.nx());
-            let a = r.chi * segment_exposure(q, p0, p1, dt, r.standoff_m);
+            let a = (r.chi * segment_exposure(q, p0, p1, dt, r.standoff_m)) as f32;
             degenerate |= !(a > 0.0 && a.is_finite());
             let at = &mut fill[g];
             rows[*at] = ri as u32;
@@ -744,7 +745,9 @@ impl Reconstruction {
             mu,
             k,
             cols,
-            sums: (0..n).map(|j| col(j).1.iter().sum()).collect(),
+            sums: (0..n)
+                .map(|j| col(j).1.iter().map(|&v| f64::from(v)).sum())
+                .collect(),
             caps: (0..n)
                 .map(|j| {
                     amax * if j < n_cells {
@@ -809,7 +812,7 @@ impl Reconstruction {
             .map(|j| {
                 let c = col(j);
                 let (g, h, t) = derivatives3(c, &mu, k);
-                let s: f64 = c.1.iter().sum();
+                let s: f64 = c.1.iter().map(|&v| f64::from(v)).sum();
                 let x = activity[j];
                 cell_posterior(x, DataTerm::fit(x, g, h, t, s), cfg, detection_limit)
             })
@@ -1005,7 +1008,7 @@ impl Solver<'_> {
     }
 
     /// Unknown `j`'s column: `(records, A_rj)`.
-    fn col(&self, j: usize) -> (&[u32], &[f64]) {
+    fn col(&self, j: usize) -> (&[u32], &[f32]) {
         let (s, e) = (self.cols.start[j], self.cols.start[j + 1]);
         (&self.cols.rows[s..e], &self.cols.vals[s..e])
     }
@@ -1015,7 +1018,7 @@ impl Solver<'_> {
         let d = x - self.a[j];
         if d != 0.0 {
             for e in self.cols.start[j]..self.cols.start[j + 1] {
-                self.mu[self.cols.rows[e] as usize] += self.cols.vals[e] * d;
+                self.mu[self.cols.rows[e] as usize] += f64::from(self.cols.vals[e]) * d;
             }
             self.a[j] = x;
         }
@@ -1119,7 +1122,7 @@ impl Solver<'_> {
                 if delta[r as usize] == 0.0 {
                     touched.push(r);
                 }
-                delta[r as usize] += vals[e] * x;
+                delta[r as usize] += f64::from(vals[e]) * x;
             }
         };
         let gained: f64 = moved.iter().map(|m| m.1).sum();
@@ -1620,7 +1623,7 @@ mod tests {
             let mut mu: Vec<f64> = rs.iter().map(|r| 2.0 * r.duration()).collect();
             for (j, &x) in a.iter().enumerate() {
                 for e in cols.start[j]..cols.start[j + 1] {
-                    mu[cols.rows[e] as usize] += cols.vals[e] * x;
+                    mu[cols.rows[e] as usize] += f64::from(cols.vals[e]) * x;
                 }
             }
             let before = log_posterior(&rs, &cells, &grid, &a, nu);
@@ -1630,7 +1633,12 @@ mod tests {
                 k: &k,
                 cols: &cols,
                 sums: (0..n)
-                    .map(|j| cols.vals[cols.start[j]..cols.start[j + 1]].iter().sum())
+                    .map(|j| {
+                        cols.vals[cols.start[j]..cols.start[j + 1]]
+                            .iter()
+                            .map(|&v| f64::from(v))
+                            .sum()
+                    })
                     .collect(),
                 eps: 1.0,
                 amax: 1000.0,
@@ -1660,7 +1668,8 @@ mod tests {
                     Point::new(r.p1[0], r.p1[1]),
                     1.0,
                 );
-                assert_relative_eq!(m, exact, max_relative = 1e-9);
+                // The model's entries are `f32`.
+                assert_relative_eq!(m, exact, max_relative = 1e-6);
             }
             // No further move raises it.
             assert_eq!(

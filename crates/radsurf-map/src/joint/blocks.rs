@@ -57,14 +57,14 @@ pub(super) fn add(
                 if acc[r as usize] == 0.0 {
                     touched.push(r);
                 }
-                acc[r as usize] += cols.vals[e];
+                acc[r as usize] += f64::from(cols.vals[e]);
             }
         }
         touched.sort_unstable();
         let inv = 1.0 / m.len() as f64;
         for &r in &touched {
             cols.rows.push(r);
-            cols.vals.push(acc[r as usize] * inv);
+            cols.vals.push((acc[r as usize] * inv) as f32);
             acc[r as usize] = 0.0;
         }
         touched.clear();
@@ -214,7 +214,7 @@ mod tests {
             vals: Vec::new(),
         };
         for g in 0..15u32 {
-            let mut e = vec![(g % 4, (g + 1) as f64), (4, 0.5)];
+            let mut e = vec![(g % 4, (g + 1) as f32), (4, 0.5)];
             e.sort_by_key(|x| x.0);
             for (r, v) in e {
                 cols.rows.push(r);
@@ -242,7 +242,9 @@ mod tests {
                 want[u % 4] += (u + 1) as f64 / m.len() as f64;
                 want[4] += 0.5 / m.len() as f64;
             }
-            let got: Vec<(u32, f64)> = (s..e).map(|x| (cols.rows[x], cols.vals[x])).collect();
+            let got: Vec<(u32, f64)> = (s..e)
+                .map(|x| (cols.rows[x], f64::from(cols.vals[x])))
+                .collect();
             let want: Vec<(u32, f64)> = (0..5u32)
                 .filter(|&r| want[r as usize] > 0.0)
                 .map(|r| (r, want[r as usize]))
@@ -250,7 +252,7 @@ mod tests {
             assert_eq!(got.len(), want.len(), "block {b}");
             for (g, w) in got.iter().zip(&want) {
                 assert_eq!(g.0, w.0);
-                approx::assert_relative_eq!(g.1, w.1, max_relative = 1e-12);
+                approx::assert_relative_eq!(g.1, w.1, max_relative = 1e-7);
             }
         }
         let mut a = vec![0.0; 15 + blocks.len()];
