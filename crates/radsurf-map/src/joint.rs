@@ -607,43 +607,56 @@ impl Reconstruction {
         // The cells alone: the point fit's seeds. A block can hold a point source seen
         // only from lanes metres away nearly as well as a cell (and does, visited first):
         // the seeds come from the cells.
-        let first = Self::solve_cells(
-            records,
-            grid,
-            cfg,
-            detection_limit,
-            &k,
-            base.clone(),
-            (cells.clone(), &cols, &[]),
-            Vec::new(),
-            &[],
-        );
-        let Some(find) = find else {
-            return Ok(first);
+        let first = || {
+            Self::solve_cells(
+                records,
+                grid,
+                cfg,
+                detection_limit,
+                &k,
+                base.clone(),
+                (cells.clone(), &cols, &[]),
+                Vec::new(),
+                &[],
+            )
         };
-        let sources: Vec<KnownSource> = find(&first)
-            .into_iter()
-            .filter(|s| {
-                s.position.x.is_finite()
-                    && s.position.y.is_finite()
-                    && s.activity.is_finite()
-                    && s.activity > 0.0
-            })
-            .collect();
-        drop(first);
+        let Some(find) = find else {
+            return Ok(first());
+        };
         // The cells and blocks, no point held: the map where the fit names nothing, and
-        // where its points are tried without from.
-        let mut ground = Self::solve_cells(
-            records,
-            grid,
-            cfg,
-            detection_limit,
-            &k,
-            base.clone(),
-            (cells.clone(), &cols, &blocks),
-            Vec::new(),
-            &[],
-        );
+        // where its points are tried without from. It needs neither the cells alone nor the
+        // fit: on a second thread meanwhile (the same bits as in turn: each solve is a pure
+        // function of its inputs).
+        let (sources, mut ground) = std::thread::scope(|scope| {
+            let ground = scope.spawn(|| {
+                Self::solve_cells(
+                    records,
+                    grid,
+                    cfg,
+                    detection_limit,
+                    &k,
+                    base.clone(),
+                    (cells.clone(), &cols, &blocks),
+                    Vec::new(),
+                    &[],
+                )
+            });
+            let first = first();
+            let sources: Vec<KnownSource> = find(&first)
+                .into_iter()
+                .filter(|s| {
+                    s.position.x.is_finite()
+                        && s.position.y.is_finite()
+                        && s.activity.is_finite()
+                        && s.activity > 0.0
+                })
+                .collect();
+            drop(first);
+            let ground = ground
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            (sources, ground)
+        });
         if sources.is_empty() {
             return Ok(ground);
         }
