@@ -821,15 +821,15 @@ impl Reconstruction {
         }
         let Solver { a, mu, .. } = state;
         let activity = blocks::per_cell(&a, n_cells, blocks);
-        let posterior = (0..n_cells)
-            .map(|j| {
-                let c = col(j);
-                let (g, h, t) = derivatives3(c, &mu, k);
-                let s: f64 = c.1.iter().map(|&v| f64::from(v)).sum();
-                let x = activity[j];
-                cell_posterior(x, DataTerm::fit(x, g, h, t, s), cfg, detection_limit)
-            })
-            .collect();
+        // Each cell's on its own: over the cores, in order.
+        let unknowns: Vec<usize> = (0..n_cells).collect();
+        let posterior = crate::par::map(&unknowns, 256, |&j| {
+            let c = col(j);
+            let (g, h, t) = derivatives3(c, &mu, k);
+            let s: f64 = c.1.iter().map(|&v| f64::from(v)).sum();
+            let x = activity[j];
+            cell_posterior(x, DataTerm::fit(x, g, h, t, s), cfg, detection_limit)
+        });
         let first = records.first();
         Self {
             grid: *grid,

@@ -13,6 +13,7 @@ pub mod joint;
 pub mod joint_export;
 pub mod locate;
 pub mod map;
+mod par;
 pub mod record;
 pub mod tracker;
 

@@ -9,6 +9,7 @@
 //! from the inverse Fisher information.
 
 use crate::map::Map;
+use crate::par;
 use crate::record::Record;
 use nalgebra::{DMatrix, DVector};
 use radsurf_math::exposure::{distance_to_segment, segment_exposure, segment_exposure_grad};
@@ -256,17 +257,24 @@ fn polish(obs: &[Obs], mut ps: Params, mut cur: f64) -> (Params, f64) {
             let others = without(&ps, s);
             let base = base_counts(obs, &others);
             let here = nll_on(obs, Some(&base), &vec![ps[s]]);
+            let from = ps[s];
+            let trials: Vec<[f64; 3]> = [0.75, 1.5, 3.0]
+                .into_iter()
+                .flat_map(|radius| {
+                    (0..8).map(move |k| {
+                        let a = f64::from(k) * std::f64::consts::FRAC_PI_4;
+                        let mut trial = from;
+                        trial[0] += radius * a.cos();
+                        trial[1] += radius * a.sin();
+                        trial
+                    })
+                })
+                .collect();
+            let fitted = par::map(&trials, 2, |trial| fit_beside(obs, &base, vec![*trial], 8));
             let mut best: Option<([f64; 3], f64)> = None;
-            for radius in [0.75, 1.5, 3.0] {
-                for k in 0..8 {
-                    let a = f64::from(k) * std::f64::consts::FRAC_PI_4;
-                    let mut trial = ps[s];
-                    trial[0] += radius * a.cos();
-                    trial[1] += radius * a.sin();
-                    let (t, v) = fit_beside(obs, &base, vec![trial], 8);
-                    if v < best.as_ref().map_or(here, |b| b.1) {
-                        best = Some((t[0], v));
-                    }
+            for (t, v) in fitted {
+                if v < best.as_ref().map_or(here, |b| b.1) {
+                    best = Some((t[0], v));
                 }
             }
             if let Some((t, _)) = best {
@@ -454,29 +462,45 @@ pub fn locate_seeded(
         // halves) with the other sources held, then the best are fitted fully in that
         // order until one passes.
         let mut ranked: Vec<(Params, f64)> = Vec::new();
+        // The short fits are independent: over the cores, in order.
         let held = base_counts(&obs, &ps);
-        for &(c, v) in &cands {
-            if ps.iter().any(|p| (Point::new(p[0], p[1]) - c).norm() < 2.0) {
-                continue;
-            }
+        let open: Vec<(Point, f64)> = cands
+            .iter()
+            .filter(|(c, _)| {
+                ps.iter()
+                    .all(|p| (Point::new(p[0], p[1]) - c).norm() >= 2.0)
+            })
+            .copied()
+            .collect();
+        let proposed = par::map(&open, 2, |&(c, v)| {
             let new = init_source(&obs, &ps, c, 2.0 * reach, v);
-            let (t, score) = fit_beside(&obs, &held, vec![new], 8);
+            fit_beside(&obs, &held, vec![new], 8)
+        });
+        for (t, score) in proposed {
             let mut trial = ps.clone();
             trial.extend(t);
             ranked.push((trial, score));
         }
-        for s in 0..ps.len() {
-            let others = without(&ps, s);
-            let base = base_counts(&obs, &others);
-            for (dx, dy) in [(1.5, 0.0), (0.0, 1.5), (1.06, 1.06), (1.06, -1.06)] {
-                let p = ps[s];
-                let half = p[2] - std::f64::consts::LN_2;
-                let halves = vec![[p[0] - dx, p[1] - dy, half], [p[0] + dx, p[1] + dy, half]];
-                let (t, score) = fit_beside(&obs, &base, halves, 8);
-                let mut trial = others.clone();
-                trial.extend(t);
-                ranked.push((trial, score));
-            }
+        let others: Vec<(Params, Vec<f64>)> = (0..ps.len())
+            .map(|s| {
+                let others = without(&ps, s);
+                let base = base_counts(&obs, &others);
+                (others, base)
+            })
+            .collect();
+        let splits: Vec<(usize, (f64, f64))> = (0..ps.len())
+            .flat_map(|s| [(1.5, 0.0), (0.0, 1.5), (1.06, 1.06), (1.06, -1.06)].map(|d| (s, d)))
+            .collect();
+        let halved = par::map(&splits, 2, |&(s, (dx, dy))| {
+            let p = ps[s];
+            let half = p[2] - std::f64::consts::LN_2;
+            let halves = vec![[p[0] - dx, p[1] - dy, half], [p[0] + dx, p[1] + dy, half]];
+            fit_beside(&obs, &others[s].1, halves, 8)
+        });
+        for (&(s, _), (t, score)) in splits.iter().zip(halved) {
+            let mut trial = others[s].0.clone();
+            trial.extend(t);
+            ranked.push((trial, score));
         }
         ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
         let mut accepted = None;
