@@ -793,8 +793,11 @@ impl Reconstruction {
             let w = (sweeps as f64 / CONTINUATION as f64).min(1.0);
             let (nu, spike) = (cfg.nu * w, cfg.spike * w);
             sweeps += 1;
+            let full = sweeps <= FULL_CONTINUATION;
             for &j in &order {
-                state.update(j, nu, spike);
+                if full || state.a[j] > 0.0 {
+                    state.update(j, nu, spike);
+                }
             }
         }
         let mut converged = state.settle(
@@ -912,6 +915,13 @@ impl Reconstruction {
     }
 }
 
+/// The first continuation sweeps that visit every unknown (up to half the prior's strength);
+/// the later ones visit those holding activity, and the settling's full sweeps then give any
+/// other its chance at full strength. Measured on fourteen missions' records (the seven
+/// shipped scenarios, surf and the lawnmower): the same maps and sources on the point
+/// scenarios at 25-40% less time; with fewer full sweeps (1 or 2) patch_and_source's patch
+/// went to six false points.
+const FULL_CONTINUATION: usize = 4;
 /// Sweeps over which the sparsity prior grows to its full strength.
 const CONTINUATION: usize = 8;
 /// Newton steps per coordinate update (the sweeps iterate anyway: a cell need not be solved
