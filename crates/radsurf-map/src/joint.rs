@@ -604,10 +604,8 @@ impl Reconstruction {
                 records.len(),
             ));
         }
-        // The cells alone: the point fit's seeds. A block can hold a point source seen
-        // only from lanes metres away nearly as well as a cell (and does, visited first):
-        // the seeds come from the cells.
-        let first = || {
+        // A solve of the cells and `blocks` with no point held.
+        let unheld = |blocks: &[Vec<usize>]| {
             Self::solve_cells(
                 records,
                 grid,
@@ -615,33 +613,24 @@ impl Reconstruction {
                 detection_limit,
                 &k,
                 base.clone(),
-                (cells.clone(), &cols, &[]),
+                (cells.clone(), &cols, blocks),
                 Vec::new(),
                 &[],
             )
         };
+        // The cells alone: the point fit's seeds. A block can hold a point source seen
+        // only from lanes metres away nearly as well as a cell (and does, visited first):
+        // the seeds come from the cells.
         let Some(find) = find else {
-            return Ok(first());
+            return Ok(unheld(&[]));
         };
         // The cells and blocks, no point held: the map where the fit names nothing, and
         // where its points are tried without from. It needs neither the cells alone nor the
         // fit: on a second thread meanwhile (the same bits as in turn: each solve is a pure
         // function of its inputs).
         let (sources, mut ground) = std::thread::scope(|scope| {
-            let ground = scope.spawn(|| {
-                Self::solve_cells(
-                    records,
-                    grid,
-                    cfg,
-                    detection_limit,
-                    &k,
-                    base.clone(),
-                    (cells.clone(), &cols, &blocks),
-                    Vec::new(),
-                    &[],
-                )
-            });
-            let first = first();
+            let ground = scope.spawn(|| unheld(&blocks));
+            let first = unheld(&[]);
             let sources: Vec<KnownSource> = find(&first)
                 .into_iter()
                 .filter(|s| {
