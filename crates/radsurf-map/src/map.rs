@@ -196,6 +196,10 @@ pub struct Map {
     fingerprint: Fingerprint,
     /// Footprints shared with other maps of this process, if any.
     footprints: Option<FootprintCache>,
+    /// Whether the records' footprints go into the cells' statistics (the cell model's). A
+    /// map without them ([`Map::records_only`]) is the record set alone: a joint robot's,
+    /// whose map is its tracker, and whose cells nothing reads.
+    cells: bool,
 }
 
 /// What refreshing some cells changed in the region statistics.
@@ -276,8 +280,25 @@ impl Map {
             dirty_cells: 0,
             fingerprint: fingerprint(&grid, &config.performance),
             footprints: None,
+            cells: true,
             config,
         })
+    }
+
+    /// An empty map of the records alone: merges, digests and ranges as [`Map::new`]'s, but
+    /// no record reaches the cells' statistics, which read as never measured (every cell at
+    /// the prior). For a robot on the joint model, whose map of the ground is its tracker:
+    /// the footprints were a twentieth of a daemon's CPU.
+    pub fn records_only(config: MapConfig) -> Result<Self, MapError> {
+        Ok(Self {
+            cells: false,
+            ..Self::new(config)?
+        })
+    }
+
+    /// Whether the records reach the cells' statistics (not a [`Map::records_only`] map).
+    pub fn keeps_cells(&self) -> bool {
+        self.cells
     }
 
     /// The configuration.
@@ -478,6 +499,7 @@ impl Map {
             target_bits,
             ..self.config.clone()
         })?;
+        map.cells = self.cells;
         if let Some(cache) = self.footprint_cache() {
             map.share_footprints(cache);
         }
@@ -488,6 +510,9 @@ impl Map {
 
     /// Adds (`sign = 1`) or removes (`-1`) a record's contribution to the cells.
     fn apply(&mut self, r: &Record, sign: i64) {
+        if !self.cells {
+            return;
+        }
         let (grid, perf) = (self.grid, self.config.performance);
         let make = || Footprint::compute(r, &grid, &perf, TILE);
         match self.footprints.clone() {

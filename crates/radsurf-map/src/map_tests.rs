@@ -197,3 +197,38 @@ fn completion_is_noticed_without_a_refresh_in_between() {
     m.merge(&r).unwrap();
     assert!(m.complete(), "{:?}", m.stats());
 }
+
+#[test]
+fn a_records_only_map_holds_the_same_records_and_no_cell_statistics() {
+    let rs = track(1, 30, (5.0, 20.0), |s| 40 + s % 5);
+    let (mut full, mut bare) = (
+        Map::new(config(60.0)).unwrap(),
+        Map::records_only(config(60.0)).unwrap(),
+    );
+    assert_eq!(full.merge_all(&rs).0, bare.merge_all(&rs).0);
+    // A conflicting version of a record replaces it in both the same way.
+    let other = Record {
+        counts: rs[4].counts + 9,
+        ..rs[4]
+    };
+    assert_eq!(full.merge(&other).unwrap(), bare.merge(&other).unwrap());
+    assert_eq!(full.digest(), bare.digest());
+    assert_eq!(full.len(), bare.len());
+    assert_eq!(full.version_vector(), bare.version_vector());
+    assert!(full.keeps_cells() && !bare.keeps_cells());
+    // The full map's cells along the track were measured; the bare map's read as the prior's.
+    let never = Map::new(config(60.0)).unwrap();
+    assert_ne!(full.cells_digest(), never.cells_digest());
+    assert_eq!(bare.cells_digest(), never.cells_digest());
+    let (b, n) = (bare.stats(), Map::new(config(60.0)).unwrap().stats());
+    assert_eq!(
+        (b.at_target, b.mean_entropy_bits, b.tiles),
+        (n.at_target, n.mean_entropy_bits, 0)
+    );
+    assert_eq!(b.records, 30);
+    // A retask keeps it records-only.
+    let region = ConvexPolygon::rectangle(Point::origin(), Point::new(40.0, 40.0)).unwrap();
+    let moved = bare.rebuilt(region, 3.0).unwrap();
+    assert!(!moved.keeps_cells());
+    assert_eq!(moved.len(), bare.len());
+}

@@ -247,13 +247,20 @@ impl Robot {
             recalled: false,
             persistent: cfg.persistent,
         };
-        let map = Map::new(MapConfig {
+        let map_config = MapConfig {
             region: cfg.region.clone(),
             cell_size: cfg.cell_size,
             prior: cfg.prior,
             performance: perf,
             target_bits: cfg.target_bits,
-        })?;
+        };
+        // On the joint model the tracker is the robot's map of the ground: the record set
+        // needs no cell statistics beside it.
+        let map = if cfg.joint.is_some() {
+            Map::records_only(map_config)?
+        } else {
+            Map::new(map_config)?
+        };
         let gate = Gate::new(cfg.roster.clone(), cfg.windows)?;
         if !gate.is_member(cfg.id)
             || gate
