@@ -22,8 +22,9 @@
 //!
 //! **Blocks and points.** Beyond the first stage the unknowns also include blocks (4 m
 //! squares of uniform activity, (module `blocks`)) and the found point sources are each tested
-//! against the cells and blocks that would take their counts (module `prune`); see
-//! [`Reconstruction::solve_then`].
+//! against the cells and blocks that would take their counts (module `prune`), a group of
+//! points close together also against one rectangle of uniform activity fitted in their
+//! place (module `patch`); see [`Reconstruction::solve_then`].
 //!
 //! **Uncertainty.** For each cell, the one-dimensional posterior of `a_j` given the others
 //! at their estimates, under the flat prior on `[0, alpha_max]` (see [`cell_posterior`] for
@@ -44,6 +45,7 @@ use radsurf_math::{Calibration, Point};
 use thiserror::Error;
 
 mod blocks;
+mod patch;
 mod prune;
 
 /// Why a reconstruction cannot be set up.
@@ -60,6 +62,13 @@ pub enum JointError {
     #[error("joint map: record {0:?} has no positive background (background {1} cps over {2} s)")]
     Background((u32, u64), f64, f64),
 }
+
+/// A point source held in the forward model, with its expected counts per record.
+type HeldPoint = (KnownSource, Vec<f64>);
+
+/// A group of held points (their indices) and the unknown of the patch fitted in their
+/// place (module `patch`).
+type Patch = (Vec<usize>, usize);
 
 /// The joint model's settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -614,7 +623,7 @@ impl Reconstruction {
                 &k,
                 base.clone(),
                 (cells.clone(), &cols, blocks),
-                Vec::new(),
+                (Vec::new(), &[]),
                 &[],
             )
         };
@@ -649,7 +658,7 @@ impl Reconstruction {
         if sources.is_empty() {
             return Ok(ground);
         }
-        let start = std::mem::take(&mut ground.unknowns);
+        let mut start = std::mem::take(&mut ground.unknowns);
         drop(ground);
         // Each source's expected counts per record, added to the records' base.
         let mut points: Vec<(KnownSource, Vec<f64>)> = sources
@@ -671,6 +680,28 @@ impl Reconstruction {
                 *b += c;
             }
         }
+        // Each group of points close together gets a rectangle of uniform activity fitted
+        // in their place (module `patch`), one more block, tried instead of them.
+        let mut unknown_of = vec![usize::MAX; grid.nx() * grid.ny()];
+        for (u, &g) in cells.iter().enumerate() {
+            unknown_of[g] = u;
+        }
+        let mut patches = Vec::new();
+        for group in prune::groups(&points).into_iter().filter(|g| g.len() > 1) {
+            let mut offset = base.clone();
+            for &p in &group {
+                for (o, c) in offset.iter_mut().zip(&points[p].1) {
+                    *o -= c;
+                }
+            }
+            let at: Vec<Point> = group.iter().map(|&p| points[p].0.position).collect();
+            if let Some(m) = patch::fit(grid, &unknown_of, &cols, &k, &offset, &at) {
+                blocks::push(&mut cols, &m, records.len());
+                patches.push((group, cells.len() + blocks.len()));
+                blocks.push(m);
+            }
+        }
+        start.resize(cells.len() + blocks.len(), 0.0);
         Ok(Self::solve_cells(
             records,
             grid,
@@ -679,7 +710,7 @@ impl Reconstruction {
             &k,
             base,
             (cells, &cols, &blocks),
-            points,
+            (points, &patches),
             &start,
         ))
     }
@@ -698,7 +729,7 @@ impl Reconstruction {
         k: &[f64],
         base: Vec<f64>,
         (cells, cols, blocks): (Vec<usize>, &Columns, &[Vec<usize>]),
-        points: Vec<(KnownSource, Vec<f64>)>,
+        (points, patches): (Vec<HeldPoint>, &[Patch]),
         start: &[f64],
     ) -> Self {
         let n_cells = cells.len();
@@ -799,7 +830,7 @@ impl Reconstruction {
         );
         let mut sources = Vec::new();
         if !points.is_empty() {
-            let kept = state.prune(&points, &centres, &order, start, cfg);
+            let kept = state.prune(&points, patches, &centres, &order, start, cfg);
             if kept.iter().any(|&x| !x) {
                 let budget = sweeps + cfg.max_sweeps;
                 converged = state.settle(&order, &neighbours, &centres, cfg, &mut sweeps, budget);
@@ -1926,6 +1957,87 @@ mod tests {
             without < 0.5 * got,
             "IoU without blocks {without}, with {got}"
         );
+    }
+
+    /// A patch of 12 m x 10 m at 1.5 cps per cell (180 cps), cells x in 10..22, y in 14..24.
+    fn patch_cells() -> Vec<(Point, f64)> {
+        (10..22)
+            .flat_map(|x| (14..24).map(move |y| (Point::new(x as f64 + 0.5, y as f64 + 0.5), 1.5)))
+            .collect()
+    }
+
+    #[test]
+    fn the_patch_fit_finds_the_rectangle_of_noiseless_ground() {
+        let (grid, region) = square(40.0);
+        let truth = patch_cells();
+        // Counts at their expectation, not rounded: the truth is then the likelihood's
+        // maximum among rectangles.
+        let rs = lanes(40.0, 2.0, |_, _| 0);
+        let k: Vec<f64> = rs
+            .iter()
+            .map(|r| {
+                let (p0, p1) = (Point::new(r.p0[0], r.p0[1]), Point::new(r.p1[0], r.p1[1]));
+                expected(&truth, p0, p1, 1.0)
+            })
+            .collect();
+        let offset = vec![2.0; rs.len()];
+        let (cells, cols) = build(&rs, &grid, &region, 31.6);
+        let mut unknown_of = vec![usize::MAX; grid.nx() * grid.ny()];
+        for (u, &g) in cells.iter().enumerate() {
+            unknown_of[g] = u;
+        }
+        // Points where a fit of this patch put them, well inside it.
+        let points = [
+            Point::new(13.2, 17.0),
+            Point::new(18.4, 16.1),
+            Point::new(15.9, 21.3),
+        ];
+        let got = patch::fit(&grid, &unknown_of, &cols, &k, &offset, &points).unwrap();
+        let want: Vec<usize> = truth
+            .iter()
+            .map(|(q, _)| {
+                let (i, j) = grid.cell_of(*q).unwrap();
+                unknown_of[j * grid.nx() + i]
+            })
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect();
+        assert_eq!(got, want);
+    }
+
+    #[test]
+    fn a_patch_that_the_fit_took_for_points_is_held_as_one_patch() {
+        let (grid, region) = square(40.0);
+        let truth = patch_cells();
+        let cfg = JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap();
+        for seed in [3, 4] {
+            let rs = noisy_lanes(40.0, 2.0, &truth, seed);
+            // Five points on it, as the point fit names them on patch_and_source's patch.
+            let named: Vec<KnownSource> = [
+                (11.5, 15.0),
+                (20.5, 15.5),
+                (12.0, 22.5),
+                (20.0, 22.0),
+                (16.0, 19.0),
+            ]
+            .iter()
+            .map(|&(x, y)| KnownSource {
+                position: Point::new(x, y),
+                activity: 36.0,
+                activity_sd: 4.0,
+            })
+            .collect();
+            let r = Reconstruction::solve_then(&rs, &grid, &region, &cfg, 40.0, |_| named.clone())
+                .unwrap();
+            assert!(
+                r.sources().is_empty(),
+                "seed {seed}: kept {:?}",
+                r.sources()
+            );
+            assert_relative_eq!(r.total_activity(), 180.0, max_relative = 0.15);
+            let got = iou(&r, &truth, 0.75);
+            assert!(got >= 0.8, "seed {seed}: IoU {got}");
+        }
     }
 
     #[test]

@@ -74,6 +74,30 @@ pub(super) fn add(
     blocks
 }
 
+/// Appends one more block, of the unknown cells `m` (ascending), to `cols` as the next
+/// unknown: its column the mean of theirs, as [`add`] makes them. `records` is the number of
+/// records (rows).
+pub(super) fn push(cols: &mut Columns, m: &[usize], records: usize) {
+    let mut acc = vec![0.0f64; records];
+    let mut touched: Vec<u32> = Vec::new();
+    for &u in m {
+        for e in cols.start[u]..cols.start[u + 1] {
+            let r = cols.rows[e];
+            if acc[r as usize] == 0.0 {
+                touched.push(r);
+            }
+            acc[r as usize] += f64::from(cols.vals[e]);
+        }
+    }
+    touched.sort_unstable();
+    let inv = 1.0 / m.len().max(1) as f64;
+    for &r in &touched {
+        cols.rows.push(r);
+        cols.vals.push((acc[r as usize] * inv) as f32);
+    }
+    cols.start.push(cols.rows.len());
+}
+
 /// The block side in cells for blocks of `side_m` metres on cells of `cell_m`: the nearest
 /// whole number of cells, 0 (no blocks) for none or for blocks of less than two cells.
 pub(super) fn side_cells(side_m: f64, cell_m: f64) -> usize {

@@ -10,9 +10,10 @@
 //! fitted position (hundreds of nats for a 300 cps source); seen only from afar, a cell at
 //! its place explains them about as well (by noise, better), and a point whose counts would
 //! go to cells at its place stays ([`POINT_M`]): a lost source is worse than a false one on
-//! contaminated ground. What is left undone: where the fit's points on a patch explain the
-//! records better than the blocks' solve does (patch_and_source, three runs of eight), they
-//! stay, though the truth explains them better than both.
+//! contaminated ground. Where the fit's points on a patch explain the records better than
+//! the blocks' solve from its map without points (patch_and_source, three runs of eight),
+//! the group is also tried with a rectangle fitted in its place (module `patch`), which the
+//! coordinate steps from that map do not reach.
 
 use super::{prior_cost, JointConfig, Solver};
 use radsurf_math::Point;
@@ -51,7 +52,7 @@ const LINK_M: f64 = 2.0 * RADIUS_M;
 /// The points in groups: linked where closer than [`LINK_M`] (transitively), each group's
 /// points in index order, the groups by their total activity (weakest first, ties by their
 /// first point).
-fn groups(points: &[(super::KnownSource, Vec<f64>)]) -> Vec<Vec<usize>> {
+pub(super) fn groups(points: &[(super::KnownSource, Vec<f64>)]) -> Vec<Vec<usize>> {
     let n = points.len();
     let mut group: Vec<usize> = (0..n).collect();
     for x in 0..n {
@@ -88,6 +89,7 @@ impl Solver<'_> {
     pub(super) fn prune(
         &mut self,
         points: &[(super::KnownSource, Vec<f64>)],
+        patches: &[(Vec<usize>, usize)],
         centres: &[Point],
         order: &[usize],
         start: &[f64],
@@ -95,7 +97,8 @@ impl Solver<'_> {
     ) -> Vec<bool> {
         let mut kept = vec![true; points.len()];
         for g in groups(points) {
-            if g.len() > 1 && self.try_without(&g, points, centres, order, start, cfg) {
+            let patch = patches.iter().find(|(of, _)| *of == g).map(|p| p.1);
+            if g.len() > 1 && self.try_without(&g, patch, points, centres, order, start, cfg) {
                 for &p in &g {
                     kept[p] = false;
                 }
@@ -110,12 +113,27 @@ impl Solver<'_> {
                     .then(x.cmp(&y))
             });
             for p in alone {
-                if self.try_without(&[p], points, centres, order, start, cfg) {
+                if self.try_without(&[p], None, points, centres, order, start, cfg) {
                     kept[p] = false;
                 }
             }
         }
         kept
+    }
+
+    /// Coordinate passes over `local` at the prior's full strength until a pass changes
+    /// less than the tolerance ([`MIN_PASSES`] to [`PASSES`]).
+    fn polish(&mut self, local: &[usize], cfg: &JointConfig) {
+        for pass in 0..PASSES {
+            let mut change = 0.0;
+            for &u in local {
+                change += self.update(u, cfg.nu, cfg.spike);
+            }
+            let total: f64 = local.iter().map(|&u| self.a[u]).sum();
+            if pass + 1 >= MIN_PASSES && change <= cfg.tolerance * total.max(cfg.eps) {
+                break;
+            }
+        }
     }
 
     /// Tries the map without the points `which` of `points`: the unknowns within
@@ -125,9 +143,15 @@ impl Solver<'_> {
     /// by more than [`MARGIN`] and what takes their counts lies [`POINT_M`] or more from
     /// them on average, or takes less than half of their activity (true); else everything is
     /// put back (false).
+    ///
+    /// With a `patch` (the unknown of the rectangle fitted in the points' place, module
+    /// `patch`), the unknowns are also solved from a second start: all empty but the patch,
+    /// which takes what it explains first; the better of the two is the map without them.
+    #[allow(clippy::too_many_arguments)]
     fn try_without(
         &mut self,
         which: &[usize],
+        patch: Option<usize>,
         points: &[(super::KnownSource, Vec<f64>)],
         centres: &[Point],
         order: &[usize],
@@ -138,9 +162,10 @@ impl Solver<'_> {
             .iter()
             .copied()
             .filter(|&u| {
-                which
-                    .iter()
-                    .any(|&p| (centres[u] - points[p].0.position).norm() <= RADIUS_M)
+                Some(u) == patch
+                    || which
+                        .iter()
+                        .any(|&p| (centres[u] - points[p].0.position).norm() <= RADIUS_M)
             })
             .collect();
         let saved_a: Vec<f64> = local.iter().map(|&u| self.a[u]).collect();
@@ -161,27 +186,49 @@ impl Solver<'_> {
         for &u in &local {
             self.set(u, start[u]);
         }
-        for pass in 0..PASSES {
-            let mut change = 0.0;
+        self.polish(&local, cfg);
+        let mut after =
+            self.log_likelihood(records.clone()) + self.log_prior(&local, cfg.nu, cfg.spike);
+        if let Some(q) = patch {
+            // And from the patch alone.
+            let first_a: Vec<f64> = local.iter().map(|&u| self.a[u]).collect();
+            let first_mu = self.mu.clone();
             for &u in &local {
-                change += self.update(u, cfg.nu, cfg.spike);
+                self.set(u, 0.0);
             }
-            let total: f64 = local.iter().map(|&u| self.a[u]).sum();
-            if pass + 1 >= MIN_PASSES && change <= cfg.tolerance * total.max(cfg.eps) {
-                break;
+            self.update(q, cfg.nu, cfg.spike);
+            self.polish(&local, cfg);
+            let second =
+                self.log_likelihood(records.clone()) + self.log_prior(&local, cfg.nu, cfg.spike);
+            if second > after {
+                after = second;
+            } else {
+                for (&u, &x) in local.iter().zip(&first_a) {
+                    self.a[u] = x;
+                }
+                self.mu = first_mu;
             }
         }
-        let after = self.log_likelihood(records) + self.log_prior(&local, cfg.nu, cfg.spike);
         // Where their counts went: the activity the unknowns gained, weighted by its
         // distance to the nearest of the points.
         let (mut gained, mut moment) = (0.0, 0.0);
+        let nearest = |q: Point| {
+            which
+                .iter()
+                .map(|&p| (q - points[p].0.position).norm())
+                .fold(f64::INFINITY, f64::min)
+        };
         for (&u, &x) in local.iter().zip(&saved_a) {
             let d = self.a[u] - x;
             if d > 0.0 {
-                let near = which
-                    .iter()
-                    .map(|&p| (centres[u] - points[p].0.position).norm())
-                    .fold(f64::INFINITY, f64::min);
+                // A patch's activity is spread over its cells: its centre can lie on one of
+                // the points it replaces.
+                let near = if Some(u) == patch {
+                    let m = &self.members[u - self.n_cells];
+                    m.iter().map(|&c| nearest(centres[c])).sum::<f64>() / m.len() as f64
+                } else {
+                    nearest(centres[u])
+                };
                 gained += d;
                 moment += d * near;
             }
