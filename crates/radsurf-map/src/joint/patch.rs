@@ -26,8 +26,14 @@ use radsurf_math::grid::Grid;
 use radsurf_math::Point;
 
 /// The group's bounding box is widened by this on each side for the rectangle's search,
-/// metres: a patch's points lie inside it, a few metres from its edges.
-pub(super) const MARGIN_M: f64 = 5.0;
+/// metres: a patch's points lie inside it, up to a point's attribution radius from its
+/// edges (road_spill's strip ended 7.4 and 8.6 m beyond its outermost points; with 5 m the
+/// rectangle stopped at the box and one strong cell took the strip's last metres).
+pub(super) const MARGIN_M: f64 = 10.0;
+
+/// Most entries of the prefix-sum tables (records seeing the box times its cells), 96 MB:
+/// a group spread wider than that over a large region is left to the cells and blocks.
+const MAX_TABLE: usize = 12_000_000;
 
 /// Most edge moves of the search.
 const MAX_MOVES: usize = 400;
@@ -147,12 +153,15 @@ pub(super) fn fit(
         return None;
     }
     seen.sort_unstable();
+    let stride = (w + 1) * (h + 1);
+    if seen.len().saturating_mul(stride) > MAX_TABLE {
+        return None;
+    }
     for (l, &r) in seen.iter().enumerate() {
         local[r] = l;
     }
     // Prefix sums: `table[l][(b + 1) * (w + 1) + (a + 1)]` is record `l`'s exposure to the
     // box's cells of columns `..=a` and rows `..=b`; the cells, how many are unknowns.
-    let stride = (w + 1) * (h + 1);
     let mut table = vec![0.0f64; seen.len() * stride];
     let mut count = vec![0usize; stride];
     for (b, j) in rows_range.clone().enumerate() {
