@@ -44,6 +44,11 @@ pub struct Options {
     /// also score the first live robot's map against the truth (its count-rate error; not
     /// counted in the mission's wall time). 0: never.
     pub score_every_s: f64,
+    /// With the first sample of the series at or after every this many simulated seconds,
+    /// also solve the canonical joint map of every record so far (what a snapshot shows the
+    /// operator) and score its count-rate error (not counted in the mission's wall time; a
+    /// full solve each, so off unless asked). 0: never. Joint model only.
+    pub snapshot_every_s: f64,
     /// Solve the canonical joint map of every record at the end even when the robots run
     /// the per-cell model (with the joint model it is always solved).
     pub joint: bool,
@@ -64,6 +69,9 @@ pub struct Sample {
     /// `count_rate_rel_rmse` of the first live robot's map (its per-cell means, or its joint
     /// map's estimates), on the samples [`Options::score_every_s`] asks for.
     pub count_rate_rel_rmse: Option<f64>,
+    /// `count_rate_rel_rmse` of the canonical joint map of every record so far (a snapshot),
+    /// on the samples [`Options::snapshot_every_s`] asks for.
+    pub snapshot_count_rate_rel_rmse: Option<f64>,
 }
 
 /// What a run produced.
@@ -435,6 +443,7 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
     let mut series = Vec::new();
     let mut next_sample = 0.0;
     let mut next_score = 0.0;
+    let mut next_snapshot = 0.0;
     let mut retask = opts.retask.clone();
     let mut complete = false;
     let mut t_complete_s: Option<f64> = None;
@@ -527,6 +536,16 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
                 }
                 None => (0.0, None),
             };
+            let snapshot_count_rate_rel_rmse = if opts.snapshot_every_s > 0.0
+                && t + 1e-9 >= next_snapshot
+                && f.map.model == MapModel::Joint
+            {
+                next_snapshot += opts.snapshot_every_s;
+                let c = crate::joint::canonical(s, &mut union)?;
+                Some(crate::joint::score_at(s, &c.map.field(), t).count_rate_rel_rmse)
+            } else {
+                None
+            };
             look_wall += clock.elapsed().as_secs_f64();
             series.push(Sample {
                 t,
@@ -534,6 +553,7 @@ pub fn run(s: &Scenario, opts: &Options) -> Result<Outcome, HarnessError> {
                 mean_entropy_bits: st.mean_entropy_bits,
                 fraction_done,
                 count_rate_rel_rmse,
+                snapshot_count_rate_rel_rmse,
             });
             next_sample += opts.series_every_s;
         }

@@ -42,6 +42,11 @@ pub struct SimArgs {
     /// for `series.csv` and `mean_count_rate_rel_rmse` (0: never).
     #[arg(long, default_value_t = 60.0)]
     score_every: f64,
+    /// Solve the canonical joint map of every record so far (a snapshot) every this many
+    /// simulated seconds and score it, for `series.csv` and
+    /// `mean_snapshot_count_rate_rel_rmse` (a full solve each; 0: never). Joint model only.
+    #[arg(long, default_value_t = 0.0)]
+    snapshot_every: f64,
     /// Also solve the joint (model-driven) map of every record at the end and score it
     /// beside the robots' per-cell map (memory grows with records times the model's reach:
     /// about 0.5 GB for the default scenario's 6 000 records). Implied by `--model joint`.
@@ -102,6 +107,7 @@ pub fn summary_json(o: &mut Outcome, wall_s: f64) -> serde_json::Value {
         "false_alarms": o.alarms.iter().filter(|a| a.false_alarm).count(),
         "false_alarms_per_hour": o.alarms.iter().filter(|a| a.false_alarm).count() as f64 * 3600.0 / o.sim_time_s.max(1e-9),
         "mean_count_rate_rel_rmse": mean_rmse(&o.series),
+        "mean_snapshot_count_rate_rel_rmse": mean_snapshot_rmse(&o.series),
         "sim_s_per_wall_s": o.sim_time_s / o.mission_wall_s.max(1e-9),
     })
 }
@@ -217,6 +223,16 @@ pub fn mean_rmse(series: &[lockstep::Sample]) -> Option<f64> {
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
+/// The mission's mean of the sampled count-rate errors of the snapshots (the canonical
+/// joint map of the records so far), if any were sampled.
+pub fn mean_snapshot_rmse(series: &[lockstep::Sample]) -> Option<f64> {
+    let v: Vec<f64> = series
+        .iter()
+        .filter_map(|x| x.snapshot_count_rate_rel_rmse)
+        .collect();
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
 /// Mean, median and 99th percentile of per-tick wall microseconds.
 fn tick_stats(v: &[f64]) -> serde_json::Value {
     if v.is_empty() {
@@ -246,6 +262,7 @@ pub fn write_out(dir: &Path, s: &Scenario, o: &mut Outcome) -> Result<Snapshot> 
             mean_entropy_bits: x.mean_entropy_bits,
             fraction_done: Some(x.fraction_done),
             count_rate_rel_rmse: x.count_rate_rel_rmse,
+            snapshot_count_rate_rel_rmse: x.snapshot_count_rate_rel_rmse,
         })
         .collect();
     write_snapshot(dir, s, &mut o.union, &o.found, &overlay, &series)
@@ -264,6 +281,8 @@ pub struct SeriesRow {
     pub fraction_done: Option<f64>,
     /// The first robot's map's count-rate error against the truth.
     pub count_rate_rel_rmse: Option<f64>,
+    /// The snapshot's (the canonical joint map of the records so far) count-rate error.
+    pub snapshot_count_rate_rel_rmse: Option<f64>,
 }
 
 /// Writes `map.json`, the PNG layers, `series.csv` (time, fraction at target, mean
@@ -294,17 +313,18 @@ pub fn write_snapshot(
         write(&format!("{}.png", layer.name()), &snap.png(layer, overlay))?;
     }
     let mut csv = String::from(
-        "t_s,fraction_at_target,mean_entropy_bits,fraction_done,count_rate_rel_rmse\n",
+        "t_s,fraction_at_target,mean_entropy_bits,fraction_done,count_rate_rel_rmse,snapshot_count_rate_rel_rmse\n",
     );
     let opt = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
     for r in series {
         csv.push_str(&format!(
-            "{},{},{},{},{}\n",
+            "{},{},{},{},{},{}\n",
             r.t,
             r.fraction_at_target,
             r.mean_entropy_bits,
             opt(r.fraction_done),
-            opt(r.count_rate_rel_rmse)
+            opt(r.count_rate_rel_rmse),
+            opt(r.snapshot_count_rate_rel_rmse)
         ));
     }
     write("series.csv", csv.as_bytes())?;
@@ -366,6 +386,11 @@ pub fn run(a: SimArgs) -> Result<()> {
         "--score-every must be a finite number of seconds >= 0, got {}",
         a.score_every
     );
+    anyhow::ensure!(
+        a.snapshot_every.is_finite() && a.snapshot_every >= 0.0,
+        "--snapshot-every must be a finite number of seconds >= 0, got {}",
+        a.snapshot_every
+    );
     if let Some(seed) = a.seed {
         s.file.seed = seed;
     }
@@ -374,6 +399,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         series_every_s: 10.0,
         sources_every_s: a.sources_every,
         score_every_s: a.score_every,
+        snapshot_every_s: a.snapshot_every,
         progress: show.then_some(progress as fn(f64, f64, f64)),
         joint: a.joint,
         ..Options::default()
@@ -469,6 +495,11 @@ pub struct StrategiesArgs {
     /// mean count-rate error (0: never).
     #[arg(long, default_value_t = 120.0)]
     score_every: f64,
+    /// Solve and score the canonical joint map of every record so far (a snapshot) every
+    /// this many simulated seconds, for the mission's mean count-rate error of the
+    /// snapshots (a full solve each; 0: never). Joint model only.
+    #[arg(long, default_value_t = 0.0)]
+    snapshot_every: f64,
 }
 
 /// What the maps of one strategy's runs on one scenario scored against the truth.
@@ -591,6 +622,9 @@ struct Tally {
     /// Σ of the mission's mean count-rate error of the first robot's map, and runs sampled.
     mean_rmse: f64,
     rmse_runs: usize,
+    /// Σ of the mission's mean count-rate error of the snapshots, and runs sampled.
+    snapshot_rmse: f64,
+    snapshot_runs: usize,
     /// Σ final phantom fraction and count-rate error of the robots' model's map.
     phantom: f64,
     final_rmse: f64,
@@ -624,6 +658,10 @@ impl Tally {
             self.mean_rmse += m;
             self.rmse_runs += 1;
         }
+        if let Some(m) = mean_snapshot_rmse(&o.series) {
+            self.snapshot_rmse += m;
+            self.snapshot_runs += 1;
+        }
         let field = match (s.file.map.model, &o.joint) {
             (MapModel::Cell, _) => joint::cell_field(s, &mut o.union)?,
             (MapModel::Joint, Some(j)) => j.map.field(),
@@ -645,7 +683,7 @@ impl Tally {
             }
         };
         format!(
-            "| {scenario} | {robots} | {model} | {strategy} | {} / {} | {} | {} | {} | {:.3} | {} | {:.3} / {:.3} | {} / {} | {} | {:.0} | {:.0} | {:.1} |\n",
+            "| {scenario} | {robots} | {model} | {strategy} | {} / {} | {} | {} | {} | {:.3} | {} | {} | {:.3} / {:.3} | {} / {} | {} | {:.0} | {:.0} | {:.1} |\n",
             self.complete,
             self.runs,
             bound(self.time_s, self.complete < self.runs),
@@ -654,6 +692,11 @@ impl Tally {
             self.fraction / n,
             if self.rmse_runs > 0 {
                 format!("{:.3}", self.mean_rmse / self.rmse_runs as f64)
+            } else {
+                "-".into()
+            },
+            if self.snapshot_runs > 0 {
+                format!("{:.3}", self.snapshot_rmse / self.snapshot_runs as f64)
             } else {
                 "-".into()
             },
@@ -689,7 +732,7 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
     let mut fields_md = String::from("| scenario | robots | strategy | per-cell map: phantom / count-rate RMSE | joint map of the same records: phantom / count-rate RMSE | joint: source activity within 3 m, mean abs. rel. error | joint: area total, mean abs. rel. error | joint solve (s) |\n|---|---|---|---|---|---|---|---|\n");
-    let mut md = String::from("| scenario | robots | model | strategy | complete | time (s) | sources right from (s) | 90% done (s) | done | mean count-rate RMSE along | final phantom / count-rate RMSE | sources found / true | position error (m) | distance (m) | escapes | wall (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut md = String::from("| scenario | robots | model | strategy | complete | time (s) | sources right from (s) | 90% done (s) | done | mean count-rate RMSE along | the same, snapshots | final phantom / count-rate RMSE | sources found / true | position error (m) | distance (m) | escapes | wall (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for s in &scenarios {
         let seeds = if a.seeds.is_empty() {
             vec![s.file.seed]
@@ -722,6 +765,7 @@ pub fn strategies(a: StrategiesArgs) -> Result<()> {
                             series_every_s: 30.0,
                             sources_every_s: a.sources_every,
                             score_every_s: a.score_every,
+                            snapshot_every_s: a.snapshot_every,
                             joint: a.joint,
                             ..Options::default()
                         },

@@ -791,6 +791,7 @@ impl<'a> Observer<'a> {
                 mean_entropy_bits: st.mean_entropy_bits,
                 fraction_done: done,
                 count_rate_rel_rmse: None,
+                snapshot_count_rate_rel_rmse: None,
             });
             self.next_sample += 10.0;
         }

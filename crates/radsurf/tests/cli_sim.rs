@@ -102,6 +102,8 @@ fn sim_out_writes_snapshot_and_series() {
         scn.to_str().unwrap(),
         "--strategy",
         "lawnmower",
+        "--snapshot-every",
+        "60",
         "--out",
         out_dir.to_str().unwrap(),
     ]);
@@ -126,9 +128,22 @@ fn sim_out_writes_snapshot_and_series() {
     }
     let csv = std::fs::read_to_string(out_dir.join("series.csv")).unwrap();
     assert!(csv.starts_with(
-        "t_s,fraction_at_target,mean_entropy_bits,fraction_done,count_rate_rel_rmse\n"
+        "t_s,fraction_at_target,mean_entropy_bits,fraction_done,count_rate_rel_rmse,snapshot_count_rate_rel_rmse\n"
     ));
     assert!(csv.lines().count() >= 10);
+    // A snapshot scored at 0, 60 and 120 s (the first sample at or after each).
+    let snapshots: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(5))
+        .filter(|v| !v.is_empty())
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(snapshots.len() >= 2, "{csv}");
+    assert!(
+        snapshots.iter().all(|v| v.is_finite() && *v >= 0.0),
+        "{csv}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -139,6 +154,17 @@ fn bad_strategy_is_refused_clearly() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("teleport") && !err.contains("panicked"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_negative_snapshot_interval_is_refused_clearly() {
+    let out = radsurf(&["sim", "--snapshot-every=-5"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--snapshot-every") && !err.contains("panicked"),
         "{err}"
     );
 }
