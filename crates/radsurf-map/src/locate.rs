@@ -99,21 +99,29 @@ impl Obs {
 /// Parameters: per source `(x, y, ln alpha)`.
 type Params = Vec<[f64; 3]>;
 
-fn expected(obs: &Obs, ps: &Params) -> f64 {
-    obs.background + from_sources(obs, ps)
+/// The sources `ps` as `(position, activity)`: the activities' exponentials once per
+/// evaluation over the records, not once per record.
+fn placed(ps: &Params) -> Vec<(Point, f64)> {
+    ps.iter()
+        .map(|p| (Point::new(p[0], p[1]), p[2].exp()))
+        .collect()
 }
 
-/// The counts record `obs` expects from the sources `ps` alone.
-fn from_sources(obs: &Obs, ps: &Params) -> f64 {
-    ps.iter()
-        .map(|p| p[2].exp() * obs.exposure(Point::new(p[0], p[1])))
+/// The counts record `obs` expects from the sources `placed` alone.
+fn from_sources(obs: &Obs, placed: &[(Point, f64)]) -> f64 {
+    placed
+        .iter()
+        .map(|&(x, a)| a * obs.exposure(x))
         .sum::<f64>()
 }
 
 /// Each record's expected counts from the background and the sources `ps`: what the
 /// records expect besides the sources fitted while `ps` are held ([`fit_beside`]).
 fn base_counts(obs: &[Obs], ps: &Params) -> Vec<f64> {
-    obs.iter().map(|o| expected(o, ps)).collect()
+    let placed = placed(ps);
+    obs.iter()
+        .map(|o| o.background + from_sources(o, &placed))
+        .collect()
 }
 
 /// The sources `ps` but source `s`, in order.
@@ -130,12 +138,13 @@ fn nll(obs: &[Obs], ps: &Params) -> f64 {
 
 /// [`nll`] with each record expecting `base` (default: its background) besides `ps`.
 fn nll_on(obs: &[Obs], base: Option<&[f64]>, ps: &Params) -> f64 {
+    let placed = placed(ps);
     obs.iter()
         .enumerate()
         .map(|(r, o)| {
             let mu = match base {
-                None => expected(o, ps),
-                Some(b) => b[r] + from_sources(o, ps),
+                None => o.background + from_sources(o, &placed),
+                Some(b) => b[r] + from_sources(o, &placed),
             }
             .max(1e-300);
             mu - o.k * mu.ln()
@@ -154,11 +163,10 @@ fn fisher_on(obs: &[Obs], base: Option<&[f64]>, ps: &Params) -> (DVector<f64>, D
     let mut g = DVector::zeros(n);
     let mut f = DMatrix::zeros(n, n);
     let mut jac = vec![0.0; n];
+    let placed = placed(ps);
     for (r, o) in obs.iter().enumerate() {
         let mut mu = base.map_or(o.background, |b| b[r]);
-        for (s, p) in ps.iter().enumerate() {
-            let a = p[2].exp();
-            let x = Point::new(p[0], p[1]);
+        for (s, &(x, a)) in placed.iter().enumerate() {
             let (e, [ex, ey]) = o.exposure_grad(x);
             mu += a * e;
             jac[3 * s] = a * ex;
@@ -350,10 +358,11 @@ fn candidates(map: &Map, cfg: &LocateConfig) -> Vec<(Point, f64)> {
 /// on the one-dimensional likelihood), over the records within reach. A local fit from the
 /// candidate alone can settle between two survey lanes, metres from the source.
 fn init_source(obs: &[Obs], ps: &Params, c: Point, reach: f64, v: f64) -> [f64; 3] {
+    let placed = placed(ps);
     let near: Vec<(&Obs, f64)> = obs
         .iter()
         .filter(|o| radsurf_math::exposure::distance_to_segment(c, o.p0, o.p1) < reach)
-        .map(|o| (o, expected(o, ps)))
+        .map(|o| (o, o.background + from_sources(o, &placed)))
         .collect();
     let mut best = (f64::INFINITY, [c.x, c.y, v.max(1.0).ln()]);
     for dj in -4..=4 {
