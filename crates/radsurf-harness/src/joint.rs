@@ -106,7 +106,7 @@ pub fn canonical_with(
             limit,
             &forget,
             |first| {
-                found = find_sources(s, m, Some(&first.field()));
+                found = find_sources(s, m, Some(first));
                 found
                     .iter()
                     .map(|f| KnownSource {

@@ -518,7 +518,7 @@ impl Reconstruction {
             cfg,
             detection_limit,
             &[],
-            None::<fn(&Reconstruction) -> Vec<KnownSource>>,
+            None::<fn(&ActivityField) -> Vec<KnownSource>>,
         )
     }
 
@@ -543,7 +543,7 @@ impl Reconstruction {
         region: &ConvexPolygon,
         cfg: &JointConfig,
         detection_limit: f64,
-        find: impl FnOnce(&Reconstruction) -> Vec<KnownSource>,
+        find: impl FnOnce(&ActivityField) -> Vec<KnownSource>,
     ) -> Result<Self, JointError> {
         Self::solve_forgetting(records, grid, region, cfg, detection_limit, &[], find)
     }
@@ -559,7 +559,7 @@ impl Reconstruction {
         cfg: &JointConfig,
         detection_limit: f64,
         forget: &[Forget],
-        find: impl FnOnce(&Reconstruction) -> Vec<KnownSource>,
+        find: impl FnOnce(&ActivityField) -> Vec<KnownSource>,
     ) -> Result<Self, JointError> {
         Self::stages(
             records,
@@ -582,7 +582,7 @@ impl Reconstruction {
         cfg: &JointConfig,
         detection_limit: f64,
         forget: &[Forget],
-        find: Option<impl FnOnce(&Reconstruction) -> Vec<KnownSource>>,
+        find: Option<impl FnOnce(&ActivityField) -> Vec<KnownSource>>,
     ) -> Result<Self, JointError> {
         cfg.validate()?;
         if !(detection_limit.is_finite() && detection_limit > 0.0) {
@@ -613,8 +613,9 @@ impl Reconstruction {
                 records.len(),
             ));
         }
-        // A solve of the cells and `blocks` with no point held.
-        let unheld = |blocks: &[Vec<usize>]| {
+        // A solve of the cells and `blocks` with no point held, its per-cell posteriors
+        // computed if `summarise` (the result), not for a stage on the way.
+        let unheld = |blocks: &[Vec<usize>], summarise: bool| {
             Self::solve_cells(
                 records,
                 grid,
@@ -625,22 +626,23 @@ impl Reconstruction {
                 (cells.clone(), &cols, blocks),
                 (Vec::new(), &[]),
                 &[],
+                summarise,
             )
         };
         // The cells alone: the point fit's seeds. A block can hold a point source seen
         // only from lanes metres away nearly as well as a cell (and does, visited first):
         // the seeds come from the cells.
         let Some(find) = find else {
-            return Ok(unheld(&[]));
+            return Ok(unheld(&[], true));
         };
         // The cells and blocks, no point held: the map where the fit names nothing, and
         // where its points are tried without from. It needs neither the cells alone nor the
         // fit: on a second thread meanwhile (the same bits as in turn: each solve is a pure
         // function of its inputs).
         let (sources, mut ground) = std::thread::scope(|scope| {
-            let ground = scope.spawn(|| unheld(&blocks));
-            let first = unheld(&[]);
-            let sources: Vec<KnownSource> = find(&first)
+            let ground = scope.spawn(|| unheld(&blocks, false));
+            let first = unheld(&[], false);
+            let sources: Vec<KnownSource> = find(&first.field())
                 .into_iter()
                 .filter(|s| {
                     s.position.x.is_finite()
@@ -656,6 +658,7 @@ impl Reconstruction {
             (sources, ground)
         });
         if sources.is_empty() {
+            ground.summarise(&cols, &k, detection_limit);
             return Ok(ground);
         }
         let mut start = std::mem::take(&mut ground.unknowns);
@@ -712,6 +715,7 @@ impl Reconstruction {
             (cells, &cols, &blocks),
             (points, &patches),
             &start,
+            true,
         ))
     }
 
@@ -731,6 +735,7 @@ impl Reconstruction {
         (cells, cols, blocks): (Vec<usize>, &Columns, &[Vec<usize>]),
         (points, patches): (Vec<HeldPoint>, &[Patch]),
         start: &[f64],
+        summarise: bool,
     ) -> Self {
         let n_cells = cells.len();
         let n = n_cells + blocks.len();
@@ -844,17 +849,20 @@ impl Reconstruction {
         }
         let Solver { a, mu, .. } = state;
         let activity = blocks::per_cell(&a, n_cells, blocks);
-        // Each cell's on its own: over the cores, in order.
-        let unknowns: Vec<usize> = (0..n_cells).collect();
-        let posterior = crate::par::map(&unknowns, 256, |&j| {
-            let c = col(j);
-            let (g, h, t) = derivatives3(c, &mu, k);
-            let s: f64 = c.1.iter().map(|&v| f64::from(v)).sum();
-            let x = activity[j];
-            cell_posterior(x, DataTerm::fit(x, g, h, t, s), cfg, detection_limit)
-        });
+        // Until summarised, a cell's posterior holds its estimate alone.
+        let posterior = activity
+            .iter()
+            .map(|&x| CellPosterior {
+                activity: x,
+                mean: f64::NAN,
+                upper95: f64::NAN,
+                p_above: f64::NAN,
+                entropy_bits: f64::NAN,
+                exposure: f64::NAN,
+            })
+            .collect();
         let first = records.first();
-        Self {
+        let mut out = Self {
             grid: *grid,
             nonzeros: cols.rows.len(),
             cells,
@@ -868,7 +876,28 @@ impl Reconstruction {
             sources,
             expected: mu,
             unknowns: a,
+        };
+        if summarise {
+            out.summarise(cols, k, detection_limit);
         }
+        out
+    }
+
+    /// Each cell's one-dimensional posterior given the others at their estimates, from the
+    /// model `cols` and counts `k` of the solve: what a stage on the way to the result does
+    /// without. Over the cores, in order.
+    fn summarise(&mut self, cols: &Columns, k: &[f64], detection_limit: f64) {
+        let unknowns: Vec<usize> = (0..self.cells.len()).collect();
+        let (mu, cfg, held) = (&self.expected, &self.cfg, &self.posterior);
+        let posterior = crate::par::map(&unknowns, 256, |&j| {
+            let (s, e) = (cols.start[j], cols.start[j + 1]);
+            let c = (&cols.rows[s..e], &cols.vals[s..e]);
+            let (g, h, t) = derivatives3(c, mu, k);
+            let s: f64 = c.1.iter().map(|&v| f64::from(v)).sum();
+            let x = held[j].activity;
+            cell_posterior(x, DataTerm::fit(x, g, h, t, s), cfg, detection_limit)
+        });
+        self.posterior = posterior;
     }
 
     /// Every record's expected counts under the solution, in the order of the records
@@ -1542,8 +1571,8 @@ mod tests {
         cfg.reach_m = 5.0;
         let mut first_total = 0.0;
         let r = Reconstruction::solve_then(&rs, &grid, &region, &cfg, 20.0, |first| {
-            assert!(first.sources().is_empty());
-            first_total = first.total_activity();
+            assert!(first.points().is_empty());
+            first_total = first.total();
             vec![KnownSource {
                 position: truth[0].0,
                 activity: truth[0].1,
