@@ -42,6 +42,7 @@ pub fn tracker_config(s: &Scenario) -> Result<Option<TrackerConfig>, HarnessErro
                 work_per_step: JOINT_WORK_PER_TICK,
                 change: s.file.map.change_test.then(ChangeConfig::default),
                 memory_s: s.file.map.memory_s,
+                visit_m: s.file.sensor.range_m,
             }))
         }
     }

@@ -61,6 +61,7 @@ fn config() -> TrackerConfig {
         work_per_step: 50_000,
         change: None,
         memory_s: None,
+        visit_m: 10.0,
     }
 }
 

@@ -90,6 +90,14 @@ pub struct TrackerConfig {
     /// Records that ended more than this long before the newest one count no more, seconds
     /// (`map.memory_s`); `None`: never.
     pub memory_s: Option<f64>,
+    /// A record whose exposure to a cell is at least a detector at rest this far away would
+    /// get counts as a visit of the cell, for persistent monitoring's ages of the ground,
+    /// metres: the sensing range `R`, since the patrol's revisit period is the time lanes
+    /// `2 R` apart take (a pass sees ground within `R` of it). At 5 m, half of what lanes at
+    /// that period pass over never counted as visited and stayed at full staleness:
+    /// appearing_patrol's new source was found within 300 s on three seeds of seven, with
+    /// `R` on five.
+    pub visit_m: f64,
 }
 
 impl TrackerConfig {
@@ -102,6 +110,7 @@ impl TrackerConfig {
             ("detection_limit", self.detection_limit),
             ("position_sd_m", self.position_sd_m),
             ("activity_rel_sd", self.activity_rel_sd),
+            ("visit_m", self.visit_m),
         ];
         positive.extend(self.memory_s.map(|m| ("memory_s", m)));
         if let Some(c) = self.change {
@@ -235,9 +244,6 @@ pub struct Patrol {
 
 /// Epochs before the newest complete one that the change test judges again each time.
 const RETEST_EPOCHS: i64 = 4;
-/// A record this close to a cell (its exposure at least as from this distance) counts as a
-/// visit of the cell for persistent monitoring, metres.
-const VISIT_M: f64 = 5.0;
 
 /// The incremental joint map.
 #[derive(Debug, Clone)]
@@ -286,7 +292,7 @@ pub struct Tracker {
     retired: Vec<bool>,
     /// Records retired so far.
     retired_count: usize,
-    /// Per grid cell: end time of the latest record that came within [`VISIT_M`] of it.
+    /// Per grid cell: end time of the latest record that came within [`TrackerConfig::visit_m`] of it.
     last_seen: Vec<f64>,
     /// End time of the newest record held.
     latest_t: f64,
@@ -423,7 +429,8 @@ impl Tracker {
         self.retired.push(false);
         self.latest_t = self.latest_t.max(o.t1);
         let prior = self.prior();
-        let visit = o.chi * o.dt / (VISIT_M * VISIT_M + o.standoff * o.standoff);
+        let reach = self.cfg.visit_m;
+        let visit = o.chi * o.dt / (reach * reach + o.standoff * o.standoff);
         for &(g, v32) in &row.0 {
             let (g, v) = (g as usize, f64::from(v32));
             if v >= visit {

@@ -19,6 +19,7 @@ fn config(limit: f64) -> TrackerConfig {
         work_per_step: 100_000,
         change: None,
         memory_s: None,
+        visit_m: 10.0,
     }
 }
 
@@ -724,4 +725,36 @@ fn the_live_picture_shows_the_trackers_cells_and_its_progress() {
         crate::JointSnapshot::from_tracker("test", &mut t, cal).digest,
         snap.digest
     );
+}
+
+#[test]
+fn a_pass_within_the_visit_distance_is_a_visit_of_the_ground_and_one_beyond_is_not() {
+    let (grid, region) = square(40.0);
+    let mut t = Tracker::new(grid, region, config(40.0)).unwrap();
+    // One lane along y = 20.5 at 1 m/s from t = 100 s; the visit distance is 10 m.
+    for x in 0..40u64 {
+        let (p0, p1) = (Point::new(x as f64, 20.5), Point::new(x as f64 + 1.0, 20.5));
+        t.add(&Record {
+            origin: 1,
+            seq: x,
+            t0: 100.0 + x as f64,
+            t1: 101.0 + x as f64,
+            p0: [p0.x, p0.y],
+            p1: [p1.x, p1.y],
+            counts: 2,
+            chi: 1.0,
+            standoff_m: 0.5,
+            background_cps: 2.0,
+        })
+        .unwrap();
+    }
+    // Cell rows 12 and 28 are 8 m from the lane (cell centres at y = 12.5 and 28.5), rows 8
+    // and 32 are 12 m from it.
+    for j in [12, 28] {
+        let seen = t.last_visit(20, j).expect("a visit");
+        assert!((100.0..=140.0).contains(&seen), "row {j}: {seen}");
+    }
+    for j in [8, 32] {
+        assert_eq!(t.last_visit(20, j), None, "row {j}");
+    }
 }
