@@ -62,7 +62,7 @@ impl Default for LocateConfig {
 
 /// One record, as the likelihood needs it.
 #[derive(Debug, Clone, Copy)]
-struct Obs {
+pub(crate) struct Obs {
     p0: Point,
     p1: Point,
     dt: f64,
@@ -73,7 +73,7 @@ struct Obs {
 }
 
 impl Obs {
-    fn from(r: &Record) -> Self {
+    pub(crate) fn from(r: &Record) -> Self {
         Self {
             p0: Point::new(r.p0[0], r.p0[1]),
             p1: Point::new(r.p1[0], r.p1[1]),
@@ -97,7 +97,7 @@ impl Obs {
 }
 
 /// Parameters: per source `(x, y, ln alpha)`.
-type Params = Vec<[f64; 3]>;
+pub(crate) type Params = Vec<[f64; 3]>;
 
 /// The sources `ps` as `(position, activity)`: the activities' exponentials once per
 /// evaluation over the records, not once per record.
@@ -195,7 +195,7 @@ fn fisher_on(obs: &[Obs], base: Option<&[f64]>, ps: &Params) -> (DVector<f64>, D
 }
 
 /// Levenberg-Marquardt from `ps`; returns the fitted parameters and their NLL.
-fn fit(obs: &[Obs], ps: Params, iterations: usize) -> (Params, f64) {
+pub(crate) fn fit(obs: &[Obs], ps: Params, iterations: usize) -> (Params, f64) {
     fit_on(obs, None, ps, iterations)
 }
 
@@ -531,8 +531,113 @@ pub fn locate_seeded(
         return Vec::new();
     }
     let (ps, _) = polish(&obs, ps, cur);
-    let (ps, _) = fit(&obs, ps, 60);
-    sources_of(&obs, &ps)
+    let (ps, cur) = fit(&obs, ps, 60);
+    let (ps, mirrors) = mirrored(&obs, &region, ps, cur);
+    let mut found = sources_of(&obs, &ps);
+    for (f, m) in found.iter_mut().zip(mirrors) {
+        if let Some((at, worse)) = m {
+            // Two modes, weights `1 - w` and `w`: the mixture's variance adds `w (1 - w) d^2`
+            // per axis to the main mode's.
+            let w = 1.0 / (1.0 + worse.exp());
+            let spread = w * (1.0 - w);
+            let d = [at.x - f.position[0], at.y - f.position[1]];
+            for (sd, d) in f.position_sd.iter_mut().zip(d) {
+                *sd = (*sd * *sd + spread * d * d).sqrt();
+            }
+        }
+    }
+    found
+}
+
+/// Records within this of a source show where it was seen from, for [`mirrored`], metres.
+const MIRROR_REACH_M: f64 = 15.0;
+
+/// A track this much longer than wide (the ratio of its weighted spread along and across,
+/// as variances) is a line that a source cannot be told to lie left or right of.
+const MIRROR_LINE_RATIO: f64 = 20.0;
+
+/// A mirror image fitting worse than the source by at least this, nats, is no second mode
+/// (its weight below `e^-20`).
+const MIRROR_NATS: f64 = 20.0;
+
+/// Each source seen from one straight track alone (the records within [`MIRROR_REACH_M`],
+/// weighted by their exposure to it, spread along a line) fits nearly as well at its mirror
+/// image across that line: a single pass cannot tell the two sides apart, and the Fisher
+/// information at either describes that mode alone (long_strip seed 3 at 300 s: a 600 cps
+/// source fitted 15 m off on the far side of a lane at a claimed 0.8 m, its mirror image, the
+/// truth, 4 nats worse). The source is fitted again from its image, the others held: where
+/// that fits better by a nat, the source moves there (and all are fitted again); where it
+/// fits worse by less than [`MIRROR_NATS`], the image is a second mode, returned with how
+/// much worse it fits, for the position's standard deviation. Returns the sources and, per
+/// source, its second mode if any.
+pub(crate) fn mirrored(
+    obs: &[Obs],
+    region: &ConvexPolygon,
+    mut ps: Params,
+    mut cur: f64,
+) -> (Params, Vec<Option<(Point, f64)>>) {
+    let mut modes = vec![None; ps.len()];
+    for s in 0..ps.len() {
+        let x = Point::new(ps[s][0], ps[s][1]);
+        // Where the source was seen from: the records' midpoints, weighted by exposure.
+        let (mut w, mut c) = (0.0, nalgebra::Vector2::zeros());
+        let mut near = Vec::new();
+        for o in obs {
+            if distance_to_segment(x, o.p0, o.p1) <= MIRROR_REACH_M {
+                let m = nalgebra::Vector2::new(0.5 * (o.p0.x + o.p1.x), 0.5 * (o.p0.y + o.p1.y));
+                let e = o.exposure(x);
+                w += e;
+                c += m * e;
+                near.push((m, e));
+            }
+        }
+        if w.is_nan() || w <= 0.0 {
+            continue;
+        }
+        c /= w;
+        let mut cov = nalgebra::Matrix2::zeros();
+        for (m, e) in &near {
+            let d = m - c;
+            cov += d * d.transpose() * (*e / w);
+        }
+        let eig = nalgebra::SymmetricEigen::new(cov);
+        let (big, small) = if eig.eigenvalues[0] >= eig.eigenvalues[1] {
+            (0, 1)
+        } else {
+            (1, 0)
+        };
+        let line = eig.eigenvalues[big] > MIRROR_LINE_RATIO * eig.eigenvalues[small].max(0.0);
+        if !line {
+            continue;
+        }
+        let across = eig.eigenvectors.column(small).into_owned();
+        let offset = (x.coords - c).dot(&across);
+        let image = Point::from(x.coords - across * (2.0 * offset));
+        if (image - x).norm() < 2.0 || !region.contains(image) {
+            continue;
+        }
+        let others = without(&ps, s);
+        let base = base_counts(obs, &others);
+        let here = nll_on(obs, Some(&base), &vec![ps[s]]);
+        let (t, there) = fit_beside(obs, &base, vec![[image.x, image.y, ps[s][2]]], 60);
+        let at = Point::new(t[0][0], t[0][1]);
+        if !(there.is_finite() && region.contains(at)) || (at - x).norm() < 2.0 {
+            continue;
+        }
+        if there < here - 1.0 {
+            let mut trial = ps.clone();
+            trial[s] = t[0];
+            let (fitted, v) = fit(obs, trial, 60);
+            if v < cur {
+                ps = fitted;
+                cur = v;
+                modes[s] = Some((x, here - there));
+            }
+        } else if there - here < MIRROR_NATS {
+            modes[s] = Some((at, there - here));
+        }
+    }
+    (ps, modes)
 }
 
 /// Records farther than this from every seed take no part in [`refine`]: a source's

@@ -173,3 +173,86 @@ fn refining_seeds_a_metre_off_finds_what_the_search_finds() {
     assert!(crate::locate::refine(map.records(), &[], &region).is_empty());
     assert!(crate::locate::refine(std::iter::empty(), &seed, &region).is_empty());
 }
+
+/// Straight lanes along x at heights `ys` over a `side` square, one record per metre, the
+/// simulated detector over `sources`.
+fn lanes(side: f64, ys: &[f64], sources: &[(f64, f64, f64)], seed: u64) -> Map {
+    let world = World::new(
+        sources
+            .iter()
+            .map(|&(x, y, a)| Source {
+                position: Point::new(x, y),
+                activity: a,
+            })
+            .collect(),
+        2.0,
+    );
+    let cal = Calibration {
+        chi: 1.0,
+        standoff_m: 0.5,
+        background_cps: 2.0,
+    };
+    let mut det = SimDetector::new(world, cal, seed, 1);
+    let mut map = Map::new(config(side)).unwrap();
+    let mut seq = 0;
+    for &y in ys {
+        for s in 0..side as usize - 1 {
+            let (x0, x1) = (0.5 + s as f64, 1.5 + s as f64);
+            let t = seq as f64;
+            let seg = Segment {
+                t0: t,
+                t1: t + 1.0,
+                p0: Point::new(x0, y),
+                p1: Point::new(x1, y),
+            };
+            let rd = det.integrate(seg, seg);
+            map.merge(&Record {
+                origin: 1,
+                seq,
+                t0: t,
+                t1: t + 1.0,
+                p0: [x0, y],
+                p1: [x1, y],
+                counts: rd.counts,
+                chi: 1.0,
+                standoff_m: 0.5,
+                background_cps: 2.0,
+            })
+            .unwrap();
+            seq += 1;
+        }
+    }
+    map
+}
+
+#[test]
+fn a_source_seen_from_one_straight_lane_has_its_mirror_image_as_a_second_mode() {
+    // 300 cps 3 m from one lane at y = 10.5: the likelihood at its image across the lane,
+    // (20, 7.5), is the same up to noise. From two lanes, one on each side, there is none.
+    let source = [(20.0, 13.5, 300.0)];
+    for seed in 1..4 {
+        for (ys, line) in [(&[10.5][..], true), (&[10.5, 18.5][..], false)] {
+            let map = lanes(40.0, ys, &source, seed);
+            let obs: Vec<crate::locate::Obs> =
+                map.records().map(crate::locate::Obs::from).collect();
+            let start = vec![[20.0, 13.5, 300f64.ln()]];
+            let (ps, v) = crate::locate::fit(&obs, start, 60);
+            let (after, modes) = crate::locate::mirrored(&obs, &map.config().region, ps.clone(), v);
+            if line {
+                let (at, worse) = modes[0].expect("a second mode");
+                // The fit stays where it was or moves to the image; the other is the mode.
+                let other = if (after[0][1] - ps[0][1]).abs() < 1e-9 {
+                    7.5
+                } else {
+                    13.5
+                };
+                assert!((at.y - other).abs() < 1.0, "seed {seed}: {at:?}");
+                assert!((at.x - 20.0).abs() < 1.0, "seed {seed}: {at:?}");
+                assert!(worse.abs() < 3.0, "seed {seed}: {worse}");
+            } else {
+                assert_eq!(modes, [None], "seed {seed}");
+                assert_eq!(after, ps);
+            }
+        }
+    }
+}
