@@ -18,8 +18,9 @@
 //! exposure of any rectangle costs four lookups; the rectangle's activity is the
 //! one-dimensional Poisson optimum given the rest of the map (background and the other
 //! points), and its edges move one at a time by 1, 2 or 4 cells while that raises the
-//! likelihood. Axis-aligned: a convex area at a slant is held as the rectangle around it
-//! less what the cells and blocks correct.
+//! likelihood. Axis-aligned: on a strip at a slant (80 m x 4 m at 27 degrees, a test of
+//! road_spill's), the rectangle lost to the cells and blocks and the maps were those
+//! without it (IoU 0.70 and 0.75 for surf and the lawnmower, seed 1).
 
 use super::Columns;
 use radsurf_math::grid::Grid;
