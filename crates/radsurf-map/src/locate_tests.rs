@@ -8,7 +8,14 @@ use crate::record::Record;
 use radsurf_math::Point;
 use radsurf_sim::{Calibration, Detector, Segment, SimDetector, Source, World};
 
-fn survey(side: f64, sources: &[(f64, f64, f64)], lane: f64, seed: u64) -> Map {
+/// The map of one-second records along the steps `(x0, x1, y)` (from `(x0, y)` to
+/// `(x1, y)`) over a `side` square, the simulated detector of seed `seed` over `sources`.
+fn drive(
+    side: f64,
+    sources: &[(f64, f64, f64)],
+    seed: u64,
+    steps: impl IntoIterator<Item = (f64, f64, f64)>,
+) -> Map {
     let world = World::new(
         sources
             .iter()
@@ -26,43 +33,46 @@ fn survey(side: f64, sources: &[(f64, f64, f64)], lane: f64, seed: u64) -> Map {
     };
     let mut det = SimDetector::new(world, cal, seed, 1);
     let mut map = Map::new(config(side)).unwrap();
-    let mut seq = 0;
-    let mut t = 0.0;
-    let lanes = (side / lane) as usize;
-    for l in 0..lanes {
-        let y = lane * (l as f64 + 0.5);
-        let steps = side as usize - 1;
-        for s in 0..steps {
-            let (x0, x1) = if l % 2 == 0 {
-                (0.5 + s as f64, 1.5 + s as f64)
-            } else {
-                (side - 0.5 - s as f64, side - 1.5 - s as f64)
-            };
-            let seg = Segment {
-                t0: t,
-                t1: t + 1.0,
-                p0: Point::new(x0, y),
-                p1: Point::new(x1, y),
-            };
-            let rd = det.integrate(seg, seg);
-            let r = Record {
-                origin: 1,
-                seq,
-                t0: t,
-                t1: t + 1.0,
-                p0: [x0, y],
-                p1: [x1, y],
-                counts: rd.counts,
-                chi: 1.0,
-                standoff_m: 0.5,
-                background_cps: 2.0,
-            };
-            map.merge(&r).unwrap();
-            seq += 1;
-            t += 1.0;
-        }
+    for (seq, (x0, x1, y)) in steps.into_iter().enumerate() {
+        let (seq, t) = (seq as u64, seq as f64);
+        let seg = Segment {
+            t0: t,
+            t1: t + 1.0,
+            p0: Point::new(x0, y),
+            p1: Point::new(x1, y),
+        };
+        let rd = det.integrate(seg, seg);
+        map.merge(&Record {
+            origin: 1,
+            seq,
+            t0: t,
+            t1: t + 1.0,
+            p0: [x0, y],
+            p1: [x1, y],
+            counts: rd.counts,
+            chi: 1.0,
+            standoff_m: 0.5,
+            background_cps: 2.0,
+        })
+        .unwrap();
     }
     map
+}
+
+/// A lawnmower over a `side` square, lanes `lane` apart, one record per metre.
+fn survey(side: f64, sources: &[(f64, f64, f64)], lane: f64, seed: u64) -> Map {
+    let lanes = (side / lane) as usize;
+    let steps = (0..lanes).flat_map(|l| {
+        let y = lane * (l as f64 + 0.5);
+        (0..side as usize - 1).map(move |s| {
+            if l % 2 == 0 {
+                (0.5 + s as f64, 1.5 + s as f64, y)
+            } else {
+                (side - 0.5 - s as f64, side - 1.5 - s as f64, y)
+            }
+        })
+    });
+    drive(side, sources, seed, steps)
 }
 
 #[test]
@@ -177,52 +187,10 @@ fn refining_seeds_a_metre_off_finds_what_the_search_finds() {
 /// Straight lanes along x at heights `ys` over a `side` square, one record per metre, the
 /// simulated detector over `sources`.
 fn lanes(side: f64, ys: &[f64], sources: &[(f64, f64, f64)], seed: u64) -> Map {
-    let world = World::new(
-        sources
-            .iter()
-            .map(|&(x, y, a)| Source {
-                position: Point::new(x, y),
-                activity: a,
-            })
-            .collect(),
-        2.0,
-    );
-    let cal = Calibration {
-        chi: 1.0,
-        standoff_m: 0.5,
-        background_cps: 2.0,
-    };
-    let mut det = SimDetector::new(world, cal, seed, 1);
-    let mut map = Map::new(config(side)).unwrap();
-    let mut seq = 0;
-    for &y in ys {
-        for s in 0..side as usize - 1 {
-            let (x0, x1) = (0.5 + s as f64, 1.5 + s as f64);
-            let t = seq as f64;
-            let seg = Segment {
-                t0: t,
-                t1: t + 1.0,
-                p0: Point::new(x0, y),
-                p1: Point::new(x1, y),
-            };
-            let rd = det.integrate(seg, seg);
-            map.merge(&Record {
-                origin: 1,
-                seq,
-                t0: t,
-                t1: t + 1.0,
-                p0: [x0, y],
-                p1: [x1, y],
-                counts: rd.counts,
-                chi: 1.0,
-                standoff_m: 0.5,
-                background_cps: 2.0,
-            })
-            .unwrap();
-            seq += 1;
-        }
-    }
-    map
+    let steps = ys
+        .iter()
+        .flat_map(|&y| (0..side as usize - 1).map(move |s| (0.5 + s as f64, 1.5 + s as f64, y)));
+    drive(side, sources, seed, steps)
 }
 
 #[test]

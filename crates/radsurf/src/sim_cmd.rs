@@ -216,20 +216,21 @@ pub fn joint_of(
 /// The mission's mean of the sampled count-rate errors of the first robot's map, if any
 /// were sampled.
 pub fn mean_rmse(series: &[lockstep::Sample]) -> Option<f64> {
-    let v: Vec<f64> = series
-        .iter()
-        .filter_map(|x| x.count_rate_rel_rmse)
-        .collect();
-    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    mean_sampled(series, |x| x.count_rate_rel_rmse)
 }
 
 /// The mission's mean of the sampled count-rate errors of the snapshots (the canonical
 /// joint map of the records so far), if any were sampled.
 pub fn mean_snapshot_rmse(series: &[lockstep::Sample]) -> Option<f64> {
-    let v: Vec<f64> = series
-        .iter()
-        .filter_map(|x| x.snapshot_count_rate_rel_rmse)
-        .collect();
+    mean_sampled(series, |x| x.snapshot_count_rate_rel_rmse)
+}
+
+/// The mean of one sampled value of the series, over the samples holding it.
+fn mean_sampled(
+    series: &[lockstep::Sample],
+    value: impl Fn(&lockstep::Sample) -> Option<f64>,
+) -> Option<f64> {
+    let v: Vec<f64> = series.iter().filter_map(value).collect();
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 

@@ -51,35 +51,16 @@ pub(super) fn add(
         if m.len() < 2 {
             continue;
         }
-        for &u in &m {
-            for e in cols.start[u]..cols.start[u + 1] {
-                let r = cols.rows[e];
-                if acc[r as usize] == 0.0 {
-                    touched.push(r);
-                }
-                acc[r as usize] += f64::from(cols.vals[e]);
-            }
-        }
-        touched.sort_unstable();
-        let inv = 1.0 / m.len() as f64;
-        for &r in &touched {
-            cols.rows.push(r);
-            cols.vals.push((acc[r as usize] * inv) as f32);
-            acc[r as usize] = 0.0;
-        }
-        touched.clear();
-        cols.start.push(cols.rows.len());
+        append(cols, &m, &mut acc, &mut touched);
         blocks.push(m);
     }
     blocks
 }
 
-/// Appends one more block, of the unknown cells `m` (ascending), to `cols` as the next
-/// unknown: its column the mean of theirs, as [`add`] makes them. `records` is the number of
-/// records (rows).
-pub(super) fn push(cols: &mut Columns, m: &[usize], records: usize) {
-    let mut acc = vec![0.0f64; records];
-    let mut touched: Vec<u32> = Vec::new();
+/// Appends the block of the unknown cells `m` to `cols` as the next unknown, its column the
+/// mean of theirs. `acc` (one zero per record) and `touched` (empty) are scratch, left as
+/// they were found.
+fn append(cols: &mut Columns, m: &[usize], acc: &mut [f64], touched: &mut Vec<u32>) {
     for &u in m {
         for e in cols.start[u]..cols.start[u + 1] {
             let r = cols.rows[e];
@@ -90,12 +71,21 @@ pub(super) fn push(cols: &mut Columns, m: &[usize], records: usize) {
         }
     }
     touched.sort_unstable();
-    let inv = 1.0 / m.len().max(1) as f64;
-    for &r in &touched {
+    let inv = 1.0 / m.len() as f64;
+    for &r in touched.iter() {
         cols.rows.push(r);
         cols.vals.push((acc[r as usize] * inv) as f32);
+        acc[r as usize] = 0.0;
     }
+    touched.clear();
     cols.start.push(cols.rows.len());
+}
+
+/// Appends one more block, of the unknown cells `m` (ascending), to `cols` as the next
+/// unknown: its column the mean of theirs, as [`add`] makes them. `records` is the number of
+/// records (rows).
+pub(super) fn push(cols: &mut Columns, m: &[usize], records: usize) {
+    append(cols, m, &mut vec![0.0; records], &mut Vec::new());
 }
 
 /// The block side in cells for blocks of `side_m` metres on cells of `cell_m`: the nearest

@@ -48,6 +48,33 @@ struct Rect {
     j1: usize,
 }
 
+impl Rect {
+    /// The rectangle with edge `edge` (0: `i0`, 1: `i1`, 2: `j0`, 3: `j1`) moved `step`
+    /// cells outwards (`grow`) or inwards, if it stays within a box of `w x h` cells and
+    /// keeps at least one column and row.
+    fn moved(self, edge: usize, grow: bool, step: usize, (w, h): (usize, usize)) -> Option<Self> {
+        let mut e = [self.i0, self.i1, self.j0, self.j1];
+        let low = edge % 2 == 0;
+        let v = if low == grow {
+            e[edge].checked_sub(step)?
+        } else {
+            e[edge] + step
+        };
+        e[edge] = v;
+        let (lo, hi, size) = if edge < 2 {
+            (e[0], e[1], w)
+        } else {
+            (e[2], e[3], h)
+        };
+        (lo <= hi && hi < size).then_some(Self {
+            i0: e[0],
+            i1: e[1],
+            j0: e[2],
+            j1: e[3],
+        })
+    }
+}
+
 /// The best activity `a >= 0` of one unknown with exposures `e` over offsets `o` and
 /// counts `k` (Newton on the concave Poisson log-likelihood), and the log-likelihood
 /// `sum k ln(o + a e) - (o + a e)` there, over the rows given.
@@ -230,45 +257,9 @@ pub(super) fn fit(
         for step in [1usize, 2, 4] {
             for edge in 0..4 {
                 for grow in [true, false] {
-                    let mut r = best;
-                    let ok = match (edge, grow) {
-                        (0, true) if r.i0 >= step => {
-                            r.i0 -= step;
-                            true
-                        }
-                        (0, false) if r.i0 + step <= r.i1 => {
-                            r.i0 += step;
-                            true
-                        }
-                        (1, true) if r.i1 + step < w => {
-                            r.i1 += step;
-                            true
-                        }
-                        (1, false) if r.i1 >= r.i0 + step => {
-                            r.i1 -= step;
-                            true
-                        }
-                        (2, true) if r.j0 >= step => {
-                            r.j0 -= step;
-                            true
-                        }
-                        (2, false) if r.j0 + step <= r.j1 => {
-                            r.j0 += step;
-                            true
-                        }
-                        (3, true) if r.j1 + step < h => {
-                            r.j1 += step;
-                            true
-                        }
-                        (3, false) if r.j1 >= r.j0 + step => {
-                            r.j1 -= step;
-                            true
-                        }
-                        _ => false,
-                    };
-                    if !ok {
+                    let Some(r) = best.moved(edge, grow, step, (w, h)) else {
                         continue;
-                    }
+                    };
                     if let Some(ll) = score(r) {
                         if ll > next.map_or(best_ll, |(_, v)| v) {
                             next = Some((r, ll));
