@@ -38,7 +38,7 @@
 
 use crate::field::ActivityField;
 use crate::record::Record;
-use radsurf_math::exposure::{distance_to_segment, segment_exposure};
+use radsurf_math::exposure::{distance_to_segment, segment_exposure, ExposureRow};
 use radsurf_math::grid::Grid;
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::{Calibration, Point};
@@ -329,37 +329,101 @@ struct Columns {
     vals: Vec<f32>,
 }
 
+/// One record's detector path, as a model row needs it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct DetectorPath {
+    /// Start of the segment.
+    pub(crate) p0: Point,
+    /// End of the segment.
+    pub(crate) p1: Point,
+    /// Duration, seconds.
+    pub(crate) dt: f64,
+    /// The detector's sensitivity.
+    pub(crate) chi: f64,
+    /// Height above the ground, metres.
+    pub(crate) standoff: f64,
+}
+
+/// Record `o`'s row of the model: every cell of `region` whose centre is within `reach` of
+/// its segment, in the grid's span order, with the exposure `chi * segment_exposure` as an
+/// `f32` (positive and finite entries only). The row's shortcut ([`ExposureRow`]) gives the
+/// per-point functions' bits wherever it is clear of the reach and of an `f32` rounding
+/// boundary by far more than its error (1e-14), and defers to them elsewhere: the same row,
+/// to the bit, at a fraction of the cost.
+pub(crate) fn model_row(
+    grid: &Grid,
+    region: &ConvexPolygon,
+    reach: f64,
+    o: &DetectorPath,
+) -> Vec<(u32, f32)> {
+    let c = Point::new(0.5 * (o.p0.x + o.p1.x), 0.5 * (o.p0.y + o.p1.y));
+    let half = 0.5 * (o.p1 - o.p0).norm();
+    let nx = grid.nx();
+    let mut row = Vec::new();
+    let exact = |q: Point| {
+        (distance_to_segment(q, o.p0, o.p1) <= reach)
+            .then(|| (o.chi * segment_exposure(q, o.p0, o.p1, o.dt, o.standoff)) as f32)
+    };
+    let fast = ExposureRow::new(o.p0, o.p1, o.dt, o.standoff);
+    let reach2 = reach * reach;
+    grid.for_each_span(region, Some((c, reach + half)), |j, cols| {
+        for i in cols {
+            let q = grid.center(i, j);
+            let v = match &fast {
+                Some(f) => {
+                    let d2 = f.distance2(q);
+                    if (d2 - reach2).abs() <= 1e-9 * reach2 {
+                        exact(q)
+                    } else if d2 > reach2 {
+                        None
+                    } else {
+                        let e = o.chi * f.exposure(q);
+                        let (lo, hi) = ((e * (1.0 - 1e-12)) as f32, (e * (1.0 + 1e-12)) as f32);
+                        if lo == hi {
+                            Some(lo)
+                        } else {
+                            exact(q)
+                        }
+                    }
+                }
+                None => exact(q),
+            };
+            if let Some(v) = v.filter(|v| *v > 0.0 && v.is_finite()) {
+                row.push(((j * nx + i) as u32, v));
+            }
+        }
+    });
+    row
+}
+
 fn build(
     records: &[Record],
     grid: &Grid,
     region: &ConvexPolygon,
     reach: f64,
 ) -> (Vec<usize>, Columns) {
-    // First each record's cells (the region's within reach, in the grid's span order) and
-    // each cell's number of entries; then the exposures written straight into place, so
-    // that records stay in their canonical order within a cell and the matrix is never held
-    // twice (4 + 12 bytes an entry while it is built, not 16 + 12).
+    // First each record's row (the region's cells within reach, in the grid's span order,
+    // with their exposures), over the cores; then the rows scattered into columns, so that
+    // records stay in their canonical order within a cell. Each entry is computed as one
+    // record alone would, so the bits do not depend on the thread count.
     let total = grid.nx() * grid.ny();
+    let row_of = |r: &Record| {
+        let seg = DetectorPath {
+            p0: Point::new(r.p0[0], r.p0[1]),
+            p1: Point::new(r.p1[0], r.p1[1]),
+            dt: r.duration(),
+            chi: r.chi,
+            standoff: r.standoff_m,
+        };
+        model_row(grid, region, reach, &seg)
+    };
+    let rows_of: Vec<Vec<(u32, f32)>> = crate::par::map(records, 64, row_of);
     let mut count = vec![0usize; total + 1];
-    let mut cells_of: Vec<u32> = Vec::new();
-    let mut first = Vec::with_capacity(records.len() + 1);
-    for r in records {
-        first.push(cells_of.len());
-        let p0 = Point::new(r.p0[0], r.p0[1]);
-        let p1 = Point::new(r.p1[0], r.p1[1]);
-        let c = Point::new(0.5 * (p0.x + p1.x), 0.5 * (p0.y + p1.y));
-        let half = 0.5 * (p1 - p0).norm();
-        grid.for_each_span(region, Some((c, reach + half)), |j, cols| {
-            for i in cols {
-                if distance_to_segment(grid.center(i, j), p0, p1) <= reach {
-                    let g = j * grid.nx() + i;
-                    cells_of.push(g as u32);
-                    count[g + 1] += 1;
-                }
-            }
-        });
+    for row in &rows_of {
+        for &(g, _) in row {
+            count[g as usize + 1] += 1;
+        }
     }
-    first.push(cells_of.len());
     for g in 0..total {
         count[g + 1] += count[g];
     }
@@ -367,42 +431,13 @@ fn build(
     let mut rows = vec![0u32; n];
     let mut vals = vec![0.0f32; n];
     let mut fill = count.clone();
-    let mut degenerate = false;
-    for (ri, r) in records.iter().enumerate() {
-        let p0 = Point::new(r.p0[0], r.p0[1]);
-        let p1 = Point::new(r.p1[0], r.p1[1]);
-        let dt = r.duration();
-        for &g in &cells_of[first[ri]..first[ri + 1]] {
-            let g = g as usize;
-            let q = grid.center(g % grid.nx(), g / grid.nx());
-            let a = (r.chi * segment_exposure(q, p0, p1, dt, r.standoff_m)) as f32;
-            degenerate |= !(a > 0.0 && a.is_finite());
-            let at = &mut fill[g];
+    for (ri, row) in rows_of.into_iter().enumerate() {
+        for (g, a) in row {
+            let at = &mut fill[g as usize];
             rows[*at] = ri as u32;
             vals[*at] = a;
             *at += 1;
         }
-    }
-    drop(cells_of);
-    if degenerate {
-        // An exposure that underflowed or is not finite has no entry: squeeze those out,
-        // keeping every other entry where it is in its cell's order.
-        let (mut k, mut out) = (0usize, 0usize);
-        let mut kept = vec![0usize; total + 1];
-        for g in 0..total {
-            while k < count[g + 1] {
-                if vals[k] > 0.0 && vals[k].is_finite() {
-                    rows[out] = rows[k];
-                    vals[out] = vals[k];
-                    out += 1;
-                }
-                k += 1;
-            }
-            kept[g + 1] = out;
-        }
-        rows.truncate(out);
-        vals.truncate(out);
-        count = kept;
     }
     let mut cells = Vec::new();
     let mut start = Vec::new();
@@ -818,10 +853,13 @@ impl Reconstruction {
             let w = (sweeps as f64 / CONTINUATION as f64).min(1.0);
             let (nu, spike) = (cfg.nu * w, cfg.spike * w);
             sweeps += 1;
-            let full = sweeps <= FULL_CONTINUATION;
-            for &j in &order {
-                if full || state.a[j] > 0.0 {
-                    state.update(j, nu, spike);
+            if sweeps <= FULL_CONTINUATION {
+                state.full_sweep(&order, nu, spike);
+            } else {
+                for &j in &order {
+                    if state.a[j] > 0.0 {
+                        state.update(j, nu, spike);
+                    }
                 }
             }
         }
@@ -1067,16 +1105,56 @@ impl Solver<'_> {
             let moved = self.gather_pass(order, neighbours, nu, spike)
                 + self.dissolve_pass(order, neighbours, centres, cfg.block_m, nu, spike);
             *sweeps += 1;
-            let mut change = 0.0;
-            for &j in order {
-                change += self.update(j, nu, spike);
-            }
+            let change = self.full_sweep(order, nu, spike);
             let total: f64 = self.a.iter().sum();
             if moved == 0 && change <= cfg.tolerance * total.max(eps) {
                 return true;
             }
         }
         false
+    }
+
+    /// One update of every unknown in `order`; returns the sum of how much each moved.
+    ///
+    /// Most unknowns hold nothing and stay at zero, which their data term's gradient there
+    /// tells: `sum_r A_rj k_r / mu_r - sum_r A_rj`. Each record's `k_r / mu_r` is kept here
+    /// for the sweep (exact while nothing moves, refreshed over a column whose unknown
+    /// moved), so that an unknown's look costs a multiply-add per entry, not a division.
+    /// Only a gradient clearly below zero (by more than `1e-9` of its terms' size, far above
+    /// either sum's rounding) is taken from it; any other goes to [`Self::update`], which
+    /// computes its own: the same decisions, so the same bits, as updating every unknown.
+    fn full_sweep(&mut self, order: &[usize], nu: f64, spike: f64) -> f64 {
+        let mut q: Vec<f64> = self
+            .k
+            .iter()
+            .zip(&self.mu)
+            .map(|(&k, &m)| if k > 0.0 { k / m } else { 0.0 })
+            .collect();
+        let mut change = 0.0;
+        for &j in order {
+            if self.a[j] == 0.0 {
+                let (rows, vals) = self.col(j);
+                let g: f64 = rows
+                    .iter()
+                    .zip(vals)
+                    .map(|(&r, &v)| f64::from(v) * q[r as usize])
+                    .sum();
+                if g - self.sums[j] < -1e-9 * (g + self.sums[j]) {
+                    continue;
+                }
+            }
+            let d = self.update(j, nu, spike);
+            if d != 0.0 {
+                let (s, e) = (self.cols.start[j], self.cols.start[j + 1]);
+                for &r in &self.cols.rows[s..e] {
+                    let r = r as usize;
+                    let k = self.k[r];
+                    q[r] = if k > 0.0 { k / self.mu[r] } else { 0.0 };
+                }
+            }
+            change += d;
+        }
+        change
     }
 
     /// Unknown `j`'s column: `(records, A_rj)`.

@@ -132,7 +132,7 @@ fn without(ps: &Params, s: usize) -> Params {
 }
 
 /// Negative log-likelihood, up to a constant (`Σ mu - k ln mu`).
-fn nll(obs: &[Obs], ps: &Params) -> f64 {
+pub(crate) fn nll(obs: &[Obs], ps: &Params) -> f64 {
     nll_on(obs, None, ps)
 }
 
@@ -206,6 +206,40 @@ fn fit_beside(obs: &[Obs], base: &[f64], ps: Params, iterations: usize) -> (Para
     fit_on(obs, Some(base), ps, iterations)
 }
 
+/// Records farther than this from every source of a trial take no part in the trial's short
+/// fit ([`fit_near`]), in sensing ranges. At three ranges a source is seen at most a ninth as
+/// strongly as at one, and its position's information (falling as the distance's sixth power)
+/// is nearly all nearer.
+const RANK_REACH_RANGES: f64 = 3.0;
+
+/// A short fit of the sources `ps` alone, each record expecting `base` besides them, over
+/// the records within `reach` of a point of `at` (the trial's starting points): returns the
+/// fitted sources and the change of the NLL from `base` alone to `base` with them, over
+/// those records. A proposal's gain is nearly all in the records near it: ranking proposals
+/// by it costs each a fraction of a fit over every record. Only a ranking: what is kept is
+/// then fitted over every record.
+pub(crate) fn fit_near(
+    obs: &[Obs],
+    base: &[f64],
+    ps: Params,
+    at: &[Point],
+    reach: f64,
+    iterations: usize,
+) -> (Params, f64) {
+    let (near, near_base): (Vec<Obs>, Vec<f64>) = obs
+        .iter()
+        .zip(base)
+        .filter(|(o, _)| {
+            at.iter()
+                .any(|&x| radsurf_math::exposure::distance_to_segment(x, o.p0, o.p1) <= reach)
+        })
+        .map(|(o, b)| (*o, *b))
+        .unzip();
+    let before = nll_on(&near, Some(&near_base), &Vec::new());
+    let (t, v) = fit_on(&near, Some(&near_base), ps, iterations);
+    (t, v - before)
+}
+
 fn fit_on(obs: &[Obs], base: Option<&[f64]>, mut ps: Params, iterations: usize) -> (Params, f64) {
     let mut cur = nll_on(obs, base, &ps);
     if ps.is_empty() {
@@ -256,16 +290,18 @@ fn fit_on(obs: &[Obs], base: Option<&[f64]>, mut ps: Params, iterations: usize) 
 /// move that fits better, until none does. The likelihood of a source seen from a robot's
 /// stops is not unimodal: a fit started from a candidate settled 0.9 m from the source,
 /// 170 nats worse than the fit from the truth, with a position uncertainty of 0.02 m.
-fn polish(obs: &[Obs], mut ps: Params, mut cur: f64) -> (Params, f64) {
+fn polish(obs: &[Obs], mut ps: Params, mut cur: f64, reach: f64) -> (Params, f64) {
     for _ in 0..4 {
         let mut moved = false;
         for s in 0..ps.len() {
-            // The moves are short fits of source `s` alone, the others held; the best is
-            // then fitted with all of them.
+            // The moves are short fits of source `s` alone, the others held, over the
+            // records near it ([`fit_near`]); the best is then fitted with all of them over
+            // every record.
             let others = without(&ps, s);
             let base = base_counts(obs, &others);
-            let here = nll_on(obs, Some(&base), &vec![ps[s]]);
             let from = ps[s];
+            let at = [Point::new(from[0], from[1])];
+            let (_, here) = fit_near(obs, &base, vec![from], &at, reach, 0);
             let trials: Vec<[f64; 3]> = [0.75, 1.5, 3.0]
                 .into_iter()
                 .flat_map(|radius| {
@@ -278,7 +314,9 @@ fn polish(obs: &[Obs], mut ps: Params, mut cur: f64) -> (Params, f64) {
                     })
                 })
                 .collect();
-            let fitted = par::map(&trials, 2, |trial| fit_beside(obs, &base, vec![*trial], 8));
+            let fitted = par::map(&trials, 2, |trial| {
+                fit_near(obs, &base, vec![*trial], &at, reach, 8)
+            });
             let mut best: Option<([f64; 3], f64)> = None;
             for (t, v) in fitted {
                 if v < best.as_ref().map_or(here, |b| b.1) {
@@ -481,9 +519,11 @@ pub fn locate_seeded(
             })
             .copied()
             .collect();
+        let rank_reach = RANK_REACH_RANGES * reach;
         let proposed = par::map(&open, 2, |&(c, v)| {
             let new = init_source(&obs, &ps, c, 2.0 * reach, v);
-            fit_beside(&obs, &held, vec![new], 8)
+            let (t, gain) = fit_near(&obs, &held, vec![new], &[c], rank_reach, 8);
+            (t, cur + gain)
         });
         for (t, score) in proposed {
             let mut trial = ps.clone();
@@ -500,11 +540,22 @@ pub fn locate_seeded(
         let splits: Vec<(usize, (f64, f64))> = (0..ps.len())
             .flat_map(|s| [(1.5, 0.0), (0.0, 1.5), (1.06, 1.06), (1.06, -1.06)].map(|d| (s, d)))
             .collect();
+        // A split's gain: its two halves' change over the records near the source, from
+        // the others alone, less the source's own.
+        let own: Vec<f64> = (0..ps.len())
+            .map(|s| {
+                let at = Point::new(ps[s][0], ps[s][1]);
+                let (_, gain) = fit_near(&obs, &others[s].1, vec![ps[s]], &[at], rank_reach, 0);
+                gain
+            })
+            .collect();
         let halved = par::map(&splits, 2, |&(s, (dx, dy))| {
             let p = ps[s];
             let half = p[2] - std::f64::consts::LN_2;
             let halves = vec![[p[0] - dx, p[1] - dy, half], [p[0] + dx, p[1] + dy, half]];
-            fit_beside(&obs, &others[s].1, halves, 8)
+            let at = Point::new(p[0], p[1]);
+            let (t, gain) = fit_near(&obs, &others[s].1, halves, &[at], rank_reach, 8);
+            (t, cur + gain - own[s])
         });
         for (&(s, _), (t, score)) in splits.iter().zip(halved) {
             let mut trial = others[s].0.clone();
@@ -530,8 +581,9 @@ pub fn locate_seeded(
     if ps.is_empty() {
         return Vec::new();
     }
-    let (ps, _) = polish(&obs, ps, cur);
+    let (ps, _) = polish(&obs, ps, cur, RANK_REACH_RANGES * reach);
     let (ps, cur) = fit(&obs, ps, 60);
+    let (ps, cur) = drop_unneeded(&obs, ps, cur, cfg.min_lr);
     let (ps, mirrors) = mirrored(&obs, &region, ps, cur);
     let mut found = sources_of(&obs, &ps);
     for (f, m) in found.iter_mut().zip(mirrors) {
@@ -547,6 +599,37 @@ pub fn locate_seeded(
         }
     }
     found
+}
+
+/// Drops, one at a time, each source that the others, refitted without it, explain within
+/// the test it passed when it was added (twice the NLL's rise below `min_lr`), the one
+/// costing least first. Sources are added one at a time and moved later: a source added to
+/// make up for another one's wrong place is not needed once the polish has moved that one
+/// (close_pair seed 3: an 11.9 cps source 1.5 m from a 300 cps one, the pair fitted 3 nats
+/// better than the one alone).
+pub(crate) fn drop_unneeded(
+    obs: &[Obs],
+    mut ps: Params,
+    mut cur: f64,
+    min_lr: f64,
+) -> (Params, f64) {
+    while ps.len() > 1 {
+        let indices: Vec<usize> = (0..ps.len()).collect();
+        let without_each = par::map(&indices, 1, |&s| fit(obs, without(&ps, s), 60));
+        let Some((t, v)) = without_each
+            .into_iter()
+            .filter(|(_, v)| v.is_finite())
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+        else {
+            break;
+        };
+        if 2.0 * (v - cur) >= min_lr {
+            break;
+        }
+        ps = t;
+        cur = v;
+    }
+    (ps, cur)
 }
 
 /// Records within this of a source show where it was seen from, for [`mirrored`], metres.

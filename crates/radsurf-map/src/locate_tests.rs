@@ -224,3 +224,68 @@ fn a_source_seen_from_one_straight_lane_has_its_mirror_image_as_a_second_mode() 
         }
     }
 }
+
+#[test]
+fn a_source_the_others_explain_once_refitted_is_dropped_and_real_ones_stay() {
+    // One 300 cps source, fitted with a 12 cps companion 1.5 m off (what the greedy search
+    // adds where the strong one was first placed wrong): the companion is dropped. A second
+    // real source 15 m away stays.
+    let cfg = LocateConfig::default();
+    for seed in 1..4 {
+        for (truth, want) in [
+            (&[(20.0, 20.0, 300.0)][..], 1usize),
+            (&[(20.0, 20.0, 300.0), (20.0, 35.0, 200.0)][..], 2),
+        ] {
+            let map = survey(40.0, truth, 6.0, seed);
+            let obs: Vec<crate::locate::Obs> =
+                map.records().map(crate::locate::Obs::from).collect();
+            let mut start: Vec<[f64; 3]> = truth.iter().map(|&(x, y, a)| [x, y, a.ln()]).collect();
+            start.push([21.5, 20.0, 12f64.ln()]);
+            let (ps, v) = crate::locate::fit(&obs, start, 60);
+            assert_eq!(ps.len(), want + 1);
+            let (kept, w) = crate::locate::drop_unneeded(&obs, ps, v, cfg.min_lr);
+            assert_eq!(kept.len(), want, "seed {seed}: {kept:?}");
+            // What is kept is a fit of the rest: no better than with the companion, and
+            // within the test's margin of it.
+            assert!(
+                w >= v - 1e-6 && 2.0 * (w - v) < cfg.min_lr,
+                "seed {seed}: {v} {w}"
+            );
+            for &(x, y, _) in truth {
+                assert!(
+                    kept.iter().any(|p| (p[0] - x).hypot(p[1] - y) < 1.5),
+                    "seed {seed}: {kept:?}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn a_proposal_ranked_over_the_records_near_it_gains_what_it_gains_over_all() {
+    // The ranking's gain of one source over the records within three sensing ranges of it,
+    // against the NLL's fall over every record (computed here from two full fits): within
+    // a few percent, and the same place to centimetres.
+    for seed in 1..4 {
+        let map = survey(60.0, &[(30.0, 30.0, 200.0)], 6.0, seed);
+        let obs: Vec<crate::locate::Obs> = map.records().map(crate::locate::Obs::from).collect();
+        let start = vec![[29.0, 31.0, 150f64.ln()]];
+        let background = crate::locate::nll(&obs, &Vec::new());
+        let (full, v) = crate::locate::fit(&obs, start.clone(), 60);
+        let base: Vec<f64> = map
+            .records()
+            .map(|r| r.background_cps * r.duration())
+            .collect();
+        let reach = map.config().performance.range();
+        let at = [Point::new(29.0, 31.0)];
+        let (near, gain) = crate::locate::fit_near(&obs, &base, start, &at, 3.0 * reach, 60);
+        let fall = v - background;
+        assert!(fall < -100.0, "seed {seed}: {fall}");
+        assert!(
+            (gain - fall).abs() < 0.05 * fall.abs(),
+            "seed {seed}: {gain} {fall}"
+        );
+        let d = (near[0][0] - full[0][0]).hypot(near[0][1] - full[0][1]);
+        assert!(d < 0.05, "seed {seed}: {d}");
+    }
+}

@@ -30,11 +30,12 @@
 use crate::change::{self, Change, ChangeConfig, Segment};
 use crate::footprint::{Fingerprint, Memo};
 use crate::joint::{
-    coordinate_update, derivatives3, expected_background, JointConfig, JointError, SparsityPrior,
+    coordinate_update, derivatives3, expected_background, model_row, DetectorPath, JointConfig,
+    JointError, SparsityPrior,
 };
 use crate::record::Record;
 use nalgebra::{Matrix3, Vector3};
-use radsurf_math::exposure::{distance_to_segment, segment_exposure, ExposureRow};
+use radsurf_math::exposure::{distance_to_segment, segment_exposure};
 use radsurf_math::grid::Grid;
 use radsurf_math::measurement::splitmix64;
 use radsurf_math::polygon::ConvexPolygon;
@@ -448,51 +449,22 @@ impl Tracker {
         Ok(())
     }
 
-    /// Record `o`'s row: every cell of the region within the model's reach of its segment.
+    /// Record `o`'s row: every cell of the region within the model's reach of its segment
+    /// ([`model_row`], as the canonical solve's).
     fn row(&self, o: &Obs) -> Row {
-        let reach = self.cfg.joint.reach_m;
-        let c = Point::new(0.5 * (o.p0.x + o.p1.x), 0.5 * (o.p0.y + o.p1.y));
-        let half = 0.5 * (o.p1 - o.p0).norm();
-        let nx = self.grid.nx();
-        let mut row = Vec::new();
-        let grid = self.grid;
-        // The entry as the per-point functions give it; the row's shortcut gives the same
-        // bits wherever it is clear of the reach and of an `f32` rounding boundary by far
-        // more than its error (1e-14), and defers to them elsewhere.
-        let exact = |q: Point| {
-            (distance_to_segment(q, o.p0, o.p1) <= reach)
-                .then(|| (o.chi * segment_exposure(q, o.p0, o.p1, o.dt, o.standoff)) as f32)
+        let path = DetectorPath {
+            p0: o.p0,
+            p1: o.p1,
+            dt: o.dt,
+            chi: o.chi,
+            standoff: o.standoff,
         };
-        let fast = ExposureRow::new(o.p0, o.p1, o.dt, o.standoff);
-        let reach2 = reach * reach;
-        grid.for_each_span(&self.region, Some((c, reach + half)), |j, cols| {
-            for i in cols {
-                let q = grid.center(i, j);
-                let v = match &fast {
-                    Some(f) => {
-                        let d2 = f.distance2(q);
-                        if (d2 - reach2).abs() <= 1e-9 * reach2 {
-                            exact(q)
-                        } else if d2 > reach2 {
-                            None
-                        } else {
-                            let e = o.chi * f.exposure(q);
-                            let (lo, hi) = ((e * (1.0 - 1e-12)) as f32, (e * (1.0 + 1e-12)) as f32);
-                            if lo == hi {
-                                Some(lo)
-                            } else {
-                                exact(q)
-                            }
-                        }
-                    }
-                    None => exact(q),
-                };
-                if let Some(v) = v.filter(|v| *v > 0.0 && v.is_finite()) {
-                    row.push(((j * nx + i) as u32, v));
-                }
-            }
-        });
-        Row(row)
+        Row(model_row(
+            &self.grid,
+            &self.region,
+            self.cfg.joint.reach_m,
+            &path,
+        ))
     }
 
     fn prior(&self) -> SparsityPrior {
