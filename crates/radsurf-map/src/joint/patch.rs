@@ -18,9 +18,14 @@
 //! exposure of any rectangle costs four lookups; the rectangle's activity is the
 //! one-dimensional Poisson optimum given the rest of the map (background and the other
 //! points), and its edges move one at a time by 1, 2 or 4 cells while that raises the
-//! likelihood. Axis-aligned: on a strip at a slant (80 m x 4 m at 27 degrees, a test of
-//! road_spill's), the rectangle lost to the cells and blocks and the maps were those
-//! without it (IoU 0.70 and 0.75 for surf and the lawnmower, seed 1).
+//! likelihood.
+//!
+//! Where the points lie along a line at a slant (module function `slant`), a rectangle
+//! along that line is fitted too, on a lattice turned to it, and the one that raises the
+//! likelihood more is kept. Along the axes alone, road_spill's 80 m x 4 m strip turned to
+//! 27 degrees (a test scenario) was best held by a rectangle of 1700-3000 cells around it,
+//! which lost to the cells and blocks: IoU 0.70-0.75 over surf and lawnmower seeds 1-2.
+//! Along the line: 0.74-0.97.
 
 use super::Columns;
 use radsurf_math::grid::Grid;
@@ -135,6 +140,9 @@ fn profile(rows: &[(f64, f64, f64)]) -> (f64, f64) {
 /// other sources), with counts `k`: the rectangle's cells as unknown indices, ascending,
 /// or `None` where no rectangle of two or more cells holds activity. `unknown_of` maps a
 /// grid index to its unknown cell (`usize::MAX` outside the region).
+///
+/// The rectangle is tried along the grid's axes and, where the points lie along a line at
+/// a slant ([`slant`]), along that line; the one that raises the likelihood more is kept.
 pub(super) fn fit(
     grid: &Grid,
     unknown_of: &[usize],
@@ -143,37 +151,177 @@ pub(super) fn fit(
     offset: &[f64],
     points: &[Point],
 ) -> Option<Vec<usize>> {
+    let axes = fit_along(grid, unknown_of, cols, k, offset, points, None);
+    let Some(angle) = slant(points) else {
+        return axes.map(|(m, _)| m);
+    };
+    let along = fit_along(grid, unknown_of, cols, k, offset, points, Some(angle));
+    match (axes, along) {
+        (Some(a), Some(b)) => Some(if b.1 > a.1 { b.0 } else { a.0 }),
+        (a, b) => a.or(b).map(|(m, _)| m),
+    }
+}
+
+/// Points spread along a line this much more than across it (as variances) lie along it.
+const LINE_RATIO: f64 = 16.0;
+
+/// A line within this of a grid axis is the axis for the rectangle, radians (5 degrees):
+/// the axis-aligned rectangle is then nearly the same cells.
+const AXIS_TOLERANCE: f64 = 5.0 * std::f64::consts::PI / 180.0;
+
+/// The direction of the line that `points` lie along, radians in `(-pi/2, pi/2]`, if they
+/// are two or more, spread along it [`LINE_RATIO`] times more than across, and the line is
+/// not within [`AXIS_TOLERANCE`] of a grid axis.
+fn slant(points: &[Point]) -> Option<f64> {
+    if points.len() < 2 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let (mx, my) = points
+        .iter()
+        .fold((0.0, 0.0), |(x, y), p| (x + p.x / n, y + p.y / n));
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    for p in points {
+        let (dx, dy) = (p.x - mx, p.y - my);
+        sxx += dx * dx;
+        syy += dy * dy;
+        sxy += dx * dy;
+    }
+    // The covariance's eigenvalues and its major axis's direction.
+    let half_trace = 0.5 * (sxx + syy);
+    let root = (0.25 * (sxx - syy) * (sxx - syy) + sxy * sxy).sqrt();
+    let (big, small) = (half_trace + root, half_trace - root);
+    if big.is_nan() || big <= 0.0 || big < LINE_RATIO * small.max(0.0) {
+        return None;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let quarter = std::f64::consts::FRAC_PI_2;
+    let off_axis = (angle / quarter - (angle / quarter).round()).abs() * quarter;
+    (off_axis > AXIS_TOLERANCE).then_some(angle)
+}
+
+/// [`fit`] along the grid's axes (`angle` `None`: the rectangle's cells are whole columns
+/// and rows of grid cells) or along the direction `angle` (the cells whose centres fall in
+/// a rectangle of a lattice of half the grid's cell size turned by `angle`, about the
+/// points' mean). Returns the rectangle's cells and the log-likelihood's rise from no rectangle to
+/// it.
+#[allow(clippy::too_many_arguments)]
+fn fit_along(
+    grid: &Grid,
+    unknown_of: &[usize],
+    cols: &Columns,
+    k: &[f64],
+    offset: &[f64],
+    points: &[Point],
+    angle: Option<f64>,
+) -> Option<(Vec<usize>, f64)> {
     if points.is_empty() {
         return None;
     }
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for p in points {
-        x0 = x0.min(p.x);
-        x1 = x1.max(p.x);
-        y0 = y0.min(p.y);
-        y1 = y1.max(p.y);
+    let nx = grid.nx();
+    // A bin's sides along and across, and the box's margin across: along the axes a cell
+    // and [`MARGIN_M`]. At a slant the bins' edges do not fall between cell centres, and
+    // bins a cell wide miss a strip's long edges by up to half a cell each: half a cell
+    // across (a strip's ends are two cells of its length, its edges most of its cells).
+    // Points along a line lie on its middle, so half the margin across keeps the tables of
+    // a long strip within [`MAX_TABLE`] (road_spill's 80 m strip at 27 degrees: 13.6
+    // million entries with half-cell bins both ways and the whole margin, 6.2 with these).
+    let (du, dv, margin_u, margin_v) = if angle.is_some() {
+        (
+            grid.cell(),
+            0.5 * grid.cell(),
+            1.5 * MARGIN_M,
+            0.5 * MARGIN_M,
+        )
+    } else {
+        (grid.cell(), grid.cell(), MARGIN_M, MARGIN_M)
+    };
+    // The frame: `(u, v)` of a point, along and across; the lattice's bins start at
+    // `(u_lo, v_lo)`. Along the axes, the frame is the grid's own and a bin is a cell.
+    let (c, e1) = match angle {
+        None => (Point::origin(), nalgebra::Vector2::new(1.0, 0.0)),
+        Some(t) => {
+            let n = points.len() as f64;
+            let m = points
+                .iter()
+                .fold(nalgebra::Vector2::zeros(), |m, p| m + p.coords / n);
+            (Point::from(m), nalgebra::Vector2::new(t.cos(), t.sin()))
+        }
+    };
+    let e2 = nalgebra::Vector2::new(-e1.y, e1.x);
+    let frame = |p: Point| ((p - c).dot(&e1), (p - c).dot(&e2));
+    let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &p in points {
+        let (u, v) = frame(p);
+        u0 = u0.min(u);
+        u1 = u1.max(u);
+        v0 = v0.min(v);
+        v1 = v1.max(v);
     }
-    let cols_range = grid.columns_in(x0 - MARGIN_M, x1 + MARGIN_M);
-    let rows_range = grid.rows_in(y0 - MARGIN_M, y1 + MARGIN_M);
-    let (w, h) = (cols_range.len(), rows_range.len());
-    if w == 0 || h == 0 {
+    // Each unknown cell of the search's box with its bin `(a, b)`, in grid order.
+    let mut in_box: Vec<(usize, usize, usize)> = Vec::new();
+    // The first bin along and across as `(origin, index)`: bin `a` covers `origin + (index
+    // + a) cell` on.
+    let (w, h, u_first, v_first);
+    match angle {
+        None => {
+            let cols_range = grid.columns_in(u0 - MARGIN_M, u1 + MARGIN_M);
+            let rows_range = grid.rows_in(v0 - MARGIN_M, v1 + MARGIN_M);
+            (w, h) = (cols_range.len(), rows_range.len());
+            u_first = (grid.origin().x, cols_range.start);
+            v_first = (grid.origin().y, rows_range.start);
+            for (b, j) in rows_range.clone().enumerate() {
+                for (a, i) in cols_range.clone().enumerate() {
+                    let u = unknown_of[j * nx + i];
+                    if u != usize::MAX {
+                        in_box.push((u, a, b));
+                    }
+                }
+            }
+        }
+        Some(_) => {
+            let (u_lo, v_lo) = (u0 - margin_u, v0 - margin_v);
+            (u_first, v_first) = ((u_lo, 0), (v_lo, 0));
+            let (u_hi, v_hi) = (u1 + margin_u, v1 + margin_v);
+            w = ((u_hi - u_lo) / du).ceil() as usize;
+            h = ((v_hi - v_lo) / dv).ceil() as usize;
+            // The box's corners bound the grid cells to look at.
+            let corners = [(u_lo, v_lo), (u_hi, v_lo), (u_lo, v_hi), (u_hi, v_hi)]
+                .into_iter()
+                .map(|(u, v)| c + e1 * u + e2 * v);
+            let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+            for q in corners {
+                x0 = x0.min(q.x);
+                x1 = x1.max(q.x);
+                y0 = y0.min(q.y);
+                y1 = y1.max(q.y);
+            }
+            for j in grid.rows_in(y0, y1) {
+                for i in grid.columns_in(x0, x1) {
+                    let u = unknown_of[j * nx + i];
+                    if u == usize::MAX {
+                        continue;
+                    }
+                    let (pu, pv) = frame(grid.center(i, j));
+                    let (a, b) = (((pu - u_lo) / du).floor(), ((pv - v_lo) / dv).floor());
+                    if a >= 0.0 && b >= 0.0 && (a as usize) < w && (b as usize) < h {
+                        in_box.push((u, a as usize, b as usize));
+                    }
+                }
+            }
+        }
+    }
+    if w == 0 || h == 0 || in_box.is_empty() {
         return None;
     }
-    // Records seeing the box, in record order, and each one's exposures per box cell.
-    let nx = grid.nx();
+    // Records seeing the box, in record order, and each one's exposures per bin.
     let mut local = vec![usize::MAX; k.len()];
     let mut seen: Vec<usize> = Vec::new();
-    for j in rows_range.clone() {
-        for i in cols_range.clone() {
-            let u = unknown_of[j * nx + i];
-            if u == usize::MAX {
-                continue;
-            }
-            for &r in &cols.rows[cols.start[u]..cols.start[u + 1]] {
-                if local[r as usize] == usize::MAX {
-                    local[r as usize] = 0;
-                    seen.push(r as usize);
-                }
+    for &(u, _, _) in &in_box {
+        for &r in &cols.rows[cols.start[u]..cols.start[u + 1]] {
+            if local[r as usize] == usize::MAX {
+                local[r as usize] = 0;
+                seen.push(r as usize);
             }
         }
     }
@@ -189,21 +337,15 @@ pub(super) fn fit(
         local[r] = l;
     }
     // Prefix sums: `table[l][(b + 1) * (w + 1) + (a + 1)]` is record `l`'s exposure to the
-    // box's cells of columns `..=a` and rows `..=b`; the cells, how many are unknowns.
+    // unknown cells of bins `..=a` along and `..=b` across; `count`, how many there are.
     let mut table = vec![0.0f64; seen.len() * stride];
     let mut count = vec![0usize; stride];
-    for (b, j) in rows_range.clone().enumerate() {
-        for (a, i) in cols_range.clone().enumerate() {
-            let at = (b + 1) * (w + 1) + (a + 1);
-            let u = unknown_of[j * nx + i];
-            if u == usize::MAX {
-                continue;
-            }
-            count[at] = 1;
-            for e in cols.start[u]..cols.start[u + 1] {
-                let l = local[cols.rows[e] as usize];
-                table[l * stride + at] += f64::from(cols.vals[e]);
-            }
+    for &(u, a, b) in &in_box {
+        let at = (b + 1) * (w + 1) + (a + 1);
+        count[at] += 1;
+        for e in cols.start[u]..cols.start[u + 1] {
+            let l = local[cols.rows[e] as usize];
+            table[l * stride + at] += f64::from(cols.vals[e]);
         }
     }
     let integrate = |v: &mut [f64]| {
@@ -239,17 +381,16 @@ pub(super) fn fit(
         let (a, ll) = profile(&rows);
         (a > 0.0 && ll.is_finite()).then_some(ll)
     };
-    // Start from the points' own bounding box, a cell wider each way.
-    let cell = |p: f64, origin: f64, first: usize, len: usize| -> usize {
-        let c = ((p - origin) / grid.cell()).floor() as i64 - first as i64;
+    // Start from the points' own bounding box, a bin wider each way.
+    let bin = |x: f64, (lo, first): (f64, usize), side: f64, len: usize| -> usize {
+        let c = ((x - lo) / side).floor() as i64 - first as i64;
         c.clamp(0, len as i64 - 1) as usize
     };
-    let (ox, oy) = (grid.origin().x, grid.origin().y);
     let mut best = Rect {
-        i0: cell(x0, ox, cols_range.start, w).saturating_sub(1),
-        i1: (cell(x1, ox, cols_range.start, w) + 1).min(w - 1),
-        j0: cell(y0, oy, rows_range.start, h).saturating_sub(1),
-        j1: (cell(y1, oy, rows_range.start, h) + 1).min(h - 1),
+        i0: bin(u0, u_first, du, w).saturating_sub(1),
+        i1: (bin(u1, u_first, du, w) + 1).min(w - 1),
+        j0: bin(v0, v_first, dv, h).saturating_sub(1),
+        j1: (bin(v1, v_first, dv, h) + 1).min(h - 1),
     };
     let mut best_ll = score(best)?;
     for _ in 0..MAX_MOVES {
@@ -276,15 +417,51 @@ pub(super) fn fit(
             _ => break,
         }
     }
-    let mut members = Vec::new();
-    for j in rows_range.start + best.j0..=rows_range.start + best.j1 {
-        for i in cols_range.start + best.i0..=cols_range.start + best.i1 {
-            let u = unknown_of[j * nx + i];
-            if u != usize::MAX {
-                members.push(u);
-            }
-        }
-    }
+    let mut members: Vec<usize> = in_box
+        .iter()
+        .filter(|&&(_, a, b)| (best.i0..=best.i1).contains(&a) && (best.j0..=best.j1).contains(&b))
+        .map(|&(u, _, _)| u)
+        .collect();
     members.sort_unstable();
-    (members.len() >= 2).then_some(members)
+    // The rise from no rectangle, over the records that see the box (the others see none).
+    rows.clear();
+    for &rec in &seen {
+        rows.push((k[rec], offset[rec], 0.0));
+    }
+    let none = profile(&rows).1;
+    (members.len() >= 2).then_some((members, best_ll - none))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::slant;
+    use approx::assert_relative_eq;
+    use radsurf_math::Point;
+
+    #[test]
+    fn points_along_a_slanted_line_have_its_direction_and_others_have_none() {
+        let along = |deg: f64| -> Vec<Point> {
+            let t = deg.to_radians();
+            [-9.0, -3.0, 2.0, 8.0]
+                .iter()
+                .zip([0.3, -0.4, 0.2, -0.1])
+                .map(|(&u, v)| {
+                    Point::new(
+                        20.0 + u * t.cos() - v * t.sin(),
+                        20.0 + u * t.sin() + v * t.cos(),
+                    )
+                })
+                .collect()
+        };
+        for deg in [27.0f64, -40.0, 60.0, 80.0] {
+            let got = slant(&along(deg)).expect("a slant").to_degrees();
+            assert_relative_eq!(got, deg, epsilon = 3.0);
+        }
+        // Along an axis (within five degrees) or not along a line at all: none.
+        assert_eq!(slant(&along(2.0)), None);
+        assert_eq!(slant(&along(91.0)), None);
+        let blob = [(0.0, 0.0), (3.0, 0.5), (1.0, 3.0), (2.5, 2.5)].map(|(x, y)| Point::new(x, y));
+        assert_eq!(slant(&blob), None);
+        assert_eq!(slant(&[Point::new(1.0, 1.0)]), None);
+    }
 }
