@@ -21,11 +21,11 @@
 //! likelihood.
 //!
 //! Where the points lie along a line at a slant (module function `slant`), a rectangle
-//! along that line is fitted too, on a lattice turned to it, and the one that raises the
-//! likelihood more is kept. Along the axes alone, road_spill's 80 m x 4 m strip turned to
-//! 27 degrees (a test scenario) was best held by a rectangle of 1700-3000 cells around it,
-//! which lost to the cells and blocks: IoU 0.70-0.75 over surf and lawnmower seeds 1-2.
-//! Along the line: 0.74-0.97.
+//! along that line is fitted too, on a lattice turned to it (and turned a few degrees
+//! further while that fits better), and the one that raises the likelihood more is kept.
+//! Along the axes alone, slanted_spill's 80 m x 4 m strip at 27 degrees was best held by a
+//! rectangle of 1700-3000 cells around it, which lost to the cells and blocks: IoU
+//! 0.68-0.75 over surf and lawnmower seeds 1-4. Along the line, turned: 0.79-0.97.
 
 use super::Columns;
 use radsurf_math::grid::Grid;
@@ -155,12 +155,53 @@ pub(super) fn fit(
     let Some(angle) = slant(points) else {
         return axes.map(|(m, _)| m);
     };
-    let along = fit_along(grid, unknown_of, cols, k, offset, points, Some(angle));
-    match (axes, along) {
+    // The points' line is a few degrees off a long strip's (over 80 m, two degrees put its
+    // ends three metres aside; slanted_spill surf seed 3's two groups of points fitted best
+    // 4-6 degrees off their lines): the rectangle is fitted along the line, then turned by
+    // [`SLANT_STEP_DEG`] each way while that raises the likelihood, at most
+    // [`SLANT_MAX_DEG`] from the line.
+    let fit_at = |turn: f64| {
+        fit_along(
+            grid,
+            unknown_of,
+            cols,
+            k,
+            offset,
+            points,
+            Some(angle + turn.to_radians()),
+        )
+    };
+    let mut along = fit_at(0.0).map(|b| (b, 0.0));
+    if let Some(((_, mut here), mut turn)) = along.clone() {
+        for dir in [-1.0, 1.0] {
+            if turn != 0.0 {
+                break;
+            }
+            let mut t = dir * SLANT_STEP_DEG;
+            while t.abs() <= SLANT_MAX_DEG {
+                match fit_at(t) {
+                    Some(b) if b.1 > here => {
+                        here = b.1;
+                        turn = t;
+                        along = Some((b, t));
+                        t += dir * SLANT_STEP_DEG;
+                    }
+                    _ => break,
+                }
+            }
+        }
+    }
+    match (axes, along.map(|(b, _)| b)) {
         (Some(a), Some(b)) => Some(if b.1 > a.1 { b.0 } else { a.0 }),
         (a, b) => a.or(b).map(|(m, _)| m),
     }
 }
+
+/// The slanted rectangle's turns from the points' line, degrees.
+const SLANT_STEP_DEG: f64 = 2.0;
+
+/// The most the slanted rectangle turns from the points' line, degrees.
+const SLANT_MAX_DEG: f64 = 10.0;
 
 /// Points spread along a line this much more than across it (as variances) lie along it.
 const LINE_RATIO: f64 = 16.0;
