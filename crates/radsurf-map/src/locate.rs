@@ -206,18 +206,22 @@ fn fit_beside(obs: &[Obs], base: &[f64], ps: Params, iterations: usize) -> (Para
     fit_on(obs, Some(base), ps, iterations)
 }
 
-/// Records farther than this from every source of a trial take no part in the trial's short
-/// fit ([`fit_near`]), in sensing ranges. At three ranges a source is seen at most a ninth as
-/// strongly as at one, and its position's information (falling as the distance's sixth power)
-/// is nearly all nearer.
+/// Records farther than this from a source take no part in the polish's short fits of its
+/// moves ([`fit_near`]), in sensing ranges. At three ranges a source is seen at most a ninth
+/// as strongly as at one, and its position's information (falling as the distance's sixth
+/// power) is nearly all nearer.
 const RANK_REACH_RANGES: f64 = 3.0;
 
 /// A short fit of the sources `ps` alone, each record expecting `base` besides them, over
 /// the records within `reach` of a point of `at` (the trial's starting points): returns the
 /// fitted sources and the change of the NLL from `base` alone to `base` with them, over
-/// those records. A proposal's gain is nearly all in the records near it: ranking proposals
-/// by it costs each a fraction of a fit over every record. Only a ranking: what is kept is
-/// then fitted over every record.
+/// those records. A move's gain is nearly all in the records near it: ranking the polish's
+/// moves by it costs each a fraction of a fit over every record. Only a ranking: the best
+/// move is then fitted over every record, and kept only if that fits better.
+///
+/// The search's proposals are not ranked this way. Ranked over the records within three
+/// ranges, long_strip seed 4's look at 840 s took a split of the 400 cps source: it put
+/// the source 7.6 m off at 207 cps, where the ranking over every record keeps it 0.6 m off.
 pub(crate) fn fit_near(
     obs: &[Obs],
     base: &[f64],
@@ -519,11 +523,9 @@ pub fn locate_seeded(
             })
             .copied()
             .collect();
-        let rank_reach = RANK_REACH_RANGES * reach;
         let proposed = par::map(&open, 2, |&(c, v)| {
             let new = init_source(&obs, &ps, c, 2.0 * reach, v);
-            let (t, gain) = fit_near(&obs, &held, vec![new], &[c], rank_reach, 8);
-            (t, cur + gain)
+            fit_beside(&obs, &held, vec![new], 8)
         });
         for (t, score) in proposed {
             let mut trial = ps.clone();
@@ -540,22 +542,11 @@ pub fn locate_seeded(
         let splits: Vec<(usize, (f64, f64))> = (0..ps.len())
             .flat_map(|s| [(1.5, 0.0), (0.0, 1.5), (1.06, 1.06), (1.06, -1.06)].map(|d| (s, d)))
             .collect();
-        // A split's gain: its two halves' change over the records near the source, from
-        // the others alone, less the source's own.
-        let own: Vec<f64> = (0..ps.len())
-            .map(|s| {
-                let at = Point::new(ps[s][0], ps[s][1]);
-                let (_, gain) = fit_near(&obs, &others[s].1, vec![ps[s]], &[at], rank_reach, 0);
-                gain
-            })
-            .collect();
         let halved = par::map(&splits, 2, |&(s, (dx, dy))| {
             let p = ps[s];
             let half = p[2] - std::f64::consts::LN_2;
             let halves = vec![[p[0] - dx, p[1] - dy, half], [p[0] + dx, p[1] + dy, half]];
-            let at = Point::new(p[0], p[1]);
-            let (t, gain) = fit_near(&obs, &others[s].1, halves, &[at], rank_reach, 8);
-            (t, cur + gain - own[s])
+            fit_beside(&obs, &others[s].1, halves, 8)
         });
         for (&(s, _), (t, score)) in splits.iter().zip(halved) {
             let mut trial = others[s].0.clone();

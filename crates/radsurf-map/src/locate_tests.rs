@@ -262,7 +262,7 @@ fn a_source_the_others_explain_once_refitted_is_dropped_and_real_ones_stay() {
 }
 
 #[test]
-fn a_proposal_ranked_over_the_records_near_it_gains_what_it_gains_over_all() {
+fn a_move_ranked_over_the_records_near_it_gains_what_it_gains_over_all() {
     // The ranking's gain of one source over the records within three sensing ranges of it,
     // against the NLL's fall over every record (computed here from two full fits): within
     // a few percent, and the same place to centimetres.
