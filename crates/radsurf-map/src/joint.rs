@@ -344,7 +344,19 @@ pub(crate) struct DetectorPath {
     pub(crate) standoff: f64,
 }
 
-/// Record `o`'s row of the model: every cell of `region` whose centre is within `reach` of
+impl From<&Record> for DetectorPath {
+    fn from(r: &Record) -> Self {
+        Self {
+            p0: Point::new(r.p0[0], r.p0[1]),
+            p1: Point::new(r.p1[0], r.p1[1]),
+            dt: r.duration(),
+            chi: r.chi,
+            standoff: r.standoff_m,
+        }
+    }
+}
+
+/// Path `o`'s row of the model: every cell of `region` whose centre is within `reach` of
 /// its segment, in the grid's span order, with the exposure `chi * segment_exposure` as an
 /// `f32` (positive and finite entries only). The row's shortcut ([`ExposureRow`]) gives the
 /// per-point functions' bits wherever it is clear of the reach and of an `f32` rounding
@@ -407,17 +419,9 @@ fn build(
     // records stay in their canonical order within a cell. Each entry is computed as one
     // record alone would, so the bits do not depend on the thread count.
     let total = grid.nx() * grid.ny();
-    let row_of = |r: &Record| {
-        let seg = DetectorPath {
-            p0: Point::new(r.p0[0], r.p0[1]),
-            p1: Point::new(r.p1[0], r.p1[1]),
-            dt: r.duration(),
-            chi: r.chi,
-            standoff: r.standoff_m,
-        };
-        model_row(grid, region, reach, &seg)
-    };
-    let rows_of: Vec<Vec<(u32, f32)>> = crate::par::map(records, 64, row_of);
+    let rows_of: Vec<Vec<(u32, f32)>> = crate::par::map(records, 64, |r| {
+        model_row(grid, region, reach, &DetectorPath::from(r))
+    });
     let mut count = vec![0usize; total + 1];
     for row in &rows_of {
         for &(g, _) in row {
@@ -2073,26 +2077,37 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn the_patch_fit_finds_the_rectangle_of_noiseless_ground() {
-        let (grid, region) = square(40.0);
-        let truth = patch_cells();
-        // Counts at their expectation, not rounded: the truth is then the likelihood's
-        // maximum among rectangles.
+    /// Lanes 2 m apart over the 40 m square with counts at their expectation over `truth`
+    /// (not rounded: the truth is then the likelihood's maximum among rectangles), for the
+    /// patch fit: the counts, the offsets (the background), the model and each grid cell's
+    /// unknown.
+    fn noiseless_lanes(
+        grid: &Grid,
+        region: &ConvexPolygon,
+        truth: &[(Point, f64)],
+    ) -> (Vec<f64>, Vec<f64>, Columns, Vec<usize>) {
         let rs = lanes(40.0, 2.0, |_, _| 0);
         let k: Vec<f64> = rs
             .iter()
             .map(|r| {
                 let (p0, p1) = (Point::new(r.p0[0], r.p0[1]), Point::new(r.p1[0], r.p1[1]));
-                expected(&truth, p0, p1, 1.0)
+                expected(truth, p0, p1, 1.0)
             })
             .collect();
         let offset = vec![2.0; rs.len()];
-        let (cells, cols) = build(&rs, &grid, &region, 31.6);
+        let (cells, cols) = build(&rs, grid, region, 31.6);
         let mut unknown_of = vec![usize::MAX; grid.nx() * grid.ny()];
         for (u, &g) in cells.iter().enumerate() {
             unknown_of[g] = u;
         }
+        (k, offset, cols, unknown_of)
+    }
+
+    #[test]
+    fn the_patch_fit_finds_the_rectangle_of_noiseless_ground() {
+        let (grid, region) = square(40.0);
+        let truth = patch_cells();
+        let (k, offset, cols, unknown_of) = noiseless_lanes(&grid, &region, &truth);
         // Points where a fit of this patch put them, well inside it.
         let points = [
             Point::new(13.2, 17.0),
@@ -2128,20 +2143,7 @@ mod tests {
             .filter(|&q| (q - c).dot(&e1).abs() <= 13.0 && (q - c).dot(&e2).abs() <= 2.0)
             .map(|q| (q, 1.5))
             .collect();
-        let rs = lanes(40.0, 2.0, |_, _| 0);
-        let k: Vec<f64> = rs
-            .iter()
-            .map(|r| {
-                let (p0, p1) = (Point::new(r.p0[0], r.p0[1]), Point::new(r.p1[0], r.p1[1]));
-                expected(&truth, p0, p1, 1.0)
-            })
-            .collect();
-        let offset = vec![2.0; rs.len()];
-        let (cells, cols) = build(&rs, &grid, &region, 31.6);
-        let mut unknown_of = vec![usize::MAX; grid.nx() * grid.ny()];
-        for (u, &g) in cells.iter().enumerate() {
-            unknown_of[g] = u;
-        }
+        let (k, offset, cols, unknown_of) = noiseless_lanes(&grid, &region, &truth);
         // Points along the strip, a little off its middle line, as the point fit names them.
         let points: Vec<Point> = [(-9.0, 0.4), (-3.0, -0.5), (3.0, 0.3), (9.0, -0.2)]
             .iter()

@@ -207,41 +207,47 @@ fn fit_beside(obs: &[Obs], base: &[f64], ps: Params, iterations: usize) -> (Para
 }
 
 /// Records farther than this from a source take no part in the polish's short fits of its
-/// moves ([`fit_near`]), in sensing ranges. At three ranges a source is seen at most a ninth
+/// moves ([`Near`]), in sensing ranges. At three ranges a source is seen at most a ninth
 /// as strongly as at one, and its position's information (falling as the distance's sixth
 /// power) is nearly all nearer.
 const RANK_REACH_RANGES: f64 = 3.0;
 
-/// A short fit of the sources `ps` alone, each record expecting `base` besides them, over
-/// the records within `reach` of a point of `at` (the trial's starting points): returns the
-/// fitted sources and the change of the NLL from `base` alone to `base` with them, over
-/// those records. A move's gain is nearly all in the records near it: ranking the polish's
-/// moves by it costs each a fraction of a fit over every record. Only a ranking: the best
-/// move is then fitted over every record, and kept only if that fits better.
+/// The records within `reach` of a point `at`, each expecting its `base` counts, for short
+/// fits of sources there ([`Near::fit`]). A move's gain is nearly all in the records near
+/// it: ranking the polish's moves by it costs each a fraction of a fit over every record.
+/// Only a ranking: the best move is then fitted over every record, and kept only if that
+/// fits better.
 ///
 /// The search's proposals are not ranked this way. Ranked over the records within three
 /// ranges, long_strip seed 4's look at 840 s took a split of the 400 cps source: it put
 /// the source 7.6 m off at 207 cps, where the ranking over every record keeps it 0.6 m off.
-pub(crate) fn fit_near(
-    obs: &[Obs],
-    base: &[f64],
-    ps: Params,
-    at: &[Point],
-    reach: f64,
-    iterations: usize,
-) -> (Params, f64) {
-    let (near, near_base): (Vec<Obs>, Vec<f64>) = obs
-        .iter()
-        .zip(base)
-        .filter(|(o, _)| {
-            at.iter()
-                .any(|&x| radsurf_math::exposure::distance_to_segment(x, o.p0, o.p1) <= reach)
-        })
-        .map(|(o, b)| (*o, *b))
-        .unzip();
-    let before = nll_on(&near, Some(&near_base), &Vec::new());
-    let (t, v) = fit_on(&near, Some(&near_base), ps, iterations);
-    (t, v - before)
+pub(crate) struct Near {
+    /// The records near, in order.
+    obs: Vec<Obs>,
+    /// What each of them expects besides the sources fitted.
+    base: Vec<f64>,
+    /// Their NLL with no source fitted.
+    before: f64,
+}
+
+impl Near {
+    pub(crate) fn new(obs: &[Obs], base: &[f64], at: Point, reach: f64) -> Self {
+        let (obs, base): (Vec<Obs>, Vec<f64>) = obs
+            .iter()
+            .zip(base)
+            .filter(|(o, _)| radsurf_math::exposure::distance_to_segment(at, o.p0, o.p1) <= reach)
+            .map(|(o, b)| (*o, *b))
+            .unzip();
+        let before = nll_on(&obs, Some(&base), &Vec::new());
+        Self { obs, base, before }
+    }
+
+    /// A short fit of the sources `ps` alone over these records: the fitted sources and the
+    /// change of the NLL from no source to them.
+    pub(crate) fn fit(&self, ps: Params, iterations: usize) -> (Params, f64) {
+        let (t, v) = fit_on(&self.obs, Some(&self.base), ps, iterations);
+        (t, v - self.before)
+    }
 }
 
 fn fit_on(obs: &[Obs], base: Option<&[f64]>, mut ps: Params, iterations: usize) -> (Params, f64) {
@@ -299,13 +305,13 @@ fn polish(obs: &[Obs], mut ps: Params, mut cur: f64, reach: f64) -> (Params, f64
         let mut moved = false;
         for s in 0..ps.len() {
             // The moves are short fits of source `s` alone, the others held, over the
-            // records near it ([`fit_near`]); the best is then fitted with all of them over
+            // records near it ([`Near`]); the best is then fitted with all of them over
             // every record.
             let others = without(&ps, s);
             let base = base_counts(obs, &others);
             let from = ps[s];
-            let at = [Point::new(from[0], from[1])];
-            let (_, here) = fit_near(obs, &base, vec![from], &at, reach, 0);
+            let near = Near::new(obs, &base, Point::new(from[0], from[1]), reach);
+            let (_, here) = near.fit(vec![from], 0);
             let trials: Vec<[f64; 3]> = [0.75, 1.5, 3.0]
                 .into_iter()
                 .flat_map(|radius| {
@@ -318,9 +324,7 @@ fn polish(obs: &[Obs], mut ps: Params, mut cur: f64, reach: f64) -> (Params, f64
                     })
                 })
                 .collect();
-            let fitted = par::map(&trials, 2, |trial| {
-                fit_near(obs, &base, vec![*trial], &at, reach, 8)
-            });
+            let fitted = par::map(&trials, 2, |trial| near.fit(vec![*trial], 8));
             let mut best: Option<([f64; 3], f64)> = None;
             for (t, v) in fitted {
                 if v < best.as_ref().map_or(here, |b| b.1) {

@@ -277,8 +277,8 @@ fn a_move_ranked_over_the_records_near_it_gains_what_it_gains_over_all() {
             .map(|r| r.background_cps * r.duration())
             .collect();
         let reach = map.config().performance.range();
-        let at = [Point::new(29.0, 31.0)];
-        let (near, gain) = crate::locate::fit_near(&obs, &base, start, &at, 3.0 * reach, 60);
+        let at = Point::new(29.0, 31.0);
+        let (near, gain) = crate::locate::Near::new(&obs, &base, at, 3.0 * reach).fit(start, 60);
         let fall = v - background;
         assert!(fall < -100.0, "seed {seed}: {fall}");
         assert!(

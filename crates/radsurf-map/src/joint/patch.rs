@@ -171,27 +171,27 @@ pub(super) fn fit(
             Some(angle + turn.to_radians()),
         )
     };
-    let mut along = fit_at(0.0).map(|b| (b, 0.0));
-    if let Some(((_, mut here), mut turn)) = along.clone() {
+    let mut along = fit_at(0.0);
+    if let Some(best) = along.as_mut() {
         for dir in [-1.0, 1.0] {
-            if turn != 0.0 {
-                break;
-            }
+            let mut turned = false;
             let mut t = dir * SLANT_STEP_DEG;
             while t.abs() <= SLANT_MAX_DEG {
                 match fit_at(t) {
-                    Some(b) if b.1 > here => {
-                        here = b.1;
-                        turn = t;
-                        along = Some((b, t));
+                    Some(b) if b.1 > best.1 => {
+                        *best = b;
+                        turned = true;
                         t += dir * SLANT_STEP_DEG;
                     }
                     _ => break,
                 }
             }
+            if turned {
+                break;
+            }
         }
     }
-    match (axes, along.map(|(b, _)| b)) {
+    match (axes, along) {
         (Some(a), Some(b)) => Some(if b.1 > a.1 { b.0 } else { a.0 }),
         (a, b) => a.or(b).map(|(m, _)| m),
     }
@@ -241,6 +241,15 @@ fn slant(points: &[Point]) -> Option<f64> {
     (off_axis > AXIS_TOLERANCE).then_some(angle)
 }
 
+/// The smallest and largest of the first and of the second coordinates of `points`:
+/// `(x0, x1, y0, y1)`.
+fn bounds(points: impl IntoIterator<Item = (f64, f64)>) -> (f64, f64, f64, f64) {
+    points.into_iter().fold(
+        (f64::MAX, f64::MIN, f64::MAX, f64::MIN),
+        |(x0, x1, y0, y1), (x, y)| (x0.min(x), x1.max(x), y0.min(y), y1.max(y)),
+    )
+}
+
 /// [`fit`] along the grid's axes (`angle` `None`: the rectangle's cells are whole columns
 /// and rows of grid cells) or along the direction `angle` (the cells whose centres fall in
 /// a rectangle of a lattice of half the grid's cell size turned by `angle`, about the
@@ -260,8 +269,8 @@ fn fit_along(
         return None;
     }
     let nx = grid.nx();
-    // A bin's sides along and across, and the box's margin across: along the axes a cell
-    // and [`MARGIN_M`]. At a slant the bins' edges do not fall between cell centres, and
+    // A bin's sides along and across, and the box's margins: along the axes a cell and
+    // [`MARGIN_M`]. At a slant the bins' edges do not fall between cell centres, and
     // bins a cell wide miss a strip's long edges by up to half a cell each: half a cell
     // across (a strip's ends are two cells of its length, its edges most of its cells).
     // Points along a line lie on its middle, so half the margin across keeps the tables of
@@ -291,14 +300,7 @@ fn fit_along(
     };
     let e2 = nalgebra::Vector2::new(-e1.y, e1.x);
     let frame = |p: Point| ((p - c).dot(&e1), (p - c).dot(&e2));
-    let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &p in points {
-        let (u, v) = frame(p);
-        u0 = u0.min(u);
-        u1 = u1.max(u);
-        v0 = v0.min(v);
-        v1 = v1.max(v);
-    }
+    let (u0, u1, v0, v1) = bounds(points.iter().map(|&p| frame(p)));
     // Each unknown cell of the search's box with its bin `(a, b)`, in grid order.
     let mut in_box: Vec<(usize, usize, usize)> = Vec::new();
     // The first bin along and across as `(origin, index)`: bin `a` covers `origin + (index
@@ -306,8 +308,8 @@ fn fit_along(
     let (w, h, u_first, v_first);
     match angle {
         None => {
-            let cols_range = grid.columns_in(u0 - MARGIN_M, u1 + MARGIN_M);
-            let rows_range = grid.rows_in(v0 - MARGIN_M, v1 + MARGIN_M);
+            let cols_range = grid.columns_in(u0 - margin_u, u1 + margin_u);
+            let rows_range = grid.rows_in(v0 - margin_v, v1 + margin_v);
             (w, h) = (cols_range.len(), rows_range.len());
             u_first = (grid.origin().x, cols_range.start);
             v_first = (grid.origin().y, rows_range.start);
@@ -329,14 +331,11 @@ fn fit_along(
             // The box's corners bound the grid cells to look at.
             let corners = [(u_lo, v_lo), (u_hi, v_lo), (u_lo, v_hi), (u_hi, v_hi)]
                 .into_iter()
-                .map(|(u, v)| c + e1 * u + e2 * v);
-            let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-            for q in corners {
-                x0 = x0.min(q.x);
-                x1 = x1.max(q.x);
-                y0 = y0.min(q.y);
-                y1 = y1.max(q.y);
-            }
+                .map(|(u, v)| {
+                    let q = c + e1 * u + e2 * v;
+                    (q.x, q.y)
+                });
+            let (x0, x1, y0, y1) = bounds(corners);
             for j in grid.rows_in(y0, y1) {
                 for i in grid.columns_in(x0, x1) {
                     let u = unknown_of[j * nx + i];
