@@ -213,7 +213,7 @@ const AXIS_TOLERANCE: f64 = 5.0 * std::f64::consts::PI / 180.0;
 /// The direction of the line that `points` lie along, radians in `(-pi/2, pi/2]`, if they
 /// are two or more, spread along it [`LINE_RATIO`] times more than across, and the line is
 /// not within [`AXIS_TOLERANCE`] of a grid axis.
-fn slant(points: &[Point]) -> Option<f64> {
+pub(super) fn slant(points: &[Point]) -> Option<f64> {
     if points.len() < 2 {
         return None;
     }

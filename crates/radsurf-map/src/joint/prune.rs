@@ -49,9 +49,76 @@ const MIN_PASSES: usize = 5;
 /// are gone (each alone leaves a point-shaped gap in what the others still explain).
 const LINK_M: f64 = 2.0 * RADIUS_M;
 
-/// The points in groups: linked where closer than [`LINK_M`] (transitively), each group's
-/// points in index order, the groups by their total activity (weakest first, ties by their
-/// first point).
+/// A group of points along a slanted line (module `patch`'s `slant`) takes in the groups
+/// whose points all lie within this of the line, metres (half the slanted rectangle's
+/// margin across), and within [`LINE_REACH_M`] along it past the group's outermost points.
+///
+/// The fit names fewer points along a strip than over a patch of its area: slanted_spill
+/// lawnmower seed 2's last point, 16.5 m beyond the others (over [`LINK_M`]), held the
+/// strip's last 12 m on its own, and the rectangle fitted to the others stopped short of it
+/// (count-rate error 0.138).
+const LINE_CORRIDOR_M: f64 = 5.0;
+
+/// See [`LINE_CORRIDOR_M`]; metres, half again [`LINK_M`].
+const LINE_REACH_M: f64 = 1.5 * LINK_M;
+
+/// Joins one group to a group along a slanted line ([`LINE_CORRIDOR_M`]); whether it did.
+/// `group[p]` is point `p`'s group, named by its first point.
+fn along_line(positions: &[Point], group: &mut [usize]) -> bool {
+    let n = positions.len();
+    for first in 0..n {
+        if group[first] != first {
+            continue;
+        }
+        let members: Vec<Point> = (0..n)
+            .filter(|&p| group[p] == first)
+            .map(|p| positions[p])
+            .collect();
+        let Some(angle) = super::patch::slant(&members) else {
+            continue;
+        };
+        let m = members.len() as f64;
+        let c = members
+            .iter()
+            .fold(nalgebra::Vector2::zeros(), |s, p| s + p.coords / m);
+        let (e1, e2) = (
+            nalgebra::Vector2::new(angle.cos(), angle.sin()),
+            nalgebra::Vector2::new(-angle.sin(), angle.cos()),
+        );
+        let along = |p: Point| (p.coords - c).dot(&e1);
+        let (u0, u1) = members.iter().fold((f64::MAX, f64::MIN), |(a, b), &p| {
+            (a.min(along(p)), b.max(along(p)))
+        });
+        // Another group joins when all its points lie in the corridor.
+        for other in 0..n {
+            if group[other] != other || other == first {
+                continue;
+            }
+            let inside = (0..n).filter(|&p| group[p] == other).all(|p| {
+                let q = positions[p].coords;
+                let u = (q - c).dot(&e1);
+                (q - c).dot(&e2).abs() <= LINE_CORRIDOR_M
+                    && u >= u0 - LINE_REACH_M
+                    && u <= u1 + LINE_REACH_M
+            });
+            if inside {
+                let (keep, drop) = (first.min(other), first.max(other));
+                for g in group.iter_mut() {
+                    if *g == drop {
+                        *g = keep;
+                    }
+                }
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// The points in groups: linked where closer than [`LINK_M`] (transitively), and a group
+/// along a slanted line joined by the groups on its line ([`LINE_CORRIDOR_M`]); each
+/// group's points in index order, the groups by their total activity (weakest first, ties
+/// by their first point).
 pub(super) fn groups(points: &[(super::KnownSource, Vec<f64>)]) -> Vec<Vec<usize>> {
     let n = points.len();
     let mut group: Vec<usize> = (0..n).collect();
@@ -70,6 +137,9 @@ pub(super) fn groups(points: &[(super::KnownSource, Vec<f64>)]) -> Vec<Vec<usize
             }
         }
     }
+    let positions: Vec<Point> = points.iter().map(|p| p.0.position).collect();
+    // Each join takes one group away: at most n - 1.
+    while along_line(&positions, &mut group) {}
     let mut out: Vec<Vec<usize>> = Vec::new();
     for first in 0..n {
         if group[first] == first {
@@ -245,5 +315,79 @@ impl Solver<'_> {
         }
         self.mu = saved_mu;
         false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{groups, LINK_M};
+    use crate::joint::KnownSource;
+    use radsurf_math::Point;
+
+    fn held(at: &[(f64, f64)]) -> Vec<(KnownSource, Vec<f64>)> {
+        at.iter()
+            .map(|&(x, y)| {
+                (
+                    KnownSource {
+                        position: Point::new(x, y),
+                        activity: 100.0,
+                        activity_sd: 10.0,
+                    },
+                    Vec::new(),
+                )
+            })
+            .collect()
+    }
+
+    /// `n` points along a line from `(x0, y0)` at `deg` degrees, `step` metres apart.
+    fn line(x0: f64, y0: f64, deg: f64, step: f64, n: usize) -> Vec<(f64, f64)> {
+        let (c, s) = (deg.to_radians().cos(), deg.to_radians().sin());
+        (0..n)
+            .map(|k| (x0 + k as f64 * step * c, y0 + k as f64 * step * s))
+            .collect()
+    }
+
+    fn sorted(mut g: Vec<Vec<usize>>) -> Vec<Vec<usize>> {
+        g.sort();
+        g
+    }
+
+    #[test]
+    fn a_point_on_a_slanted_groups_line_past_the_link_joins_it() {
+        // Four points 8 m apart at 27 degrees, and a fifth on the line 16.5 m past the last:
+        // farther than the link, but on the strip.
+        let mut at = line(10.0, 10.0, 27.0, 8.0, 4);
+        let t = 27f64.to_radians();
+        let far = 24.0 + 16.5;
+        const { assert!(16.5 > LINK_M) };
+        at.push((10.0 + far * t.cos(), 10.0 + far * t.sin()));
+        assert_eq!(sorted(groups(&held(&at))), vec![vec![0, 1, 2, 3, 4]]);
+    }
+
+    #[test]
+    fn points_off_the_line_or_past_its_reach_stay_apart() {
+        let t = 27f64.to_radians();
+        let (c, s) = (t.cos(), t.sin());
+        let mut at = line(10.0, 10.0, 27.0, 8.0, 4);
+        // 16.5 m past the last point but 7 m across the line: outside the corridor.
+        let far = 24.0 + 16.5;
+        at.push((10.0 + far * c - 7.0 * s, 10.0 + far * s + 7.0 * c));
+        // On the line but 40 m past the last point: beyond the reach along.
+        let farther = 24.0 + 40.0;
+        at.push((10.0 + farther * c, 10.0 + farther * s));
+        assert_eq!(
+            sorted(groups(&held(&at))),
+            vec![vec![0, 1, 2, 3], vec![4], vec![5]]
+        );
+    }
+
+    #[test]
+    fn a_group_along_an_axis_or_a_blob_takes_in_no_one() {
+        // Along the x axis (the axis-aligned rectangle's case), then a blob.
+        let mut at = line(10.0, 10.0, 0.0, 8.0, 4);
+        at.push((10.0 + 24.0 + 16.5, 10.0));
+        assert_eq!(sorted(groups(&held(&at))), vec![vec![0, 1, 2, 3], vec![4]]);
+        let blob = [(50.0, 50.0), (54.0, 51.0), (51.0, 55.0), (72.0, 52.0)];
+        assert_eq!(sorted(groups(&held(&blob))), vec![vec![0, 1, 2], vec![3]]);
     }
 }
