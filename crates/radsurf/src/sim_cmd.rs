@@ -493,8 +493,10 @@ pub struct StrategiesArgs {
     #[arg(long, default_value_t = 120.0)]
     sources_every: f64,
     /// Score the first robot's map every this many simulated seconds, for the mission's
-    /// mean count-rate error (0: never).
-    #[arg(long, default_value_t = 120.0)]
+    /// mean count-rate error (0: never). The default is `sim`'s, the cadence of its
+    /// `series.csv`: sampled every 300 s, weak_strong's surf runs scored 0.435 on the mean,
+    /// every 60 s 5.85 (a few minutes of a strong source in the wrong place, docs/strategies.md).
+    #[arg(long, default_value_t = 60.0)]
     score_every: f64,
     /// Solve and score the canonical joint map of every record so far (a snapshot) every
     /// this many simulated seconds, for the mission's mean count-rate error of the
