@@ -56,8 +56,7 @@ const LINK_M: f64 = 2.0 * RADIUS_M;
 /// The fit names fewer points along a strip than over a patch of its area: slanted_spill
 /// lawnmower seed 2's last point (221 cps), 16.3 m from the nearest other (over
 /// [`LINK_M`]), held the strip's end on its own, and the rectangle fitted to the others
-/// stopped short of it
-/// (count-rate error 0.138).
+/// stopped short of it (count-rate error 0.138).
 const LINE_CORRIDOR_M: f64 = 5.0;
 
 /// See [`LINE_CORRIDOR_M`]; metres, half again [`LINK_M`].
