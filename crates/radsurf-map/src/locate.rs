@@ -8,6 +8,7 @@
 //! Levenberg-Marquardt on Fisher scoring in `(x, y, ln alpha)` per source; uncertainties come
 //! from the inverse Fisher information.
 
+use crate::joint::DetectorPath;
 use crate::map::Map;
 use crate::par;
 use crate::record::Record;
@@ -63,36 +64,33 @@ impl Default for LocateConfig {
 /// One record, as the likelihood needs it.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Obs {
-    p0: Point,
-    p1: Point,
-    dt: f64,
-    standoff: f64,
-    chi: f64,
+    /// Where and how it was measured.
+    path: DetectorPath,
+    /// Its expected background counts.
     background: f64,
+    /// Its counts.
     k: f64,
 }
 
 impl Obs {
     pub(crate) fn from(r: &Record) -> Self {
         Self {
-            p0: Point::new(r.p0[0], r.p0[1]),
-            p1: Point::new(r.p1[0], r.p1[1]),
-            dt: r.duration(),
-            standoff: r.standoff_m,
-            chi: r.chi,
+            path: DetectorPath::from(r),
             background: r.background_cps * r.duration(),
             k: r.counts as f64,
         }
     }
     #[inline]
     fn exposure(&self, x: Point) -> f64 {
-        self.chi * segment_exposure(x, self.p0, self.p1, self.dt, self.standoff)
+        let o = &self.path;
+        o.chi * segment_exposure(x, o.p0, o.p1, o.dt, o.standoff)
     }
     /// The exposure and its gradient in the source's position.
     #[inline]
     fn exposure_grad(&self, x: Point) -> (f64, [f64; 2]) {
-        let (e, g) = segment_exposure_grad(x, self.p0, self.p1, self.dt, self.standoff);
-        (self.chi * e, [self.chi * g[0], self.chi * g[1]])
+        let o = &self.path;
+        let (e, g) = segment_exposure_grad(x, o.p0, o.p1, o.dt, o.standoff);
+        (o.chi * e, [o.chi * g[0], o.chi * g[1]])
     }
 }
 
@@ -235,7 +233,9 @@ impl Near {
         let (obs, base): (Vec<Obs>, Vec<f64>) = obs
             .iter()
             .zip(base)
-            .filter(|(o, _)| radsurf_math::exposure::distance_to_segment(at, o.p0, o.p1) <= reach)
+            .filter(|(o, _)| {
+                radsurf_math::exposure::distance_to_segment(at, o.path.p0, o.path.p1) <= reach
+            })
             .map(|(o, b)| (*o, *b))
             .unzip();
         let before = nll_on(&obs, Some(&base), &Vec::new());
@@ -407,7 +407,7 @@ fn init_source(obs: &[Obs], ps: &Params, c: Point, reach: f64, v: f64) -> [f64; 
     let placed = placed(ps);
     let near: Vec<(&Obs, f64)> = obs
         .iter()
-        .filter(|o| radsurf_math::exposure::distance_to_segment(c, o.p0, o.p1) < reach)
+        .filter(|o| radsurf_math::exposure::distance_to_segment(c, o.path.p0, o.path.p1) < reach)
         .map(|o| (o, o.background + from_sources(o, &placed)))
         .collect();
     let mut best = (f64::INFINITY, [c.x, c.y, v.max(1.0).ln()]);
@@ -661,8 +661,11 @@ pub(crate) fn mirrored(
         let (mut w, mut c) = (0.0, nalgebra::Vector2::zeros());
         let mut near = Vec::new();
         for o in obs {
-            if distance_to_segment(x, o.p0, o.p1) <= MIRROR_REACH_M {
-                let m = nalgebra::Vector2::new(0.5 * (o.p0.x + o.p1.x), 0.5 * (o.p0.y + o.p1.y));
+            if distance_to_segment(x, o.path.p0, o.path.p1) <= MIRROR_REACH_M {
+                let m = nalgebra::Vector2::new(
+                    0.5 * (o.path.p0.x + o.path.p1.x),
+                    0.5 * (o.path.p0.y + o.path.p1.y),
+                );
                 let e = o.exposure(x);
                 w += e;
                 c += m * e;
@@ -744,7 +747,7 @@ pub fn refine<'a>(
         .filter(|o| {
             seeds
                 .iter()
-                .any(|(p, _)| distance_to_segment(*p, o.p0, o.p1) <= REFINE_REACH_M)
+                .any(|(p, _)| distance_to_segment(*p, o.path.p0, o.path.p1) <= REFINE_REACH_M)
         })
         .collect();
     if obs.is_empty() || seeds.is_empty() {
@@ -853,7 +856,9 @@ pub fn diffuse(map: &Map, found: &[FoundSource], side_m: f64) -> Vec<bool> {
             let mut point = Vec::new();
             let mut square = Vec::new();
             for o in &obs {
-                if radsurf_math::exposure::distance_to_segment(c, o.p0, o.p1) > DIFFUSE_REACH_M {
+                if radsurf_math::exposure::distance_to_segment(c, o.path.p0, o.path.p1)
+                    > DIFFUSE_REACH_M
+                {
                     continue;
                 }
                 let others: f64 = found

@@ -203,11 +203,8 @@ pub type RowCache = Memo<Row>;
 /// One record as the tracker keeps it.
 #[derive(Debug, Clone, Copy)]
 struct Obs {
-    p0: Point,
-    p1: Point,
-    dt: f64,
-    chi: f64,
-    standoff: f64,
+    /// Where and how it was measured.
+    path: DetectorPath,
     /// Start and end times, seconds (what the change test and the memory go by).
     t0: f64,
     t1: f64,
@@ -215,7 +212,8 @@ struct Obs {
 
 impl Obs {
     fn mid(&self) -> Point {
-        Point::new(0.5 * (self.p0.x + self.p1.x), 0.5 * (self.p0.y + self.p1.y))
+        let DetectorPath { p0, p1, .. } = self.path;
+        Point::new(0.5 * (p0.x + p1.x), 0.5 * (p0.y + p1.y))
     }
 }
 
@@ -401,11 +399,7 @@ impl Tracker {
     pub fn add(&mut self, r: &Record) -> Result<(), JointError> {
         let base = expected_background(r)?;
         let o = Obs {
-            p0: Point::new(r.p0[0], r.p0[1]),
-            p1: Point::new(r.p1[0], r.p1[1]),
-            dt: r.duration(),
-            chi: r.chi,
-            standoff: r.standoff_m,
+            path: DetectorPath::from(r),
             t0: r.t0,
             t1: r.t1,
         };
@@ -431,7 +425,10 @@ impl Tracker {
         self.latest_t = self.latest_t.max(o.t1);
         let prior = self.prior();
         let reach = self.cfg.visit_m;
-        let visit = o.chi * o.dt / (reach * reach + o.standoff * o.standoff);
+        let DetectorPath {
+            chi, dt, standoff, ..
+        } = o.path;
+        let visit = chi * dt / (reach * reach + standoff * standoff);
         for &(g, v32) in &row.0 {
             let (g, v) = (g as usize, f64::from(v32));
             if v >= visit {
@@ -452,18 +449,11 @@ impl Tracker {
     /// Record `o`'s row: every cell of the region within the model's reach of its segment
     /// ([`model_row`], as the canonical solve's).
     fn row(&self, o: &Obs) -> Row {
-        let path = DetectorPath {
-            p0: o.p0,
-            p1: o.p1,
-            dt: o.dt,
-            chi: o.chi,
-            standoff: o.standoff,
-        };
         Row(model_row(
             &self.grid,
             &self.region,
             self.cfg.joint.reach_m,
-            &path,
+            &o.path,
         ))
     }
 
@@ -710,12 +700,12 @@ impl Tracker {
             .map(|r| {
                 let o = &self.obs[r];
                 Segment {
-                    p0: o.p0,
-                    p1: o.p1,
+                    p0: o.path.p0,
+                    p1: o.path.p1,
                     t0: o.t0,
-                    duration: o.dt,
-                    chi: o.chi,
-                    standoff: o.standoff,
+                    duration: o.path.dt,
+                    chi: o.path.chi,
+                    standoff: o.path.standoff,
                     k: self.k[r],
                     mu: self.mu[r],
                 }
@@ -1004,7 +994,7 @@ impl Tracker {
         const D: f64 = 1e-3;
         let mut f = Matrix3::<f64>::zeros();
         for (r, _) in self.cols.col(seed).iter() {
-            let o = &self.obs[r as usize];
+            let o = &self.obs[r as usize].path;
             if distance_to_segment(p, o.p0, o.p1) > PRECISION_REACH_M {
                 continue;
             }

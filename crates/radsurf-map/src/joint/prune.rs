@@ -62,6 +62,16 @@ const LINE_CORRIDOR_M: f64 = 5.0;
 /// See [`LINE_CORRIDOR_M`]; metres, half again [`LINK_M`].
 const LINE_REACH_M: f64 = 1.5 * LINK_M;
 
+/// Merges groups `a` and `b` (`group[p]` names point `p`'s group) under the lower name.
+fn join(group: &mut [usize], a: usize, b: usize) {
+    let (keep, drop) = (a.min(b), a.max(b));
+    for g in group.iter_mut() {
+        if *g == drop {
+            *g = keep;
+        }
+    }
+}
+
 /// Joins one group to a group along a slanted line ([`LINE_CORRIDOR_M`]); whether it did.
 /// `group[p]` is point `p`'s group, named by its first point.
 fn along_line(positions: &[Point], group: &mut [usize]) -> bool {
@@ -95,19 +105,13 @@ fn along_line(positions: &[Point], group: &mut [usize]) -> bool {
                 continue;
             }
             let inside = (0..n).filter(|&p| group[p] == other).all(|p| {
-                let q = positions[p].coords;
-                let u = (q - c).dot(&e1);
-                (q - c).dot(&e2).abs() <= LINE_CORRIDOR_M
+                let (q, u) = (positions[p], along(positions[p]));
+                (q.coords - c).dot(&e2).abs() <= LINE_CORRIDOR_M
                     && u >= u0 - LINE_REACH_M
                     && u <= u1 + LINE_REACH_M
             });
             if inside {
-                let (keep, drop) = (first.min(other), first.max(other));
-                for g in group.iter_mut() {
-                    if *g == drop {
-                        *g = keep;
-                    }
-                }
+                join(group, first, other);
                 return true;
             }
         }
@@ -127,12 +131,7 @@ pub(super) fn groups(points: &[(super::KnownSource, Vec<f64>)]) -> Vec<Vec<usize
             if (points[x].0.position - points[y].0.position).norm() < LINK_M {
                 let (gx, gy) = (group[x], group[y]);
                 if gx != gy {
-                    let (keep, drop) = (gx.min(gy), gx.max(gy));
-                    for g in &mut group {
-                        if *g == drop {
-                            *g = keep;
-                        }
-                    }
+                    join(&mut group, gx, gy);
                 }
             }
         }
