@@ -255,6 +255,8 @@ pub struct Tracker {
     cfg: TrackerConfig,
     /// Per grid cell: whether its centre is in the region.
     inside: Vec<bool>,
+    /// How many cells are in the region (`inside`'s count).
+    region_cells: usize,
     /// Records' geometry, in arrival order.
     obs: Vec<Obs>,
     /// Records' counts.
@@ -314,11 +316,13 @@ impl Tracker {
                 inside[j * grid.nx() + i] = true;
             }
         });
+        let region_cells = inside.iter().filter(|&&x| x).count();
         Ok(Self {
             grid,
             region,
             cfg,
             inside,
+            region_cells,
             obs: Vec::new(),
             k: Vec::new(),
             mu: Vec::new(),
@@ -1201,6 +1205,11 @@ impl Tracker {
             }
         }
         out
+    }
+
+    /// How many cells the region has.
+    pub fn region_cells(&self) -> usize {
+        self.region_cells
     }
 
     /// How many of the region's cells are cleared or explained, and how many cells it has.

@@ -401,7 +401,9 @@ impl Robot {
             Some(t) => {
                 let done = t.complete();
                 if done {
-                    self.progress = t.progress();
+                    // Every cell is done (what `progress` would count again, each tick once
+                    // complete).
+                    self.progress = (t.region_cells(), t.region_cells());
                 }
                 done
             }

@@ -245,6 +245,9 @@ fn an_unmeasured_cell_has_the_largest_density_and_a_cleared_one_none() {
     }
     t.settle(20);
     assert!(t.complete(), "{:?}", t.progress());
+    // Complete: every cell of the region done, the 40 x 40 cells of the square.
+    assert_eq!(t.region_cells(), 1600);
+    assert_eq!(t.progress(), (1600, 1600));
     let after = t.density(0..40, 0..40, |_| 1.0);
     assert!(after.iter().all(|&v| v == 0.0));
 }
