@@ -3,9 +3,7 @@
 //! record with bounded work, and read by the controller (density, cleared ground, found
 //! sources, completion).
 //!
-//! **Incremental.** Records wait in a queue and enter the model a few a step
-//! ([`Tracker::add_paced`]), so that a backlog heard at once is taken in about as fast as it
-//! was made. A record's row of the model matrix is computed once (every cell of
+//! **Incremental.** A new record's row of the model matrix is computed once (every cell of
 //! the region within the model's reach) and appended to those cells' columns; its expected
 //! counts start from the current activities. Each cell keeps its data term's gradient `g`
 //! and curvature `h` at its estimate, updated by every new record at once and made exact
@@ -70,9 +68,6 @@ pub const SOURCES_STALE_AFTER: usize = 16;
 /// Records farther than this from a source add nothing noticeable to its precision (its
 /// Fisher information falls as the sixth power of the distance), metres.
 const PRECISION_REACH_M: f64 = 15.0;
-/// Records waiting ([`Tracker::add_paced`]) that each [`Tracker::step`] takes in at least:
-/// what a team of eight robots makes in a tick, so that none wait in a steady state.
-pub const PACE_RECORDS: usize = 8;
 /// The density of a cell with enough information that is neither cleared nor explained (it
 /// holds activity that no localised source accounts for yet), bits.
 const UNEXPLAINED_BITS: f64 = 0.5;
@@ -308,9 +303,6 @@ pub struct Tracker {
     alarms: Vec<Alarm>,
     /// Persistent monitoring's share of the density, if on (the robot sets it every tick).
     patrol: Option<Patrol>,
-    /// Records heard and checked but not in the model yet ([`Tracker::add_paced`]), in the
-    /// order heard.
-    pending: VecDeque<Record>,
 }
 
 impl Tracker {
@@ -354,7 +346,6 @@ impl Tracker {
             tested_through: 0,
             alarms: Vec::new(),
             patrol: None,
-            pending: VecDeque::new(),
         })
     }
 
@@ -407,38 +398,7 @@ impl Tracker {
         self.cols.nonzeros()
     }
 
-    /// Takes a record new to the map in at the coming [`step`](Self::step)s, in the order
-    /// heard: each step takes [`PACE_RECORDS`] of those waiting, or an eighth of them if
-    /// that is more. Checked now. A backlog heard at once (a peer met, a restart) then
-    /// enters the model at about the pace the robots made it, so that each record's counts
-    /// meet the activities the earlier ones left. Taken in all at once, the first cells
-    /// updated explained a strong source's counts with the prior's upper bound, far from
-    /// it: on weak_strong, seed 1, nine cells held 2000 cps some 40 m from the source for
-    /// a minute after the robots met.
-    pub fn add_paced(&mut self, r: &Record) -> Result<(), JointError> {
-        expected_background(r)?;
-        self.pending.push_back(*r);
-        Ok(())
-    }
-
-    /// Records heard ([`add_paced`](Self::add_paced)) and not in the model yet.
-    pub fn pending(&self) -> usize {
-        self.pending.len()
-    }
-
-    /// Takes in the records due of those waiting ([`add_paced`](Self::add_paced)).
-    fn take_pending(&mut self) {
-        let n = self.pending.len();
-        let due = n.min(PACE_RECORDS.max(n.div_ceil(8)));
-        for _ in 0..due {
-            if let Some(r) = self.pending.pop_front() {
-                // Checked when heard: `add` fails on nothing `add_paced` let through.
-                let _ = self.add(&r);
-            }
-        }
-    }
-
-    /// Adds a record new to the map now: its row of the model, its expected counts under the
+    /// Adds a record new to the map: its row of the model, its expected counts under the
     /// current activities, and its share of every cell's statistics.
     pub fn add(&mut self, r: &Record) -> Result<(), JointError> {
         let base = expected_background(r)?;
@@ -529,7 +489,6 @@ impl Tracker {
     /// Spends the bounded budget of work: queued coordinate updates first, then the
     /// round-robin refresh. Returns the matrix entries visited.
     pub fn step(&mut self) -> usize {
-        self.take_pending();
         self.forget_due();
         self.work(self.cfg.work_per_step)
     }
@@ -804,9 +763,6 @@ impl Tracker {
     /// Works until the queue is empty and a whole round-robin pass found nothing to queue
     /// (at most `max_passes` passes): the state a long quiet spell would bring.
     pub fn settle(&mut self, max_passes: usize) {
-        while !self.pending.is_empty() {
-            self.take_pending();
-        }
         let n = self.a.len();
         let prior = self.prior();
         // Coordinate ascent raises the objective at every change, so the queue empties; the
@@ -1266,11 +1222,10 @@ impl Tracker {
         (done, all)
     }
 
-    /// Whether every cell of the region is cleared or explained, and no record waits to be
-    /// taken in. Starts at the cell found undone last time, so that while work remains the
-    /// answer costs one cell.
+    /// Whether every cell of the region is cleared or explained. Starts at the cell found
+    /// undone last time, so that while work remains the answer costs one cell.
     pub fn complete(&mut self) -> bool {
-        if !self.pending.is_empty() || !self.complete_with_sources() {
+        if !self.complete_with_sources() {
             return false;
         }
         // Say yes only with the sources as they are now.

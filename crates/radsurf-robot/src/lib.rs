@@ -363,7 +363,7 @@ impl Robot {
             });
         }
         let added = match (m, self.tracker.as_mut()) {
-            (Merged::New, Some(t)) => t.add_paced(r).is_ok(),
+            (Merged::New, Some(t)) => t.add(r).is_ok(),
             (Merged::Replaced, Some(_)) => {
                 self.rebuild_tracker();
                 true

@@ -179,57 +179,6 @@ fn empty_ground_measured_at_the_planned_spacing_clears() {
 }
 
 #[test]
-fn a_backlog_heard_at_once_enters_a_few_records_a_step_and_nothing_completes_before() {
-    let (grid, region) = square(40.0);
-    let cfg = config(40.0);
-    let rs = lanes(40.0, 4.0, &[], 11);
-    let n = rs.len();
-    assert!(n > 8 * PACE_RECORDS, "{n} records");
-    let mut t = Tracker::new(grid, region, cfg).unwrap();
-    for r in &rs {
-        t.add_paced(r).unwrap();
-    }
-    assert_eq!((t.len(), t.pending()), (0, n));
-    // An eighth of the backlog (rounded up), or PACE_RECORDS when that is more.
-    t.step();
-    assert_eq!(t.len(), n.div_ceil(8));
-    let mut steps = 1;
-    while t.pending() > 0 {
-        assert!(
-            !t.complete(),
-            "complete with {} records waiting",
-            t.pending()
-        );
-        let before = t.len();
-        t.step();
-        let took = t.len() - before;
-        assert!(
-            took >= PACE_RECORDS.min(t.pending() + took),
-            "took {took} of {}",
-            t.pending() + took
-        );
-        steps += 1;
-        assert!(steps <= 64, "{} records still waiting", t.pending());
-    }
-    assert_eq!(t.len(), n);
-    // Records that cannot be modelled are refused when heard, and nothing waits for them.
-    let mut bad = rs[0];
-    bad.seq = 1 << 40;
-    bad.background_cps = 0.0;
-    assert!(matches!(t.add_paced(&bad), Err(JointError::Background(..))));
-    assert_eq!(t.pending(), 0);
-    // A few at a time, the records of empty ground clear it as if taken in at once.
-    t.settle(20);
-    let (_, region) = square(40.0);
-    let mut at_once = Tracker::new(grid, region, cfg).unwrap();
-    for r in &rs {
-        at_once.add(r).unwrap();
-    }
-    at_once.settle(20);
-    assert_eq!(t.progress(), at_once.progress());
-}
-
-#[test]
 fn the_planned_spacing_gives_the_target_information() {
     // Independently of the closed form: sum A^2 / (b dt) over 1 ms records of two passes
     // at +-spacing/2, along a 2 km lane.
