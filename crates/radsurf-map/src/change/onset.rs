@@ -26,7 +26,16 @@
 //! counts that the older records would have seen from it, and at most
 //! `1 / ChangeConfig::min_ratio` of those seen.
 //!
-//! Candidates: only where the block test's sums already lean up (a rise of `G` at least
+//! **Removals** are the same test with the groups' roles swapped: a source fitted to the
+//! records before `tau` alone, that the newer ones passing over its ground did not see,
+//! against the same static explanations; the alarm is a fall. A map fitted to all the records
+//! can talk itself out of a removed source (the newer records outnumber the older ones near
+//! it) and then hold nothing there, so that the block test's sums agree: measured on carried
+//! seed 1, where the source left its start at 600 s, no robot raised a fall in the hour, and
+//! the canonical map, which keeps the older records, held a phantom of the source there
+//! (count-rate error 0.37 at the end).
+//!
+//! Candidates: only where the block test's sums already lean up (down, for a removal) (a rise of `G` at least
 //! [`SCREEN_G`] in a neighbourhood), on a lattice of [`LATTICE_M`] around those blocks; not
 //! within [`EXCLUDE_M`] of a source the map already holds (its own error at close range is
 //! the block test's business).
@@ -271,7 +280,7 @@ pub(super) fn onsets_in(
         min_ratio: 1.0,
         ..*cfg
     };
-    let mut leaning: BTreeMap<i64, Vec<Point>> = BTreeMap::new();
+    let mut leaning: BTreeMap<(i64, ChangeKind), Vec<Point>> = BTreeMap::new();
     let mut block = None;
     let mut old = (0.0, 0.0);
     for (&(b, epoch), sums) in bins {
@@ -280,8 +289,8 @@ pub(super) fn onsets_in(
             old = (0.0, 0.0);
         }
         if epochs.contains(&epoch) {
-            if let Some((ChangeKind::Rise, _, _)) = test(old, (sums.k, sums.m), &screen) {
-                leaning.entry(epoch).or_default().push(Point::new(
+            if let Some((kind, _, _)) = test(old, (sums.k, sums.m), &screen) {
+                leaning.entry((epoch, kind)).or_default().push(Point::new(
                     (b.0 as f64 + 0.5) * cfg.block_m,
                     (b.1 as f64 + 0.5) * cfg.block_m,
                 ));
@@ -324,8 +333,11 @@ pub(super) fn onsets_in(
     let steps = (around / LATTICE_M).ceil() as i64;
     let mut base = vec![0.0; segments.len()];
     let mut alarms: Vec<Change> = Vec::new();
-    for (&epoch, centres) in &leaning {
+    for (&(epoch, kind), centres) in &leaning {
         let tau = epoch as f64 * cfg.epoch_s;
+        // A removal is the same test with the two groups' roles swapped: a source that the
+        // records before the onset saw and the newer ones, passing over its ground, did not.
+        let fall = kind == ChangeKind::Fall;
         for &c in centres {
             // The disc around the block without the map's activity in it (but the sources it
             // holds): what the older records said of it, if nothing was there before.
@@ -358,7 +370,7 @@ pub(super) fn onsets_in(
                     .map(|&i| {
                         let s = segments[i];
                         let e = s.chi * segment_exposure(x, s.p0, s.p1, s.duration, s.standoff);
-                        (s.k, base[i], e, s.t0 >= tau)
+                        (s.k, base[i], e, (s.t0 >= tau) != fall)
                     })
                     .collect()
             };
@@ -412,12 +424,13 @@ pub(super) fn onsets_in(
             if let Some((gain, x, f)) = best {
                 let g = 2.0 * (gain - best_static);
                 if g >= cfg.min_g {
+                    let ratio = ((f.new_k + 0.5) / f.new_m) / ((f.old_k + 0.5) / f.old_m);
                     alarms.push(Change {
                         center: x,
                         t_s: tau,
-                        kind: ChangeKind::Rise,
+                        kind,
                         g,
-                        ratio: ((f.new_k + 0.5) / f.new_m) / ((f.old_k + 0.5) / f.old_m),
+                        ratio: if fall { 1.0 / ratio } else { ratio },
                     });
                 }
             }
@@ -518,6 +531,40 @@ mod tests {
         let b = judge(&reversed, &[]);
         assert_eq!((b.len(), b[0].center, b[0].t_s), (1, a.center, a.t_s));
         approx::assert_relative_eq!(b[0].g, a.g, max_relative = 1e-9);
+    }
+
+    #[test]
+    fn a_source_removed_before_the_new_lanes_passed_beside_it_is_a_fall() {
+        // The mirror image: the survey read a source at (20, 20) that was gone by 600 s,
+        // and the map holds nothing there (a robot's map that the newer records talked out
+        // of it: carried, seed 1, whose canonical map then kept a phantom at the start).
+        // Judged as the tracker judges, an epoch at a time once it is complete, with the
+        // records held by then (judged all at once, an epoch of the survey would count the
+        // lanes of 600 s among its newer records, and find the fall too).
+        let x = Point::new(20.0, 20.0);
+        let world = |t: f64| if t < 600.0 { vec![(x, 300.0)] } else { vec![] };
+        let segments = records(&world);
+        let first = |held: &[Point]| {
+            (1..=11).find_map(|e: i64| {
+                let known: Vec<Segment> = segments
+                    .iter()
+                    .copied()
+                    .filter(|s| s.t0 < (e + 1) as f64 * 60.0)
+                    .collect();
+                let cfg = ChangeConfig::default();
+                let prior = crate::JointConfig::new(1000.0, 1.0, 0.5, BG).unwrap();
+                let alarms = onsets(&known, e..=e, &cfg, 40.0, held, &[], &prior);
+                (!alarms.is_empty()).then_some(alarms)
+            })
+        };
+        let alarms = first(&[]).expect("a fall");
+        assert_eq!(alarms.len(), 1, "{alarms:?}");
+        let a = alarms[0];
+        assert_eq!((a.kind, a.t_s), (ChangeKind::Fall, 600.0));
+        assert!((a.center - x).norm() <= LATTICE_M * 1.5, "{a:?}");
+        assert!(a.g >= 40.0 && a.ratio < 1.0 / 3.0, "{a:?}");
+        // A source the map holds there is the block test's business.
+        assert_eq!(first(&[x]), None);
     }
 
     #[test]
