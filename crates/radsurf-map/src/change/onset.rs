@@ -35,8 +35,8 @@
 //! the canonical map, which keeps the older records, held a phantom of the source there
 //! (count-rate error 0.37 at the end).
 //!
-//! Candidates: only where the block test's sums already lean up (down, for a removal) (a rise of `G` at least
-//! [`SCREEN_G`] in a neighbourhood), on a lattice of [`LATTICE_M`] around those blocks; not
+//! Candidates: only where the block test's sums already lean up, or down for a removal (a
+//! `G` of at least [`SCREEN_G`] in a neighbourhood), on a lattice of [`LATTICE_M`] around those blocks; not
 //! within [`EXCLUDE_M`] of a source the map already holds (its own error at close range is
 //! the block test's business).
 
@@ -165,7 +165,9 @@ fn fit(rows: &[(f64, f64, f64)], amax: f64) -> (f64, f64) {
     (a, gain)
 }
 
-/// What one candidate's fits say for one onset epoch.
+/// What one candidate's fits say for one onset epoch. "New" is the group the change's source
+/// is fitted to (the records from the onset on; for a removal, those before it) and "old" the
+/// group it must not have been seen by.
 #[derive(Debug, Clone, Copy)]
 struct Fits {
     /// Activity fitted to the newer records alone, and its gain over the map there.
@@ -186,7 +188,7 @@ struct Fits {
     old_m: f64,
 }
 
-/// The fits at one candidate of its records `(k, base, exposure, from the onset on)`.
+/// The fits at one candidate of its records `(k, base, exposure, in the "new" group)`.
 fn fits(rows: &[(f64, f64, f64, bool)], amax: f64) -> Fits {
     let new: Vec<(f64, f64, f64)> = rows
         .iter()
