@@ -467,6 +467,29 @@ pub fn locate(map: &mut Map, cfg: &LocateConfig) -> Vec<FoundSource> {
     locate_seeded(map, cfg, &[])
 }
 
+/// A proposal of the search for sources: a candidate (by index) as a new source, or a
+/// source (by index) split in two along one of [`SPLITS`].
+#[derive(Debug, Clone, Copy)]
+enum Proposal {
+    /// Candidate `.0` as a new source.
+    New(usize),
+    /// Source `.0` split along `SPLITS[.1]`.
+    Split(usize, usize),
+}
+
+/// The offsets of a split's two halves from the source, one each way, metres.
+const SPLITS: [(f64, f64); 4] = [(1.5, 0.0), (0.0, 1.5), (1.06, 1.06), (1.06, -1.06)];
+
+/// The proposals fitted fully each round, best short fit first, until one passes.
+const RANKED: usize = 4;
+
+/// Proposals fitted again a round at a time, in the search's lazy ranking: a fixed number,
+/// so that which are fitted does not depend on the machine's cores.
+const LAZY_BATCH: usize = 4;
+
+/// A split's earlier gain stands for a source that has moved at most this, metres.
+const STALE_SPLIT_M: f64 = 0.25;
+
 /// Candidates closer than this to a seed are the seed's.
 const SEED_SPACING_M: f64 = 2.0;
 
@@ -480,6 +503,17 @@ pub fn locate_seeded(
     map: &mut Map,
     cfg: &LocateConfig,
     seeds: &[(Point, f64)],
+) -> Vec<FoundSource> {
+    search(map, cfg, seeds, true)
+}
+
+/// [`locate_seeded`], its proposals ranked lazily (`lazy`) or each fitted every round (the
+/// reference the lazy ranking is tested against).
+pub(crate) fn search(
+    map: &mut Map,
+    cfg: &LocateConfig,
+    seeds: &[(Point, f64)],
+    lazy: bool,
 ) -> Vec<FoundSource> {
     map.refresh();
     let obs: Vec<Obs> = map.records().map(Obs::from).collect();
@@ -508,6 +542,10 @@ pub fn locate_seeded(
     let reach = map.config().performance.range();
     let mut ps: Params = Vec::new();
     let mut cur = nll(&obs, &ps);
+    // Each proposal's gain when last fitted: candidates by index, splits by where the source
+    // was.
+    let mut stale_new: Vec<Option<f64>> = vec![None; cands.len()];
+    let mut stale_split: Vec<(Point, [Option<f64>; SPLITS.len()])> = Vec::new();
     loop {
         if ps.len() >= cfg.max_sources {
             break;
@@ -516,26 +554,7 @@ pub fn locate_seeded(
         // Each is ranked by a short fit of what it adds (the new source, or the split's two
         // halves) with the other sources held, then the best are fitted fully in that
         // order until one passes.
-        let mut ranked: Vec<(Params, f64)> = Vec::new();
-        // The short fits are independent: over the cores, in order.
         let held = base_counts(&obs, &ps);
-        let open: Vec<(Point, f64)> = cands
-            .iter()
-            .filter(|(c, _)| {
-                ps.iter()
-                    .all(|p| (Point::new(p[0], p[1]) - c).norm() >= 2.0)
-            })
-            .copied()
-            .collect();
-        let proposed = par::map(&open, 2, |&(c, v)| {
-            let new = init_source(&obs, &ps, c, 2.0 * reach, v);
-            fit_beside(&obs, &held, vec![new], 8)
-        });
-        for (t, score) in proposed {
-            let mut trial = ps.clone();
-            trial.extend(t);
-            ranked.push((trial, score));
-        }
         let others: Vec<(Params, Vec<f64>)> = (0..ps.len())
             .map(|s| {
                 let others = without(&ps, s);
@@ -543,23 +562,103 @@ pub fn locate_seeded(
                 (others, base)
             })
             .collect();
-        let splits: Vec<(usize, (f64, f64))> = (0..ps.len())
-            .flat_map(|s| [(1.5, 0.0), (0.0, 1.5), (1.06, 1.06), (1.06, -1.06)].map(|d| (s, d)))
-            .collect();
-        let halved = par::map(&splits, 2, |&(s, (dx, dy))| {
-            let p = ps[s];
-            let half = p[2] - std::f64::consts::LN_2;
-            let halves = vec![[p[0] - dx, p[1] - dy, half], [p[0] + dx, p[1] + dy, half]];
-            fit_beside(&obs, &others[s].1, halves, 8)
-        });
-        for (&(s, _), (t, score)) in splits.iter().zip(halved) {
-            let mut trial = others[s].0.clone();
-            trial.extend(t);
-            ranked.push((trial, score));
+        let mut proposals: Vec<(Proposal, Option<f64>)> = Vec::new();
+        for (ci, (c, _)) in cands.iter().enumerate() {
+            if ps
+                .iter()
+                .all(|p| (Point::new(p[0], p[1]) - c).norm() >= 2.0)
+            {
+                proposals.push((Proposal::New(ci), stale_new[ci]));
+            }
         }
-        ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
+        for (s, p) in ps.iter().enumerate() {
+            let at = Point::new(p[0], p[1]);
+            let known = stale_split
+                .iter()
+                .find(|(q, _)| (q - at).norm() <= STALE_SPLIT_M)
+                .map(|(_, g)| *g);
+            for d in 0..SPLITS.len() {
+                proposals.push((Proposal::Split(s, d), known.and_then(|g| g[d])));
+            }
+        }
+        // Lazily, as greedy selection does with a submodular gain: a proposal's gain in an
+        // earlier round is taken to bound its gain now (a source added since explains some
+        // of what it would), so the proposals are fitted again best bound first, a fixed
+        // batch at a time (over the cores, in order: the bits do not depend on the thread
+        // count), until the best `RANKED` fitted beat every bound left. Not a proof: the
+        // sources refitted after an acceptance can leave a proposal more to explain.
+        // Against fitting every proposal every round, on the canonical maps of 92 record
+        // sets (docs/strategies.md, session 23): the same bits on 88, the same sources to
+        // 0.1 m and 1 cps on the others, and 7.5% less time in all.
+        proposals.sort_by(|a, b| {
+            let (ga, gb) = (a.1.unwrap_or(f64::INFINITY), b.1.unwrap_or(f64::INFINITY));
+            gb.total_cmp(&ga)
+        });
+        let propose = |&(p, _): &(Proposal, Option<f64>)| -> (Params, f64) {
+            match p {
+                Proposal::New(ci) => {
+                    let (c, v) = cands[ci];
+                    let new = init_source(&obs, &ps, c, 2.0 * reach, v);
+                    let (t, score) = fit_beside(&obs, &held, vec![new], 8);
+                    let mut trial = ps.clone();
+                    trial.extend(t);
+                    (trial, score)
+                }
+                Proposal::Split(s, d) => {
+                    let (dx, dy) = SPLITS[d];
+                    let p = ps[s];
+                    let half = p[2] - std::f64::consts::LN_2;
+                    let halves = vec![[p[0] - dx, p[1] - dy, half], [p[0] + dx, p[1] + dy, half]];
+                    let (t, score) = fit_beside(&obs, &others[s].1, halves, 8);
+                    let mut trial = others[s].0.clone();
+                    trial.extend(t);
+                    (trial, score)
+                }
+            }
+        };
+        let mut ranked: Vec<(Params, f64)> = Vec::new();
+        let mut next = 0;
+        while next < proposals.len() {
+            if lazy && ranked.len() >= RANKED {
+                let bound = proposals[next].1.unwrap_or(f64::INFINITY);
+                if cur - ranked[RANKED - 1].1 >= bound {
+                    break;
+                }
+            }
+            // Every proposal never fitted goes in one batch: the first round fits them all.
+            let fresh = proposals[next..]
+                .iter()
+                .take_while(|p| p.1.is_none())
+                .count();
+            let batch = fresh.max(LAZY_BATCH).min(proposals.len() - next);
+            let fitted = par::map(&proposals[next..next + batch], 1, propose);
+            for (&(p, _), (trial, score)) in proposals[next..next + batch].iter().zip(fitted) {
+                let gain = cur - score;
+                match p {
+                    Proposal::New(ci) => stale_new[ci] = Some(gain),
+                    Proposal::Split(s, d) => {
+                        let at = Point::new(ps[s][0], ps[s][1]);
+                        match stale_split
+                            .iter_mut()
+                            .find(|(q, _)| (*q - at).norm() <= STALE_SPLIT_M)
+                        {
+                            Some((_, g)) => g[d] = Some(gain),
+                            None => {
+                                let mut g = [None; SPLITS.len()];
+                                g[d] = Some(gain);
+                                stale_split.push((at, g));
+                            }
+                        }
+                    }
+                }
+                ranked.push((trial, score));
+            }
+            next += batch;
+            // The best first, ties in the proposals' order.
+            ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
+        }
         let mut accepted = None;
-        for (trial, _) in ranked.into_iter().take(4) {
+        for (trial, _) in ranked.into_iter().take(RANKED) {
             let (fitted, v) = fit(&obs, trial, 60);
             let inside = fitted
                 .iter()

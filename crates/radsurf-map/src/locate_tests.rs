@@ -289,3 +289,46 @@ fn a_move_ranked_over_the_records_near_it_gains_what_it_gains_over_all() {
         assert!(d < 0.05, "seed {seed}: {d}");
     }
 }
+
+/// Point sources `(x, y, activity)`.
+type Sources = Vec<(f64, f64, f64)>;
+
+#[test]
+fn the_lazy_ranking_finds_what_fitting_every_proposal_every_round_finds() {
+    // Surveys that make the search take several rounds: a strong source with a weak one
+    // beside it, a close pair, and a line of points standing for spread ground, whose many
+    // candidates keep their gains from round to round.
+    let strip: Vec<(f64, f64, f64)> = (0..8)
+        .map(|k| (12.0 + 4.0 * k as f64, 44.0, 40.0))
+        .collect();
+    // (sources, lane spacing, seed)
+    let cases: [(Sources, f64, u64); 4] = [
+        (vec![(20.0, 20.0, 600.0), (26.0, 22.0, 40.0)], 5.0, 11),
+        (
+            vec![
+                (30.0, 30.0, 300.0),
+                (33.0, 30.0, 300.0),
+                (12.0, 48.0, 150.0),
+            ],
+            5.0,
+            12,
+        ),
+        (strip.clone(), 5.0, 13),
+        (
+            [strip, vec![(45.0, 15.0, 500.0), (15.0, 15.0, 90.0)]].concat(),
+            8.0,
+            14,
+        ),
+    ];
+    let mut rounds = 0;
+    for (truth, lane, seed) in cases {
+        let mut map = survey(60.0, &truth, lane, seed);
+        let cfg = LocateConfig::default();
+        let lazy = crate::locate::search(&mut map, &cfg, &[], true);
+        let eager = crate::locate::search(&mut map, &cfg, &[], false);
+        assert_eq!(lazy, eager, "seed {seed}: {truth:?}");
+        rounds += lazy.len();
+    }
+    // Not a vacuous comparison: the searches found several sources in all.
+    assert!(rounds >= 6, "{rounds}");
+}
