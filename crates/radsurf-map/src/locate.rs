@@ -13,7 +13,9 @@ use crate::map::Map;
 use crate::par;
 use crate::record::Record;
 use nalgebra::{DMatrix, DVector};
-use radsurf_math::exposure::{distance_to_segment, segment_exposure, segment_exposure_grad};
+use radsurf_math::exposure::{
+    distance_to_segment, segment_exposure, segment_exposure_grad, ExposureRow,
+};
 use radsurf_math::polygon::ConvexPolygon;
 use radsurf_math::Point;
 use serde::Serialize;
@@ -70,26 +72,38 @@ pub(crate) struct Obs {
     background: f64,
     /// Its counts.
     k: f64,
+    /// Its segment's quantities for the exposure, computed once (`None` for a detector at
+    /// rest or without standoff): the fits evaluate every record's exposure to every
+    /// source at every step.
+    row: Option<ExposureRow>,
 }
 
 impl Obs {
     pub(crate) fn from(r: &Record) -> Self {
+        let path = DetectorPath::from(r);
         Self {
-            path: DetectorPath::from(r),
+            path,
             background: r.background_cps * r.duration(),
             k: r.counts as f64,
+            row: ExposureRow::new(path.p0, path.p1, path.dt, path.standoff),
         }
     }
     #[inline]
     fn exposure(&self, x: Point) -> f64 {
         let o = &self.path;
-        o.chi * segment_exposure(x, o.p0, o.p1, o.dt, o.standoff)
+        match &self.row {
+            Some(row) => o.chi * row.exposure(x),
+            None => o.chi * segment_exposure(x, o.p0, o.p1, o.dt, o.standoff),
+        }
     }
     /// The exposure and its gradient in the source's position.
     #[inline]
     fn exposure_grad(&self, x: Point) -> (f64, [f64; 2]) {
         let o = &self.path;
-        let (e, g) = segment_exposure_grad(x, o.p0, o.p1, o.dt, o.standoff);
+        let (e, g) = match &self.row {
+            Some(row) => row.exposure_grad(x),
+            None => segment_exposure_grad(x, o.p0, o.p1, o.dt, o.standoff),
+        };
         (o.chi * e, [o.chi * g[0], o.chi * g[1]])
     }
 }

@@ -195,6 +195,40 @@ impl ExposureRow {
         let den = b2 - l0 * (self.len - l0);
         self.duration * angle(num, den) / num
     }
+
+    /// The exposure of point `q` and its gradient in `q`, as [`segment_exposure_grad`]
+    /// computes them (to within `1e-12` relative, not to the bit), with the segment's
+    /// quantities computed once: four divisions and a square root a point.
+    #[inline]
+    pub fn exposure_grad(&self, q: Point) -> (f64, [f64; 2]) {
+        let w = q - self.p0;
+        let l0 = w.dot(&self.d) * self.inv_len;
+        let h = (self.d.x * w.y - self.d.y * w.x) * self.inv_len;
+        let b2 = h * h + self.s2;
+        let b = b2.sqrt();
+        let num = self.len * b;
+        let den = b2 - l0 * (self.len - l0);
+        let ang = angle(num, den);
+        // `F / L` with `F` the integral over the segment's length: `angle / (L b)`.
+        let f_over_len = ang / num;
+        let rest = self.len - l0;
+        let (inv_a0, inv_a1) = (1.0 / (l0 * l0 + b2), 1.0 / (rest * rest + b2));
+        let inv_b2 = 1.0 / b2;
+        let df_dl0 = inv_a0 - inv_a1;
+        // `I2 = ((L - l0) / a1 + l0 / a0) / (2 b^2) + angle / (2 b^3)`, `angle / b = F`.
+        let i2 = 0.5 * inv_b2 * (rest * inv_a1 + l0 * inv_a0 + f_over_len * self.len);
+        let df_dh = -2.0 * h * i2;
+        let k = self.duration * self.inv_len;
+        let (ux, uy) = (self.d.x * self.inv_len, self.d.y * self.inv_len);
+        (
+            // As `exposure` computes it, to the bit.
+            self.duration * ang / num,
+            [
+                k * (df_dl0 * ux - df_dh * uy),
+                k * (df_dl0 * uy + df_dh * ux),
+            ],
+        )
+    }
 }
 
 /// Distance from `q` to the segment `[p0, p1]`.
@@ -240,6 +274,29 @@ mod tests {
             proptest::prop_assert!((fast - exact).abs() <= 1e-14 * exact, "{} vs {}", fast, exact);
             let (d2, d) = (row.distance2(q), distance_to_segment(q, p0, p1));
             proptest::prop_assert!((d2.sqrt() - d).abs() <= 1e-12 * d.max(1e-6), "{} vs {}", d2.sqrt(), d);
+        }
+
+        /// The row's gradient against the per-point function's, which computes it from
+        /// other quantities (per-point lengths and seven divisions).
+        #[test]
+        fn a_rows_gradient_is_the_functions_within_1e_12(
+            qx in -60.0f64..60.0, qy in -60.0f64..60.0,
+            x0 in -10.0f64..10.0, y0 in -10.0f64..10.0,
+            dx in -3.0f64..3.0, dy in -3.0f64..3.0,
+            standoff in 0.05f64..2.0, duration in 0.01f64..3.0,
+        ) {
+            let (p0, q) = (Point::new(x0, y0), Point::new(qx, qy));
+            let p1 = Point::new(x0 + dx, y0 + dy);
+            proptest::prop_assume!((p1 - p0).norm() > 1e-3);
+            let row = ExposureRow::new(p0, p1, duration, standoff).unwrap();
+            let (e, g) = row.exposure_grad(q);
+            let (e0, g0) = segment_exposure_grad(q, p0, p1, duration, standoff);
+            proptest::prop_assert!((e - e0).abs() <= 1e-14 * e0, "{} vs {}", e, e0);
+            proptest::prop_assert_eq!(e, row.exposure(q));
+            let scale = g0[0].hypot(g0[1]).max(1e-300);
+            for (a, b) in g.iter().zip(g0) {
+                proptest::prop_assert!((a - b).abs() <= 1e-12 * scale, "{:?} vs {:?}", g, g0);
+            }
         }
 
         #[test]
