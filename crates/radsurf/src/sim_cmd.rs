@@ -845,6 +845,11 @@ pub struct SpeedArgs {
     /// Simulated seconds of the 1 km square with 64 robots.
     #[arg(long, default_value_t = 900.0)]
     km_duration_s: f64,
+    /// The map of the 1 km square's robots: cell (the default) or joint. With joint, each
+    /// of the 64 robots' maps holds the model's row of every record it has (about 3 100
+    /// entries of 8 bytes each): about 7 GB at 120 s and more than 19 GB before 900 s.
+    #[arg(long, default_value = "cell")]
+    km_model: MapModel,
     /// Print one JSON object per run instead of a table.
     #[arg(long)]
     json: bool,
@@ -857,9 +862,10 @@ pub fn speed(a: SpeedArgs) -> Result<()> {
     let mut km = Scenario::from_toml(include_str!("../../../deploy/scenarios/square_km.toml"))
         .context("shipped scenario square_km")?
         .with_robot_count(64)?;
-    // 64 joint maps of 1 km² each would hold 64 copies of every record's row of the model
-    // (about 10 GB over 900 s): the swarm-scale run measures the per-cell model.
-    km.file.map.model = MapModel::Cell;
+    // 64 joint maps of 1 km² each hold 64 copies of every record's row of the model (more
+    // than this machine's memory over 900 s): by default the swarm-scale run measures the
+    // per-cell model.
+    km.file.map.model = a.km_model;
     anyhow::ensure!(
         a.km_duration_s.is_finite() && a.km_duration_s > 0.0,
         "--km-duration-s must be a finite number > 0, got {}",

@@ -159,6 +159,17 @@ fn bad_strategy_is_refused_clearly() {
 }
 
 #[test]
+fn bench_speed_refuses_an_unknown_map_model_for_the_square_kilometre() {
+    let out = radsurf(&["bench", "speed", "--km-model", "voxel"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("voxel") && err.contains("--km-model") && !err.contains("panicked"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_negative_snapshot_interval_is_refused_clearly() {
     let out = radsurf(&["sim", "--snapshot-every=-5"]);
     assert!(!out.status.success());
