@@ -847,7 +847,7 @@ pub struct SpeedArgs {
     km_duration_s: f64,
     /// The map of the 1 km square's robots: cell (the default) or joint. With joint, each
     /// of the 64 robots' maps holds the model's row of every record it has (about 3 100
-    /// entries of 8 bytes each): about 7 GB at 120 s and more than 19 GB before 900 s.
+    /// entries of 8 bytes each): 4.1 GB at 120 s, and past 19 GB before 900 s.
     #[arg(long, default_value = "cell")]
     km_model: MapModel,
     /// Print one JSON object per run instead of a table.
