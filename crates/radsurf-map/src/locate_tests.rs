@@ -320,15 +320,15 @@ fn the_lazy_ranking_finds_what_fitting_every_proposal_every_round_finds() {
             14,
         ),
     ];
-    let mut rounds = 0;
+    let mut found = 0;
     for (truth, lane, seed) in cases {
         let mut map = survey(60.0, &truth, lane, seed);
         let cfg = LocateConfig::default();
         let lazy = crate::locate::search(&mut map, &cfg, &[], true);
         let eager = crate::locate::search(&mut map, &cfg, &[], false);
         assert_eq!(lazy, eager, "seed {seed}: {truth:?}");
-        rounds += lazy.len();
+        found += lazy.len();
     }
     // Not a vacuous comparison: the searches found several sources in all.
-    assert!(rounds >= 6, "{rounds}");
+    assert!(found >= 6, "{found}");
 }

@@ -183,17 +183,25 @@ impl ExposureRow {
         }
     }
 
-    /// The exposure of point `q`, seconds per square metre.
+    /// Point `q` against the segment: `(l0, h, b^2, L b, angle)`, with `l0` the distance
+    /// along it from `p0` to `q`'s foot, `h` the signed distance across, `b^2 = h^2 + s^2` and
+    /// `angle = atan(x) - atan(y)` taken as `atan2(L b, b^2 - l0 (L - l0))`.
     #[inline]
-    pub fn exposure(&self, q: Point) -> f64 {
+    fn geometry(&self, q: Point) -> (f64, f64, f64, f64, f64) {
         let w = q - self.p0;
         let l0 = w.dot(&self.d) * self.inv_len;
         let h = (self.d.x * w.y - self.d.y * w.x) * self.inv_len;
         let b2 = h * h + self.s2;
-        let b = b2.sqrt();
-        let num = self.len * b;
+        let num = self.len * b2.sqrt();
         let den = b2 - l0 * (self.len - l0);
-        self.duration * angle(num, den) / num
+        (l0, h, b2, num, angle(num, den))
+    }
+
+    /// The exposure of point `q`, seconds per square metre.
+    #[inline]
+    pub fn exposure(&self, q: Point) -> f64 {
+        let (_, _, _, num, ang) = self.geometry(q);
+        self.duration * ang / num
     }
 
     /// The exposure of point `q` and its gradient in `q`, as [`segment_exposure_grad`]
@@ -201,14 +209,7 @@ impl ExposureRow {
     /// quantities computed once: four divisions and a square root a point.
     #[inline]
     pub fn exposure_grad(&self, q: Point) -> (f64, [f64; 2]) {
-        let w = q - self.p0;
-        let l0 = w.dot(&self.d) * self.inv_len;
-        let h = (self.d.x * w.y - self.d.y * w.x) * self.inv_len;
-        let b2 = h * h + self.s2;
-        let b = b2.sqrt();
-        let num = self.len * b;
-        let den = b2 - l0 * (self.len - l0);
-        let ang = angle(num, den);
+        let (l0, h, b2, num, ang) = self.geometry(q);
         // `F / L` with `F` the integral over the segment's length: `angle / (L b)`.
         let f_over_len = ang / num;
         let rest = self.len - l0;
