@@ -442,7 +442,9 @@ impl Tracker {
             self.s[g] += v;
             self.g[g] += v * (k / m - 1.0);
             self.h[g] += v * v * k / (m * m);
-            if self.a[g] > 0.0 || wants_activity(self.g[g], self.h[g], &prior) {
+            // A queued cell stays queued: the test would change nothing.
+            if !self.queued[g] && (self.a[g] > 0.0 || wants_activity(self.g[g], self.h[g], &prior))
+            {
                 self.enqueue(g);
             }
         }
@@ -885,28 +887,16 @@ impl Tracker {
             if !self.inside[q] || self.a[q] > 0.0 {
                 continue;
             }
-            // Apply the move, remembering each touched record's old expected counts.
-            let mut touched: Vec<(u32, f64)> =
-                Vec::with_capacity(self.cols.len(g) + self.cols.len(q));
-            for (r, v) in self.cols.col(g).iter() {
-                touched.push((r, self.mu[r as usize]));
-                self.mu[r as usize] -= f64::from(v) * a;
-            }
-            for (r, v) in self.cols.col(q).iter() {
-                touched.push((r, self.mu[r as usize]));
-                self.mu[r as usize] += f64::from(v) * a;
-            }
-            spent += 3 * touched.len();
-            // The log-likelihood change over the records touched, each once: the first
-            // entry of a record holds its expected counts before the move.
-            touched.sort_by_key(|t| t.0);
-            touched.dedup_by_key(|t| t.0);
-            let mut gain = 0.0;
-            for &(r, old) in &touched {
-                let new = self.mu[r as usize];
-                gain += self.k[r as usize] * (new / old).ln() - (new - old);
-            }
+            let gain = self.move_gain(g, q, a);
+            // The work as counted when the move was applied and undone in place.
+            spent += 3 * (self.cols.len(g) + self.cols.len(q));
             if gain > 0.0 {
+                for (r, v) in self.cols.col(g).iter() {
+                    self.mu[r as usize] -= f64::from(v) * a;
+                }
+                for (r, v) in self.cols.col(q).iter() {
+                    self.mu[r as usize] += f64::from(v) * a;
+                }
                 self.a[g] = 0.0;
                 self.a[q] = a;
                 spent += self.refresh_cell(g) + self.refresh_cell(q);
@@ -915,11 +905,44 @@ impl Tracker {
                 self.changes += 1;
                 return spent;
             }
-            for &(r, old) in &touched {
-                self.mu[r as usize] = old;
-            }
         }
         spent
+    }
+
+    /// The log-likelihood change of moving activity `a` from cell `g` to cell `q`, over the
+    /// records either column holds, each once and in record order (both columns are in
+    /// arrival order): a merge of the two, with each record's new expected counts as applying
+    /// the move computes them (`g`'s share taken off first, then `q`'s added).
+    fn move_gain(&self, g: usize, q: usize, a: f64) -> f64 {
+        let mut cg = self.cols.col(g).iter().peekable();
+        let mut cq = self.cols.col(q).iter().peekable();
+        let mut gain = 0.0;
+        loop {
+            let (r, new) = match (cg.peek().copied(), cq.peek().copied()) {
+                (None, None) => break,
+                (Some((rg, vg)), Some((rq, vq))) if rg == rq => {
+                    cg.next();
+                    cq.next();
+                    let old = self.mu[rg as usize];
+                    (rg, (old - f64::from(vg) * a) + f64::from(vq) * a)
+                }
+                (Some((rg, vg)), Some((rq, _))) if rg < rq => {
+                    cg.next();
+                    (rg, self.mu[rg as usize] - f64::from(vg) * a)
+                }
+                (Some((rg, vg)), None) => {
+                    cg.next();
+                    (rg, self.mu[rg as usize] - f64::from(vg) * a)
+                }
+                (_, Some((rq, vq))) => {
+                    cq.next();
+                    (rq, self.mu[rq as usize] + f64::from(vq) * a)
+                }
+            };
+            let old = self.mu[r as usize];
+            gain += self.k[r as usize] * (new / old).ln() - (new - old);
+        }
+        gain
     }
 
     /// `P(a > L)` of cell `g` under its conditional posterior.
@@ -1156,7 +1179,16 @@ impl Tracker {
     /// [`sources`](Self::sources) once first.
     pub fn unfinished_cached(&self, i: usize, j: usize) -> Option<(bool, f64)> {
         let g = self.index(i, j)?;
-        let explained = self.found_cached().explains(self.center_of(g));
+        // The sources as last computed, read in place: the controller's scans call this for
+        // every cell of a Voronoi cell, and collecting them was an allocation a call.
+        let c = self.center_of(g);
+        let r2 = ATTRIBUTION_RADIUS_M * ATTRIBUTION_RADIUS_M;
+        let explained = self
+            .sources
+            .as_deref()
+            .unwrap_or(&[])
+            .iter()
+            .any(|s| s.localised && (s.position - c).norm_squared() <= r2);
         let stale = self.staleness(g) >= 1.0;
         Some((!(explained || self.cleared(g)) || stale, self.s[g]))
     }

@@ -761,3 +761,59 @@ fn a_pass_within_the_visit_distance_is_a_visit_of_the_ground_and_one_beyond_is_n
         assert_eq!(t.last_visit(20, j), None, "row {j}");
     }
 }
+
+/// The Poisson log-likelihood of the records `rs` (held by `t`, in the order added) under
+/// activities `a`, from scratch:
+/// each record's expected counts summed over its row, in another order than the tracker's
+/// incremental ones.
+fn log_likelihood_from_scratch(t: &Tracker, rs: &[Record], a: &[f64]) -> f64 {
+    let mut mu: Vec<f64> = rs
+        .iter()
+        .map(|r| crate::joint::expected_background(r).unwrap())
+        .collect();
+    for g in 0..a.len() {
+        if a[g] != 0.0 {
+            for (r, v) in t.cols.col(g).iter() {
+                mu[r as usize] += f64::from(v) * a[g];
+            }
+        }
+    }
+    mu.iter().zip(&t.k).map(|(m, k)| k * m.ln() - m).sum()
+}
+
+#[test]
+fn a_moves_gain_is_the_likelihoods_change_computed_from_scratch() {
+    let (grid, region) = square(40.0);
+    let truth = [(Point::new(20.3, 20.6), 300.0)];
+    let rs = lanes(40.0, 4.0, &truth, 11);
+    let mut t = Tracker::new(grid, region, config(40.0)).unwrap();
+    for r in &rs {
+        t.add(r).unwrap();
+    }
+    t.settle(20);
+    let g = (0..t.a.len())
+        .max_by(|&x, &y| t.a[x].total_cmp(&t.a[y]))
+        .unwrap();
+    assert!(t.a[g] > 100.0, "{}", t.a[g]);
+    let before = log_likelihood_from_scratch(&t, &rs, &t.a);
+    let nx = grid.nx();
+    let mut checked = 0;
+    for q in [g - 1, g + 1, g - nx, g + nx] {
+        if t.a[q] != 0.0 {
+            continue;
+        }
+        let gain = t.move_gain(g, q, t.a[g]);
+        let mut moved = t.a.clone();
+        moved[q] = moved[g];
+        moved[g] = 0.0;
+        let after = log_likelihood_from_scratch(&t, &rs, &moved);
+        let tolerance = 1e-9 * before.abs();
+        assert!(
+            (gain - (after - before)).abs() <= tolerance,
+            "{gain} vs {}",
+            after - before
+        );
+        checked += 1;
+    }
+    assert!(checked >= 2, "only {checked} neighbours were empty");
+}
