@@ -771,10 +771,10 @@ fn log_likelihood_from_scratch(t: &Tracker, rs: &[Record], a: &[f64]) -> f64 {
         .iter()
         .map(|r| crate::joint::expected_background(r).unwrap())
         .collect();
-    for g in 0..a.len() {
-        if a[g] != 0.0 {
+    for (g, &ag) in a.iter().enumerate() {
+        if ag != 0.0 {
             for (r, v) in t.cols.col(g).iter() {
-                mu[r as usize] += f64::from(v) * a[g];
+                mu[r as usize] += f64::from(v) * ag;
             }
         }
     }
