@@ -497,6 +497,10 @@ const SPLITS: [(f64, f64); 4] = [(1.5, 0.0), (0.0, 1.5), (1.06, 1.06), (1.06, -1
 /// The proposals fitted fully each round, best short fit first, until one passes.
 const RANKED: usize = 4;
 
+/// The fully fitted proposals tested at a time, over the cores: a fixed number, as
+/// [`LAZY_BATCH`].
+const ACCEPT_BATCH: usize = 2;
+
 /// Proposals fitted again a round at a time, in the search's lazy ranking: a fixed number,
 /// so that which are fitted does not depend on the machine's cores.
 const LAZY_BATCH: usize = 4;
@@ -671,17 +675,22 @@ pub(crate) fn search(
             // The best first, ties in the proposals' order.
             ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
         }
-        let mut accepted = None;
-        for (trial, _) in ranked.into_iter().take(RANKED) {
-            let (fitted, v) = fit(&obs, trial, 60);
+        // The best `RANKED` fitted fully and tested in their order, the first that passes
+        // taken: a fixed `ACCEPT_BATCH` at a time over the cores (each fit and test is a
+        // pure function of its trial, so the one taken does not depend on the thread
+        // count). The round that adds nothing tests all of them.
+        let top: Vec<Params> = ranked.into_iter().take(RANKED).map(|r| r.0).collect();
+        let passes = |trial: &Params| -> Option<(Params, f64)> {
+            let (fitted, v) = fit(&obs, trial.clone(), 60);
             let inside = fitted
                 .iter()
                 .all(|p| region.contains(Point::new(p[0], p[1])));
-            if inside && 2.0 * (cur - v) > cfg.min_lr && significant(&obs, &fitted, cfg.min_z) {
-                accepted = Some((fitted, v));
-                break;
-            }
-        }
+            (inside && 2.0 * (cur - v) > cfg.min_lr && significant(&obs, &fitted, cfg.min_z))
+                .then_some((fitted, v))
+        };
+        let accepted = top
+            .chunks(ACCEPT_BATCH)
+            .find_map(|batch| par::map(batch, 1, passes).into_iter().flatten().next());
         let Some((fitted, v)) = accepted else { break };
         ps = fitted;
         cur = v;
