@@ -30,7 +30,7 @@
 use crate::change::{self, Change, ChangeConfig, Segment};
 use crate::footprint::{Fingerprint, Memo};
 use crate::joint::{
-    coordinate_update, derivatives3, expected_background, model_row, DetectorPath, JointConfig,
+    coordinate_update, expected_background, model_row, Column, DetectorPath, JointConfig,
     JointError, SparsityPrior,
 };
 use crate::record::Record;
@@ -263,6 +263,10 @@ pub struct Tracker {
     k: Vec<f64>,
     /// Records' expected counts under the current activities.
     mu: Vec<f64>,
+    /// Records' `k / mu`, the data term's ratio, as its derivatives divide it: kept with `mu`
+    /// (set again wherever `mu` changes), so that the exact refresh of a cell's statistics,
+    /// most of the bounded work, divides once per entry rather than twice.
+    ratio: Vec<f64>,
     /// Per grid cell: the records that see it and its `A_rj` of each, in arrival order.
     cols: Columns,
     /// Per grid cell: the estimate.
@@ -326,6 +330,7 @@ impl Tracker {
             obs: Vec::new(),
             k: Vec::new(),
             mu: Vec::new(),
+            ratio: Vec::new(),
             cols: Columns::new(n),
             a: vec![0.0; n],
             s: vec![0.0; n],
@@ -425,6 +430,7 @@ impl Tracker {
         self.obs.push(o);
         self.k.push(k);
         self.mu.push(m);
+        self.ratio.push(k / m);
         self.retired.push(false);
         self.latest_t = self.latest_t.max(o.t1);
         let prior = self.prior();
@@ -482,10 +488,25 @@ impl Tracker {
 
     /// Recomputes cell `g`'s statistics exactly from its column; returns the entries read.
     fn refresh_cell(&mut self, g: usize) -> usize {
-        let (grad, h, _) = derivatives3(self.cols.col(g), &self.mu, &self.k);
+        // `derivatives3`'s gradient and curvature, to the bit, with its `k / mu` read.
+        let (mut grad, mut h) = (0.0, 0.0);
+        let (mu, ratio) = (&self.mu, &self.ratio);
+        self.cols.col(g).each(|r, v| {
+            let q = ratio[r];
+            grad += v * (q - 1.0);
+            h += v * v * q / mu[r];
+        });
         self.g[g] = grad;
         self.h[g] = h;
         self.cols.len(g)
+    }
+
+    /// Sets `ratio` again for the records of cell `g`'s column, after their `mu` changed.
+    fn rerate(&mut self, g: usize) {
+        for (r, _) in self.cols.col(g).iter() {
+            let r = r as usize;
+            self.ratio[r] = self.k[r] / self.mu[r];
+        }
     }
 
     /// Spends the bounded budget of work: queued coordinate updates first, then the
@@ -679,6 +700,7 @@ impl Tracker {
                 for (r, v) in self.cols.col(g).iter() {
                     self.mu[r as usize] -= f64::from(v) * a;
                 }
+                self.rerate(g);
             }
             self.s[g] = self.cols.col(g).sum();
             self.refresh_cell(g);
@@ -826,6 +848,9 @@ impl Tracker {
             let now = self.a[g];
             let col = self.cols.col(g);
             let next = coordinate_update(col, &mut self.mu, &self.k, now, self.s[g], &prior);
+            if next != now {
+                self.rerate(g);
+            }
             self.a[g] = next;
             spent += 2 * self.cols.len(g);
             spent += self.refresh_cell(g);
@@ -897,6 +922,8 @@ impl Tracker {
                 for (r, v) in self.cols.col(q).iter() {
                     self.mu[r as usize] += f64::from(v) * a;
                 }
+                self.rerate(g);
+                self.rerate(q);
                 self.a[g] = 0.0;
                 self.a[q] = a;
                 spent += self.refresh_cell(g) + self.refresh_cell(q);

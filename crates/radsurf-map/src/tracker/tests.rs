@@ -817,3 +817,67 @@ fn a_moves_gain_is_the_likelihoods_change_computed_from_scratch() {
     }
     assert!(checked >= 2, "only {checked} neighbours were empty");
 }
+
+#[test]
+fn the_kept_ratio_is_k_over_mu_to_the_bit_after_updates_moves_and_forgetting() {
+    // A source on a cell's corner (its cell moves as lanes pass on either side), then
+    // removed: the alarm forgets the older records around it.
+    let (grid, region) = square(40.0);
+    let gone = (Point::new(20.0, 21.0), 300.0);
+    let mut t = Tracker::new(grid, region, changing(true)).unwrap();
+    feed(&mut t, &lanes_at(40.0, 4.0, 2.0, &[gone], 0.0, 0, 1));
+    feed(&mut t, &lanes_at(40.0, 4.0, 0.0, &[gone], 500.0, 1000, 2));
+    feed(&mut t, &lanes_at(40.0, 4.0, 2.0, &[], 1200.0, 2000, 3));
+    feed(&mut t, &lanes_at(40.0, 4.0, 0.0, &[], 1700.0, 3000, 4));
+    t.settle(10);
+    assert_eq!(t.alarms().len(), 1, "{:?}", t.alarms());
+    for r in 0..t.len() {
+        assert_eq!(
+            t.ratio[r].to_bits(),
+            (t.k[r] / t.mu[r]).to_bits(),
+            "record {r}"
+        );
+    }
+}
+
+#[test]
+fn a_source_put_a_cell_off_moves_back_and_the_ratio_follows() {
+    let (grid, region) = square(40.0);
+    let truth = [(Point::new(20.5, 20.5), 300.0)];
+    let rs = lanes(40.0, 4.0, &truth, 3);
+    let mut t = Tracker::new(grid, region, config(40.0)).unwrap();
+    for r in &rs {
+        t.add(r).unwrap();
+    }
+    t.settle(20);
+    let g = (0..t.a.len())
+        .max_by(|&x, &y| t.a[x].total_cmp(&t.a[y]))
+        .unwrap();
+    let nx = grid.nx();
+    let q = [g + 1, g - 1, g + nx, g - nx]
+        .into_iter()
+        .find(|&q| t.a[q] == 0.0)
+        .expect("an empty neighbour");
+    assert!(t.a[g] > 40.0, "{}", t.a[g]);
+    // The source's activity put one cell off by hand, the model kept consistent.
+    let a = std::mem::replace(&mut t.a[g], 0.0);
+    for (r, v) in t.cols.col(g).iter() {
+        t.mu[r as usize] -= f64::from(v) * a;
+    }
+    for (r, v) in t.cols.col(q).iter() {
+        t.mu[r as usize] += f64::from(v) * a;
+    }
+    t.a[q] = a;
+    t.rerate(g);
+    t.rerate(q);
+    t.try_moves(q);
+    assert_eq!(t.a[q], 0.0, "the activity stayed a cell off");
+    assert!(t.a.iter().filter(|&&x| x == a).count() == 1);
+    for r in 0..t.len() {
+        assert_eq!(
+            t.ratio[r].to_bits(),
+            (t.k[r] / t.mu[r]).to_bits(),
+            "record {r}"
+        );
+    }
+}
