@@ -241,6 +241,11 @@ pub struct Patrol {
     pub revisit_s: f64,
 }
 
+/// A trial move whose first-order gain is below minus this loses without its exact gain
+/// being computed ([`Tracker::try_moves`]), nats: the sums' rounding is below 1e-7 nats for
+/// columns of a million entries.
+const MOVE_BOUND_NATS: f64 = 1e-3;
+
 /// Epochs before the newest complete one that the change test judges again each time.
 const RETEST_EPOCHS: i64 = 4;
 
@@ -889,12 +894,20 @@ impl Tracker {
 
     /// Tries moving all of cell `g`'s activity to each of its four neighbours in the region,
     /// and keeps the first move that raises the likelihood (the prior does not change); the
-    /// cell moved to is queued. Returns the entries visited.
+    /// cell moved to is queued. Returns the entries counted: a trial counts both columns
+    /// three times over (applying, ranking, undoing, as it once did in place), also when the
+    /// bound below settles it, so that the bounded work and its order are as they were.
+    ///
+    /// `ln x <= x - 1` bounds a move's gain by its first-order change, `a (G_q - G_g)` with
+    /// `G` the data term's gradient at the estimates (`sum_r v (k / mu - 1)` over a column):
+    /// where that is below `-MOVE_BOUND_NATS` the move loses, and the exact gain (a logarithm
+    /// per record of both columns) is not needed. The margin is far above the sums' rounding.
     fn try_moves(&mut self, g: usize) -> usize {
         let nx = self.grid.nx();
         let (i, j) = (g % nx, g / nx);
         let a = self.a[g];
         let mut spent = 0;
+        let grad_g = self.gradient(g);
         let mut neighbours = Vec::with_capacity(4);
         if i > 0 {
             neighbours.push(g - 1);
@@ -912,9 +925,12 @@ impl Tracker {
             if !self.inside[q] || self.a[q] > 0.0 {
                 continue;
             }
-            let gain = self.move_gain(g, q, a);
             // The work as counted when the move was applied and undone in place.
             spent += 3 * (self.cols.len(g) + self.cols.len(q));
+            if a * (self.gradient(q) - grad_g) < -MOVE_BOUND_NATS {
+                continue;
+            }
+            let gain = self.move_gain(g, q, a);
             if gain > 0.0 {
                 for (r, v) in self.cols.col(g).iter() {
                     self.mu[r as usize] -= f64::from(v) * a;
@@ -934,6 +950,15 @@ impl Tracker {
             }
         }
         spent
+    }
+
+    /// The data term's gradient of cell `g` at the estimates, from the kept ratios.
+    fn gradient(&self, g: usize) -> f64 {
+        let mut grad = 0.0;
+        self.cols
+            .col(g)
+            .each(|r, v| grad += v * (self.ratio[r] - 1.0));
+        grad
     }
 
     /// The log-likelihood change of moving activity `a` from cell `g` to cell `q`, over the
@@ -1199,6 +1224,13 @@ impl Tracker {
     pub fn unfinished(&mut self, i: usize, j: usize) -> Option<(bool, f64)> {
         self.sources();
         self.unfinished_cached(i, j)
+    }
+
+    /// The exposure of cell `(i, j)`, if its centre is in the region: what
+    /// [`unfinished_cached`](Self::unfinished_cached) returns beside whether work is left,
+    /// without that test, for scans that want the exposure first.
+    pub fn exposure(&self, i: usize, j: usize) -> Option<f64> {
+        self.index(i, j).map(|g| self.s[g])
     }
 
     /// [`unfinished`](Self::unfinished) with the found sources as last computed (none if

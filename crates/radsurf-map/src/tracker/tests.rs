@@ -881,3 +881,50 @@ fn a_source_put_a_cell_off_moves_back_and_the_ratio_follows() {
         );
     }
 }
+
+#[test]
+fn a_moves_gain_is_at_most_its_first_order_change() {
+    // Every neighbour of every cell holding activity, in two maps: settled, and part way.
+    let (grid, region) = square(40.0);
+    let truth = [
+        (Point::new(20.3, 20.6), 300.0),
+        (Point::new(9.0, 30.0), 120.0),
+    ];
+    let rs = lanes(40.0, 4.0, &truth, 9);
+    let mut t = Tracker::new(grid, region, config(40.0)).unwrap();
+    let nx = grid.nx();
+    let mut checked = 0;
+    for (n, r) in rs.iter().enumerate() {
+        t.add(r).unwrap();
+        t.step();
+        if n + 1 == rs.len() / 2 || n + 1 == rs.len() {
+            if n + 1 == rs.len() {
+                t.settle(20);
+            }
+            for g in 0..t.a.len() {
+                if t.a[g] == 0.0 {
+                    continue;
+                }
+                let (i, j) = (g % nx, g / nx);
+                for q in [(i > 0).then(|| g - 1), (i + 1 < nx).then(|| g + 1)]
+                    .into_iter()
+                    .chain([(j > 0).then(|| g - nx), (j + 1 < 40).then(|| g + nx)])
+                    .flatten()
+                {
+                    if t.a[q] != 0.0 {
+                        continue;
+                    }
+                    let a = t.a[g];
+                    let gain = t.move_gain(g, q, a);
+                    let first = a * (t.gradient(q) - t.gradient(g));
+                    assert!(
+                        gain <= first + 1e-9 * first.abs().max(1.0),
+                        "{gain} > {first}"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+    }
+    assert!(checked > 20, "only {checked} moves checked");
+}
