@@ -89,6 +89,25 @@ impl Cells<'_> {
             Cells::Joint(t) => t.unfinished_cached(i, j),
         }
     }
+
+    /// Whether cell `(i, j)` is unfinished with its exposure, if it is in the region and its
+    /// exposure passes `wanted`; `Some((false, exposure))` when it does not. For the joint
+    /// map the exposure is read first, and the test for work left (the clearing's tail
+    /// probabilities, the found sources) made only where it would matter: the scans below
+    /// look for the least or a bounded exposure over a whole Voronoi cell.
+    fn get_if(&mut self, i: usize, j: usize, wanted: impl Fn(f64) -> bool) -> Option<(bool, f64)> {
+        match self {
+            Cells::Joint(t) => {
+                let e = t.exposure(i, j)?;
+                if wanted(e) {
+                    t.unfinished_cached(i, j)
+                } else {
+                    Some((false, e))
+                }
+            }
+            cells => cells.get(i, j),
+        }
+    }
 }
 
 impl Robot {
@@ -142,7 +161,8 @@ fn min_unfinished_exposure(robot: &Robot, poly: &ConvexPolygon) -> Option<f64> {
             return;
         }
         for i in cols {
-            if let Some((open, exposure)) = cells.get(i, j) {
+            let lower = |e: f64| best.is_none_or(|b| e < b);
+            if let Some((open, exposure)) = cells.get_if(i, j, lower) {
                 if open && best.is_none_or(|b| exposure < b) {
                     best = Some(exposure);
                     if exposure <= 0.0 {
@@ -192,7 +212,7 @@ fn nearest_unfinished(
     let mut cells = robot.cells();
     let mut unfinished_at = |i: usize, j: usize| {
         cells
-            .get(i, j)
+            .get_if(i, j, |e| e <= max_exposure)
             .is_some_and(|(open, exposure)| open && exposure <= max_exposure)
     };
     for (j, cols) in rows {
