@@ -383,13 +383,13 @@ pub(crate) fn model_row(
             let q = grid.center(i, j);
             let v = match &fast {
                 Some(f) => {
-                    let d2 = f.distance2(q);
+                    let (d2, exposure) = f.distance2_exposure(q);
                     if (d2 - reach2).abs() <= 1e-9 * reach2 {
                         exact(q)
                     } else if d2 > reach2 {
                         None
                     } else {
-                        let e = o.chi * f.exposure(q);
+                        let e = o.chi * exposure;
                         let (lo, hi) = ((e * (1.0 - 1e-12)) as f32, (e * (1.0 + 1e-12)) as f32);
                         if lo == hi {
                             Some(lo)

@@ -197,6 +197,22 @@ impl ExposureRow {
         (l0, h, b2, num, angle(num, den))
     }
 
+    /// [`distance2`](Self::distance2) and [`exposure`](Self::exposure) of point `q` together,
+    /// the same bits as each, from one projection of `q` onto the segment (a model row
+    /// wants both for every cell near the segment).
+    #[inline]
+    pub fn distance2_exposure(&self, q: Point) -> (f64, f64) {
+        let (l0, h, _, num, ang) = self.geometry(q);
+        let d2 = if l0 <= 0.0 {
+            (q - self.p0).norm_squared()
+        } else if l0 >= self.len {
+            (q - self.p1).norm_squared()
+        } else {
+            h * h
+        };
+        (d2, self.duration * ang / num)
+    }
+
     /// The exposure of point `q`, seconds per square metre.
     #[inline]
     pub fn exposure(&self, q: Point) -> f64 {
@@ -254,6 +270,23 @@ mod tests {
         fn the_series_angle_is_atan2_within_two_ulps(y in 0.0f64..10.0, x in -10.0f64..10.0) {
             let (a, b) = (angle(y, x), f64::atan2(y, x));
             proptest::prop_assert!((a - b).abs() <= 4.5e-16 * b.abs(), "{} vs {}", a, b);
+        }
+
+        /// Distance and exposure together are each alone, to the bit.
+        #[test]
+        fn distance_and_exposure_together_are_each_alone(
+            qx in -60.0f64..60.0, qy in -60.0f64..60.0,
+            x0 in -10.0f64..10.0, y0 in -10.0f64..10.0,
+            dx in -3.0f64..3.0, dy in -3.0f64..3.0,
+            standoff in 0.05f64..2.0, duration in 0.01f64..3.0,
+        ) {
+            let (p0, q) = (Point::new(x0, y0), Point::new(qx, qy));
+            let p1 = Point::new(x0 + dx, y0 + dy);
+            proptest::prop_assume!(p1 != p0);
+            let row = ExposureRow::new(p0, p1, duration, standoff).unwrap();
+            let (d2, e) = row.distance2_exposure(q);
+            proptest::prop_assert_eq!(d2.to_bits(), row.distance2(q).to_bits());
+            proptest::prop_assert_eq!(e.to_bits(), row.exposure(q).to_bits());
         }
 
         /// The row's exposure and distance against the per-point functions, which compute
