@@ -173,12 +173,21 @@ impl ExposureRow {
     pub fn distance2(&self, q: Point) -> f64 {
         let w = q - self.p0;
         let along = w.dot(&self.d) * self.inv_len;
+        self.distance2_from(q, along, || {
+            (self.d.x * w.y - self.d.y * w.x) * self.inv_len
+        })
+    }
+
+    /// The squared distance from `q` to the segment, given how far along it `q`'s foot lies
+    /// and (needed only between the ends) its signed distance across.
+    #[inline]
+    fn distance2_from(&self, q: Point, along: f64, across: impl FnOnce() -> f64) -> f64 {
         if along <= 0.0 {
-            w.norm_squared()
+            (q - self.p0).norm_squared()
         } else if along >= self.len {
             (q - self.p1).norm_squared()
         } else {
-            let h = (self.d.x * w.y - self.d.y * w.x) * self.inv_len;
+            let h = across();
             h * h
         }
     }
@@ -203,14 +212,7 @@ impl ExposureRow {
     #[inline]
     pub fn distance2_exposure(&self, q: Point) -> (f64, f64) {
         let (l0, h, _, num, ang) = self.geometry(q);
-        let d2 = if l0 <= 0.0 {
-            (q - self.p0).norm_squared()
-        } else if l0 >= self.len {
-            (q - self.p1).norm_squared()
-        } else {
-            h * h
-        };
-        (d2, self.duration * ang / num)
+        (self.distance2_from(q, l0, || h), self.duration * ang / num)
     }
 
     /// The exposure of point `q`, seconds per square metre.
@@ -272,25 +274,9 @@ mod tests {
             proptest::prop_assert!((a - b).abs() <= 4.5e-16 * b.abs(), "{} vs {}", a, b);
         }
 
-        /// Distance and exposure together are each alone, to the bit.
-        #[test]
-        fn distance_and_exposure_together_are_each_alone(
-            qx in -60.0f64..60.0, qy in -60.0f64..60.0,
-            x0 in -10.0f64..10.0, y0 in -10.0f64..10.0,
-            dx in -3.0f64..3.0, dy in -3.0f64..3.0,
-            standoff in 0.05f64..2.0, duration in 0.01f64..3.0,
-        ) {
-            let (p0, q) = (Point::new(x0, y0), Point::new(qx, qy));
-            let p1 = Point::new(x0 + dx, y0 + dy);
-            proptest::prop_assume!(p1 != p0);
-            let row = ExposureRow::new(p0, p1, duration, standoff).unwrap();
-            let (d2, e) = row.distance2_exposure(q);
-            proptest::prop_assert_eq!(d2.to_bits(), row.distance2(q).to_bits());
-            proptest::prop_assert_eq!(e.to_bits(), row.exposure(q).to_bits());
-        }
-
         /// The row's exposure and distance against the per-point functions, which compute
-        /// them another way (`atan2` of other arguments; the projection clamped).
+        /// them another way (`atan2` of other arguments; the projection clamped); and the two
+        /// together (`distance2_exposure`) are each alone, to the bit.
         #[test]
         fn a_rows_exposure_is_the_functions_within_1e_14(
             qx in -60.0f64..60.0, qy in -60.0f64..60.0,
@@ -308,6 +294,9 @@ mod tests {
             proptest::prop_assert!((fast - exact).abs() <= 1e-14 * exact, "{} vs {}", fast, exact);
             let (d2, d) = (row.distance2(q), distance_to_segment(q, p0, p1));
             proptest::prop_assert!((d2.sqrt() - d).abs() <= 1e-12 * d.max(1e-6), "{} vs {}", d2.sqrt(), d);
+            let (together_d2, together_e) = row.distance2_exposure(q);
+            proptest::prop_assert_eq!(together_d2.to_bits(), d2.to_bits());
+            proptest::prop_assert_eq!(together_e.to_bits(), fast.to_bits());
         }
 
         /// The row's gradient against the per-point function's, which computes it from
