@@ -902,12 +902,15 @@ impl Tracker {
     /// `G` the data term's gradient at the estimates (`sum_r v (k / mu - 1)` over a column):
     /// where that is below `-MOVE_BOUND_NATS` the move loses, and the exact gain (a logarithm
     /// per record of both columns) is not needed. The margin is far above the sums' rounding.
+    /// `g`'s statistics must be exact (the drain refreshes the cell just before), its
+    /// neighbours' need not be.
     fn try_moves(&mut self, g: usize) -> usize {
         let nx = self.grid.nx();
         let (i, j) = (g % nx, g / nx);
         let a = self.a[g];
         let mut spent = 0;
-        let grad_g = self.gradient(g);
+        let grad_g = self.g[g];
+        debug_assert_eq!(grad_g.to_bits(), self.gradient(g).to_bits());
         let mut neighbours = Vec::with_capacity(4);
         if i > 0 {
             neighbours.push(g - 1);

@@ -781,11 +781,11 @@ fn log_likelihood_from_scratch(t: &Tracker, rs: &[Record], a: &[f64]) -> f64 {
     mu.iter().zip(&t.k).map(|(m, k)| k * m.ln() - m).sum()
 }
 
-#[test]
-fn a_moves_gain_is_the_likelihoods_change_computed_from_scratch() {
+/// A tracker on a 40 m square holding lanes 4 m apart over `truth` (noise seed `seed`),
+/// settled; with its records and the cell holding the most activity.
+fn settled_over(truth: &[(Point, f64)], seed: u64) -> (Tracker, Vec<Record>, usize) {
     let (grid, region) = square(40.0);
-    let truth = [(Point::new(20.3, 20.6), 300.0)];
-    let rs = lanes(40.0, 4.0, &truth, 11);
+    let rs = lanes(40.0, 4.0, truth, seed);
     let mut t = Tracker::new(grid, region, config(40.0)).unwrap();
     for r in &rs {
         t.add(r).unwrap();
@@ -794,6 +794,24 @@ fn a_moves_gain_is_the_likelihoods_change_computed_from_scratch() {
     let g = (0..t.a.len())
         .max_by(|&x, &y| t.a[x].total_cmp(&t.a[y]))
         .unwrap();
+    (t, rs, g)
+}
+
+/// Asserts that every record's kept ratio is its `k / mu`, to the bit.
+fn assert_ratio_kept(t: &Tracker) {
+    for r in 0..t.len() {
+        assert_eq!(
+            t.ratio[r].to_bits(),
+            (t.k[r] / t.mu[r]).to_bits(),
+            "record {r}"
+        );
+    }
+}
+
+#[test]
+fn a_moves_gain_is_the_likelihoods_change_computed_from_scratch() {
+    let (t, rs, g) = settled_over(&[(Point::new(20.3, 20.6), 300.0)], 11);
+    let grid = *t.grid();
     assert!(t.a[g] > 100.0, "{}", t.a[g]);
     let before = log_likelihood_from_scratch(&t, &rs, &t.a);
     let nx = grid.nx();
@@ -831,29 +849,13 @@ fn the_kept_ratio_is_k_over_mu_to_the_bit_after_updates_moves_and_forgetting() {
     feed(&mut t, &lanes_at(40.0, 4.0, 0.0, &[], 1700.0, 3000, 4));
     t.settle(10);
     assert_eq!(t.alarms().len(), 1, "{:?}", t.alarms());
-    for r in 0..t.len() {
-        assert_eq!(
-            t.ratio[r].to_bits(),
-            (t.k[r] / t.mu[r]).to_bits(),
-            "record {r}"
-        );
-    }
+    assert_ratio_kept(&t);
 }
 
 #[test]
 fn a_source_put_a_cell_off_moves_back_and_the_ratio_follows() {
-    let (grid, region) = square(40.0);
-    let truth = [(Point::new(20.5, 20.5), 300.0)];
-    let rs = lanes(40.0, 4.0, &truth, 3);
-    let mut t = Tracker::new(grid, region, config(40.0)).unwrap();
-    for r in &rs {
-        t.add(r).unwrap();
-    }
-    t.settle(20);
-    let g = (0..t.a.len())
-        .max_by(|&x, &y| t.a[x].total_cmp(&t.a[y]))
-        .unwrap();
-    let nx = grid.nx();
+    let (mut t, _, g) = settled_over(&[(Point::new(20.5, 20.5), 300.0)], 3);
+    let nx = t.grid().nx();
     let q = [g + 1, g - 1, g + nx, g - nx]
         .into_iter()
         .find(|&q| t.a[q] == 0.0)
@@ -870,16 +872,11 @@ fn a_source_put_a_cell_off_moves_back_and_the_ratio_follows() {
     t.a[q] = a;
     t.rerate(g);
     t.rerate(q);
+    t.refresh_cell(q);
     t.try_moves(q);
     assert_eq!(t.a[q], 0.0, "the activity stayed a cell off");
     assert!(t.a.iter().filter(|&&x| x == a).count() == 1);
-    for r in 0..t.len() {
-        assert_eq!(
-            t.ratio[r].to_bits(),
-            (t.k[r] / t.mu[r]).to_bits(),
-            "record {r}"
-        );
-    }
+    assert_ratio_kept(&t);
 }
 
 #[test]
