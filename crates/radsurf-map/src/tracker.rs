@@ -26,13 +26,6 @@
 //! position and activity standard deviations (Fisher information of `(x, y, alpha)` over the
 //! records within reach, the other cells fixed). A robot is done when every cell of the
 //! region is cleared or explained.
-//!
-//! **Relocation.** Coordinate updates and one-cell trial moves cannot carry a source across
-//! the map. A barely measured cell can hold a source's activity and explain what a robot saw
-//! from afar, while small activities on the robot's passes explain the rest (default seed 23:
-//! 310 cps held 7 m from the source for 1400 s, claiming a 0.25 m sd, where the records put
-//! it at the truth by 292 nats). Every [`RELOCATE_EVERY_STEPS`] steps, one source cell's
-//! neighbourhood is tried as one point elsewhere (module `relocate`).
 
 use crate::change::{self, Change, ChangeConfig, Segment};
 use crate::footprint::{Fingerprint, Memo};
@@ -52,8 +45,6 @@ use std::collections::VecDeque;
 
 mod columns;
 use columns::Columns;
-mod relocate;
-pub use relocate::RELOCATE_EVERY_STEPS;
 
 /// Cells this close to a found source's centroid are explained by it, metres (the same
 /// radius as the scoring's "near a true source").
@@ -305,14 +296,6 @@ pub struct Tracker {
     changes: u64,
     /// The cell [`Tracker::complete`] last found undone: where it looks first.
     undone_hint: usize,
-    /// Steps taken ([`Tracker::step`]): every [`RELOCATE_EVERY_STEPS`]th tries a relocation.
-    steps: u64,
-    /// The grid index from which the next relocation looks for a source cell, so that the
-    /// tries go round every source in turn.
-    relocate_at: usize,
-    /// Per record, scratch for a relocation: the activity its group takes out of the
-    /// record's expected counts (zero outside a relocation).
-    relocate_out: Vec<f64>,
     /// The memo of rows, if shared, and this tracker's key into it (grid, region, reach).
     rows_memo: Option<(RowCache, Fingerprint)>,
     /// Per record: whether it lost its weight (an alarm's, or the memory's).
@@ -365,9 +348,6 @@ impl Tracker {
             sources_stale: 0,
             changes: 0,
             undone_hint: 0,
-            steps: 0,
-            relocate_at: 0,
-            relocate_out: Vec::new(),
             rows_memo: None,
             retired: Vec::new(),
             retired_count: 0,
@@ -534,9 +514,8 @@ impl Tracker {
         }
     }
 
-    /// Spends the bounded budget of work: every [`RELOCATE_EVERY_STEPS`]th step a relocation
-    /// first, then queued coordinate updates, then the round-robin refresh. Returns the matrix
-    /// entries visited.
+    /// Spends the bounded budget of work: queued coordinate updates first, then the
+    /// round-robin refresh. Returns the matrix entries visited.
     pub fn step(&mut self) -> usize {
         self.forget_due();
         self.work(self.cfg.work_per_step)
@@ -839,12 +818,7 @@ impl Tracker {
     }
 
     fn work(&mut self, budget: usize) -> usize {
-        self.steps += 1;
-        let mut spent = 0;
-        if self.steps % RELOCATE_EVERY_STEPS == 0 {
-            spent += self.relocate_next();
-        }
-        spent += self.drain(budget.saturating_sub(spent));
+        let mut spent = self.drain(budget);
         let prior = self.prior();
         // Round-robin refresh with what is left.
         let n = self.a.len();

@@ -405,13 +405,10 @@ fn a_source_that_appears_on_cleared_ground_is_an_alarm_and_mapped_from_the_new_r
         "{sources:?}"
     );
     // Right after the alarm, the ground around the new source was open again.
-    // Right after the alarm, the ground around the new source was open again (none of it
-    // is without the change test, below).
-    assert!(uncleared >= 20, "{uncleared} cells uncleared");
+    assert!(uncleared > 30, "{uncleared} cells uncleared");
     // Without the test, the old records hold the estimate down.
-    let (alarms, stale, _, shut) = run(false);
+    let (alarms, stale, _, _) = run(false);
     assert!(alarms.is_empty());
-    assert_eq!(shut, 0, "cells uncleared without the change test");
     assert!(stale < total, "{stale} vs {total}");
 }
 
@@ -927,133 +924,4 @@ fn a_moves_gain_is_at_most_its_first_order_change() {
         }
     }
     assert!(checked > 20, "only {checked} moves checked");
-}
-
-/// Sets cell `g`'s activity to `a` by hand, the model kept consistent (expected counts,
-/// ratios, the cell's statistics).
-fn set_activity(t: &mut Tracker, g: usize, a: f64) {
-    let was = std::mem::replace(&mut t.a[g], a);
-    for (r, v) in t.cols.col(g).iter() {
-        t.mu[r as usize] += f64::from(v) * (a - was);
-    }
-    t.rerate(g);
-    t.refresh_cell(g);
-}
-
-/// The log-posterior from scratch: the likelihood and the tracker's sparsity prior.
-fn log_posterior_from_scratch(t: &Tracker, rs: &[Record], a: &[f64]) -> f64 {
-    let p = t.prior();
-    let prior: f64 = a.iter().map(|&x| p.nu * (x / p.eps).ln_1p()).sum();
-    log_likelihood_from_scratch(t, rs, a) - prior
-}
-
-/// A tracker settled over a 300 cps source at (20.5, 20.5), with its activity then put by
-/// hand into two cells 6-7 m off and 8.5 m apart (as default seed 23's robot held it), the
-/// model kept consistent: the tracker, its records, the two cells.
-fn held_off() -> (Tracker, Vec<Record>, [usize; 2]) {
-    let (mut t, rs, _) = settled_over(&[(Point::new(20.5, 20.5), 300.0)], 5);
-    let grid = *t.grid();
-    for c in 0..t.a.len() {
-        if t.a[c] > 0.0 {
-            set_activity(&mut t, c, 0.0);
-        }
-    }
-    let index = |q: Point| {
-        let (i, j) = grid.cell_of(q).unwrap();
-        j * grid.nx() + i
-    };
-    let off = [index(Point::new(14.5, 17.5)), index(Point::new(22.5, 14.5))];
-    set_activity(&mut t, off[0], 180.0);
-    set_activity(&mut t, off[1], 120.0);
-    (t, rs, off)
-}
-
-/// The activity within `r` of `q`, and its centroid.
-fn activity_near(t: &Tracker, q: Point, r: f64) -> (f64, Point) {
-    let grid = *t.grid();
-    let (mut total, mut x, mut y) = (0.0, 0.0, 0.0);
-    for g in 0..t.a.len() {
-        let c = grid.center(g % grid.nx(), g / grid.nx());
-        if (c - q).norm() <= r {
-            total += t.a[g];
-            x += t.a[g] * c.x;
-            y += t.a[g] * c.y;
-        }
-    }
-    (
-        total,
-        Point::new(x / total.max(1e-300), y / total.max(1e-300)),
-    )
-}
-
-/// Steps `t` until its next step is a relocation's, looking from the grid's first cell.
-fn next_step_relocates(t: &mut Tracker) {
-    t.steps += RELOCATE_EVERY_STEPS - 1 - t.steps % RELOCATE_EVERY_STEPS;
-    t.relocate_at = 0;
-}
-
-#[test]
-fn a_source_held_off_as_two_cells_is_relocated_to_where_the_records_put_it() {
-    let (mut t, _, off) = held_off();
-    let truth = Point::new(20.5, 20.5);
-    t.relocate_at = 0;
-    assert!(t.relocate_next() > 0);
-    for g in off {
-        assert_eq!(t.a[g], 0.0, "cell {g} still holds activity");
-    }
-    let (near, at) = activity_near(&t, truth, 1.0);
-    assert!(
-        (near - 300.0).abs() <= 45.0,
-        "{near} cps within 1 m of the source"
-    );
-    assert!((at - truth).norm() <= 0.5, "at {at:?}");
-    assert_ratio_kept(&t);
-}
-
-#[test]
-fn a_relocations_gain_is_the_log_posteriors_change_computed_from_scratch() {
-    let (mut t, rs, off) = held_off();
-    let p = off[0];
-    let group: Vec<usize> = t
-        .relocation_cells(p)
-        .into_iter()
-        .filter(|&c| t.a[c] > 0.0)
-        .collect();
-    assert_eq!(group, vec![off[1], off[0]]);
-    let (found, spent) = t.best_relocation(p);
-    let r = found.expect("a relocation");
-    assert!(spent > 0);
-    assert!(
-        t.relocate_out.iter().all(|&x| x == 0.0),
-        "the scratch was left dirty"
-    );
-    let before = log_posterior_from_scratch(&t, &rs, &t.a);
-    let mut moved = t.a.clone();
-    for &c in &group {
-        moved[c] = 0.0;
-    }
-    moved[r.to] = r.activity;
-    let after = log_posterior_from_scratch(&t, &rs, &moved);
-    assert!(
-        (r.gain - (after - before)).abs() <= 1e-9 * before.abs(),
-        "{} vs {}",
-        r.gain,
-        after - before
-    );
-    assert!(r.gain > 10.0, "{r:?}");
-}
-
-#[test]
-fn a_relocation_of_a_settled_map_keeps_the_source_where_it_is() {
-    let truth = Point::new(20.3, 20.6);
-    let (mut t, rs, _) = settled_over(&[(truth, 300.0)], 11);
-    let (before_total, before_at) = activity_near(&t, truth, 3.0);
-    let before = log_posterior_from_scratch(&t, &rs, &t.a);
-    next_step_relocates(&mut t);
-    t.step();
-    let (total, at) = activity_near(&t, truth, 3.0);
-    assert!((at - truth).norm() <= 0.5, "at {at:?}, was {before_at:?}");
-    assert!((total - 300.0).abs() <= 30.0, "{total}, was {before_total}");
-    // Whatever it did raised the log-posterior (or left it).
-    assert!(log_posterior_from_scratch(&t, &rs, &t.a) >= before - 1e-9 * before.abs());
 }
