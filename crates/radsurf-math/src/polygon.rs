@@ -287,6 +287,51 @@ impl ConvexPolygon {
         }
         (lo <= hi).then_some((lo, hi))
     }
+
+    /// The polygon with every edge moved inward by `d` (the points at least `d` from every
+    /// edge's line), or `None` if nothing with area is left.
+    pub fn inset(&self, d: f64) -> Option<Self> {
+        let v = &self.vertices;
+        let n = v.len();
+        let mut out = self.clone();
+        for i in 0..n {
+            let (a, b) = (v[i], v[(i + 1) % n]);
+            let e = b - a;
+            // Counter-clockwise: the outward normal is the edge turned clockwise.
+            let normal = nalgebra::Vector2::new(e.y, -e.x) / e.norm();
+            out = out.clip(normal, normal.dot(&a.coords) - d)?;
+        }
+        Some(out)
+    }
+
+    /// The part of the segment `p -> q` inside the polygon, as its end points in the
+    /// segment's direction, or `None` if the segment misses it (or only touches it).
+    pub fn clip_segment(&self, p: Point, q: Point) -> Option<(Point, Point)> {
+        let v = &self.vertices;
+        let n = v.len();
+        let (mut t0, mut t1) = (0.0f64, 1.0f64);
+        let d = q - p;
+        for i in 0..n {
+            let (a, b) = (v[i], v[(i + 1) % n]);
+            let e = b - a;
+            // Inside is to the left of each edge: cross(e, x - a) >= 0.
+            let at_p = e.x * (p.y - a.y) - e.y * (p.x - a.x);
+            let rate = e.x * d.y - e.y * d.x;
+            if rate == 0.0 {
+                if at_p < 0.0 {
+                    return None;
+                }
+            } else {
+                let t = -at_p / rate;
+                if rate > 0.0 {
+                    t0 = t0.max(t);
+                } else {
+                    t1 = t1.min(t);
+                }
+            }
+        }
+        (t0 < t1).then(|| (p + d * t0, p + d * t1))
+    }
 }
 
 #[cfg(test)]
@@ -296,6 +341,65 @@ mod tests {
 
     fn pts(v: &[(f64, f64)]) -> Vec<Point> {
         v.iter().map(|&(x, y)| Point::new(x, y)).collect()
+    }
+
+    #[test]
+    fn an_inset_is_the_points_at_least_d_from_every_edge() {
+        // Clockwise input: the inset does not depend on the orientation given.
+        let tri = ConvexPolygon::new(&pts(&[(0.0, 0.0), (0.0, 10.0), (10.0, 0.0)])).unwrap();
+        let d = 1.0;
+        let inner = tri.inset(d).expect("an inset");
+        // The inset of a triangle is the triangle of the incircle's centre scaled about it:
+        // inradius r = area / semiperimeter; the inset's inradius is r - d.
+        let r = 50.0 / (10.0 + 0.5 * 200f64.sqrt());
+        let r_in = inner.area() / (0.5 * perimeter(&inner));
+        assert_relative_eq!(r_in, r - d, epsilon = 1e-9);
+        for p in inner.vertices() {
+            assert!(p.x >= d - 1e-9 && p.y >= d - 1e-9, "{p:?}");
+            // distance to the hypotenuse x + y = 10
+            assert!((10.0 - p.x - p.y) / 2f64.sqrt() >= d - 1e-9, "{p:?}");
+        }
+        assert!(tri.inset(r + 0.1).is_none());
+        let sq = ConvexPolygon::rectangle(Point::new(0.0, 0.0), Point::new(100.0, 50.0)).unwrap();
+        let i = sq.inset(2.5).unwrap();
+        assert_eq!(i.bounds(), (Point::new(2.5, 2.5), Point::new(97.5, 47.5)));
+    }
+
+    fn perimeter(p: &ConvexPolygon) -> f64 {
+        let v = p.vertices();
+        (0..v.len())
+            .map(|k| (v[(k + 1) % v.len()] - v[k]).norm())
+            .sum()
+    }
+
+    #[test]
+    fn a_clipped_segment_is_its_part_inside() {
+        let sq = ConvexPolygon::rectangle(Point::new(0.0, 0.0), Point::new(10.0, 10.0)).unwrap();
+        let (a, b) = sq
+            .clip_segment(Point::new(-5.0, 5.0), Point::new(15.0, 5.0))
+            .unwrap();
+        assert_relative_eq!(a.x, 0.0, epsilon = 1e-12);
+        assert_relative_eq!(b.x, 10.0, epsilon = 1e-12);
+        // Inside throughout: itself; direction kept.
+        let (a, b) = sq
+            .clip_segment(Point::new(8.0, 2.0), Point::new(2.0, 8.0))
+            .unwrap();
+        assert_eq!((a, b), (Point::new(8.0, 2.0), Point::new(2.0, 8.0)));
+        // Outside, or along an edge's line outside: none.
+        assert!(sq
+            .clip_segment(Point::new(11.0, 0.0), Point::new(11.0, 10.0))
+            .is_none());
+        assert!(sq
+            .clip_segment(Point::new(-3.0, 12.0), Point::new(12.0, 12.0))
+            .is_none());
+        // A diagonal through a corner's cut-off: its part between the two edges.
+        let (a, b) = sq
+            .clip_segment(Point::new(-2.0, 4.0), Point::new(4.0, -2.0))
+            .unwrap();
+        assert_relative_eq!(a.x, 0.0, epsilon = 1e-12);
+        assert_relative_eq!(a.y, 2.0, epsilon = 1e-12);
+        assert_relative_eq!(b.x, 2.0, epsilon = 1e-12);
+        assert_relative_eq!(b.y, 0.0, epsilon = 1e-12);
     }
 
     #[test]

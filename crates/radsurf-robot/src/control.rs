@@ -21,6 +21,19 @@ const LEAST_MEASURED_SLACK: f64 = 1.0;
 const STEP_FRACTION: f64 = 0.25;
 /// A waypoint this close is reached, metres.
 const ARRIVED_M: f64 = 0.25;
+/// Before it surfs, a robot alone in its swarm (a roster of one) with the joint model drives
+/// once round the region at this fraction of the detection-limit lane spacing inside its edge
+/// (2.5 m on the shipped scenarios). The gradient leaves the edge strips and corners for the
+/// end: half of a footprint there lies outside the region, and a nearly cleared cell's density
+/// is under a bit. On default's one robot (48 seeds) offsets of 2, 2.5, 3, 4 and 5 m gave 1455,
+/// 1395, 1411, 1432 and 1491 s against 1571 s without the lap. With two to four robots, laps of
+/// each robot's part of the edge made every scenario tried later (close_pair 396 -> 549 s,
+/// hexagon 640 -> 775, weak_strong 1158 -> 1415, road_spill 689 -> 747): a swarm does not lap
+/// (docs/strategies.md, session 25).
+const EDGE_LAP_FRACTION: f64 = 0.25;
+/// An edge lap's waypoint this far outside the robot's current Voronoi cell is another
+/// robot's: dropped, metres (waypoints on the cell's border are clipped onto it).
+const EDGE_LAP_SLACK_M: f64 = 1.0;
 
 /// What a controller remembers between ticks.
 #[derive(Debug, Clone)]
@@ -35,6 +48,10 @@ pub(crate) struct ControlState {
     lanes: Vec<Point>,
     /// Whether lanes were planned since the last reset.
     planned: bool,
+    /// The edge lap still to drive before surfing, popped from the back.
+    edge_lap: Vec<Point>,
+    /// Whether the edge lap was planned since the last reset.
+    edge_planned: bool,
     /// Escapes so far.
     pub escapes: u64,
     /// SplitMix64 state of the random strategy.
@@ -49,6 +66,8 @@ impl ControlState {
             progress: None,
             lanes: Vec::new(),
             planned: false,
+            edge_lap: Vec::new(),
+            edge_planned: false,
             escapes: 0,
             rng: seed ^ (u64::from(id) << 32) ^ 0x2545_f491_4f6c_dd1d,
         }
@@ -61,6 +80,8 @@ impl ControlState {
         self.progress = None;
         self.lanes.clear();
         self.planned = false;
+        self.edge_lap.clear();
+        self.edge_planned = false;
     }
 
     /// The next uniform number in `[0, 1)` of the random strategy's SplitMix64 stream.
@@ -407,10 +428,84 @@ fn plan_lanes(robot: &Robot, cell: &ConvexPolygon) -> Vec<Point> {
     lanes
 }
 
+/// The edge lap of `cell`: the region inset by [`EDGE_LAP_FRACTION`] of the lane spacing,
+/// its part inside `cell` (all of it for a robot alone), from the end nearest the robot (a
+/// closed loop from its vertex nearest the robot); reversed, to be popped from the back.
+/// Empty for the cell model, or where the inset leaves nothing.
+fn plan_edge_lap(robot: &Robot, cell: &ConvexPolygon) -> Vec<Point> {
+    let Some(t) = robot.tracker.as_ref() else {
+        return Vec::new();
+    };
+    let c = robot.cfg.calibration;
+    let spacing = t.config().lane_spacing(
+        c.chi,
+        c.standoff_m,
+        c.background_cps,
+        robot.cfg.max_speed,
+        robot.cfg.range_m,
+    );
+    let Some(inner) = robot.region.inset(EDGE_LAP_FRACTION * spacing) else {
+        return Vec::new();
+    };
+    let v = inner.vertices();
+    let n = v.len();
+    // From a vertex outside the cell, so that an arc of the loop does not wrap round.
+    let outside = (0..n).find(|&k| !cell.contains(v[k]));
+    let start = outside.unwrap_or(0);
+    let mut path: Vec<Point> = Vec::new();
+    for e in 0..n {
+        let (a, b) = (v[(start + e) % n], v[(start + e + 1) % n]);
+        if let Some((p, q)) = cell.clip_segment(a, b) {
+            if path.last().is_none_or(|l| (*l - p).norm() > 1e-9) {
+                path.push(p);
+            }
+            path.push(q);
+        }
+    }
+    let p = robot.position;
+    if outside.is_none() && path.len() > 1 {
+        // The whole loop: from its vertex nearest the robot, and back to it.
+        path.pop();
+        let k = (0..path.len())
+            .min_by(|&x, &y| (path[x] - p).norm().total_cmp(&(path[y] - p).norm()))
+            .unwrap_or(0);
+        path.rotate_left(k);
+        path.push(path[0]);
+    } else if let (Some(first), Some(last)) = (path.first(), path.last()) {
+        if (*last - p).norm() < (*first - p).norm() {
+            path.reverse();
+        }
+    }
+    path.reverse();
+    path
+}
+
+/// Drives the edge lap: the next waypoint while it is in (or on) the robot's Voronoi cell,
+/// dropping those reached or another robot's.
+fn follow_edge_lap(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Option<Vector> {
+    while let Some(&w) = robot.ctl.edge_lap.last() {
+        let mine = cell.is_none_or(|c| (c.project(w) - w).norm() <= EDGE_LAP_SLACK_M);
+        if mine && (w - robot.position).norm() > ARRIVED_M {
+            return Some(robot.towards(w));
+        }
+        robot.ctl.edge_lap.pop();
+    }
+    None
+}
+
 /// The velocity the strategy asks for (before saturation and region keeping).
 pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vector {
     match robot.cfg.strategy {
         Strategy::Surf => {
+            if !robot.ctl.edge_planned && robot.cfg.roster.roster.robots.len() == 1 {
+                if let Some(c) = cell {
+                    robot.ctl.edge_lap = plan_edge_lap(robot, c);
+                    robot.ctl.edge_planned = true;
+                }
+            }
+            if let Some(v) = follow_edge_lap(robot, cell) {
+                return v;
+            }
             if let Some(v) = follow_escape(robot, cell) {
                 return v;
             }
@@ -511,6 +606,127 @@ mod tests {
     use super::*;
     use crate::test_support::{config, park};
     use crate::Reading;
+
+    /// A roster of robot 1 alone.
+    fn alone() -> radsurf_proto::trust::SignedRoster {
+        use crate::test_support::{identity, operator};
+        radsurf_proto::trust::Roster {
+            swarm: "test".into(),
+            operator: operator().public(),
+            robots: vec![(1, identity(1).public())],
+        }
+        .sign(&operator())
+        .unwrap()
+    }
+
+    /// A surfing robot on the test square (60 m), alone in its swarm or one of four; of the
+    /// joint model (detection limit 40 cps) or the cell model.
+    fn surfer(at: Point, lone: bool, joint: bool) -> Robot {
+        let joint = joint.then(|| radsurf_map::TrackerConfig {
+            joint: radsurf_map::JointConfig::new(1000.0, 1.0, 0.5, 2.0).unwrap(),
+            detection_limit: 40.0,
+            position_sd_m: 0.5,
+            activity_rel_sd: 0.1,
+            work_per_step: 50_000,
+            change: None,
+            memory_s: None,
+            visit_m: 10.0,
+        });
+        let base = config(Strategy::Surf);
+        Robot::new(
+            crate::RobotConfig {
+                joint,
+                roster: if lone { alone() } else { base.roster.clone() },
+                ..base
+            },
+            at,
+        )
+        .unwrap()
+    }
+
+    /// The distance from `q` to the test square's nearest edge.
+    fn to_edge(q: Point) -> f64 {
+        q.x.min(q.y).min(60.0 - q.x).min(60.0 - q.y)
+    }
+
+    /// The edge lap's offset for `r`.
+    fn lap_offset(r: &Robot) -> f64 {
+        let c = r.cfg.calibration;
+        EDGE_LAP_FRACTION
+            * r.tracker.as_ref().unwrap().config().lane_spacing(
+                c.chi,
+                c.standoff_m,
+                c.background_cps,
+                r.cfg.max_speed,
+                r.cfg.range_m,
+            )
+    }
+
+    #[test]
+    fn a_robot_alone_laps_the_region_inside_its_edge_before_it_surfs() {
+        let mut r = surfer(Point::new(20.0, 3.0), true, true);
+        let region = r.region.clone();
+        let d = lap_offset(&r);
+        assert!(d > 1.0 && d < r.cfg.range_m, "offset {d}");
+        let v = velocity(&mut r, Some(&region));
+        // The whole loop: the inset's four corners, from the one nearest the robot, and back.
+        let lap: Vec<Point> = r.ctl.edge_lap.iter().rev().copied().collect();
+        assert_eq!(lap.len(), 5, "{lap:?}");
+        assert_eq!(lap.first(), lap.last());
+        for q in &lap {
+            assert!((to_edge(*q) - d).abs() < 1e-9, "{q:?} is not {d} m inside");
+        }
+        assert!((lap[0] - Point::new(d, d)).norm() < 1e-9, "{:?}", lap[0]);
+        let want = (lap[0] - r.position) / (lap[0] - r.position).norm();
+        assert!((v / v.norm() - want).norm() < 1e-9, "{v:?}");
+        // A waypoint reached is dropped and the next one taken; the lap done, surfing.
+        r.position = lap[0];
+        velocity(&mut r, Some(&region));
+        assert_eq!(r.ctl.edge_lap.len(), 4);
+        r.ctl.edge_lap.clear();
+        velocity(&mut r, Some(&region));
+        assert!(r.ctl.edge_lap.is_empty() && r.ctl.edge_planned);
+        // A new plan (a reset) plans it again.
+        r.ctl.reset();
+        assert!(r.ctl.edge_lap.is_empty() && !r.ctl.edge_planned);
+    }
+
+    #[test]
+    fn an_edge_lap_keeps_to_the_cell_it_is_planned_for_and_drops_ground_outside_it() {
+        let mut r = surfer(Point::new(10.0, 30.0), true, true);
+        let west = ConvexPolygon::rectangle(Point::origin(), Point::new(30.0, 60.0)).unwrap();
+        r.ctl.edge_lap = plan_edge_lap(&r, &west);
+        let lap: Vec<Point> = r.ctl.edge_lap.iter().rev().copied().collect();
+        // Its part of the loop: from the cell's border, round the west side, back to it.
+        assert_eq!(lap.len(), 4, "{lap:?}");
+        assert!(
+            (lap[0].x - 30.0).abs() < 1e-9 && (lap[3].x - 30.0).abs() < 1e-9,
+            "{lap:?}"
+        );
+        for q in &lap {
+            assert!(q.x <= 30.0 + 1e-9, "{q:?} is outside the cell");
+        }
+        // In a narrower cell the waypoints outside it go as their turn comes.
+        let narrower = ConvexPolygon::rectangle(Point::origin(), Point::new(20.0, 60.0)).unwrap();
+        assert!(follow_edge_lap(&mut r, Some(&narrower)).is_some());
+        let left: Vec<Point> = r.ctl.edge_lap.iter().rev().copied().collect();
+        assert_eq!(left, lap[1..].to_vec(), "only the waypoint due was dropped");
+        for q in &lap[1..3] {
+            r.position = *q;
+            follow_edge_lap(&mut r, Some(&narrower));
+        }
+        assert!(r.ctl.edge_lap.is_empty(), "{:?}", r.ctl.edge_lap);
+    }
+
+    #[test]
+    fn a_swarm_and_the_cell_model_do_not_lap() {
+        for (lone, joint) in [(false, true), (true, false)] {
+            let mut r = surfer(Point::new(20.0, 3.0), lone, joint);
+            let region = r.region.clone();
+            velocity(&mut r, Some(&region));
+            assert!(r.ctl.edge_lap.is_empty(), "alone {lone}, joint {joint}");
+        }
+    }
 
     #[test]
     fn the_nearest_cell_is_the_nearest_in_travel_time() {
