@@ -383,24 +383,27 @@ fn escape(robot: &mut Robot, cell: Option<&ConvexPolygon>, min_dist: f64) -> Vec
     }
 }
 
+/// The joint model's lane spacing for this robot: the widest at which one pass each way
+/// clears empty ground at the detection limit, at most the sensing range; `None` for the cell
+/// model.
+fn joint_lane_spacing(robot: &Robot) -> Option<f64> {
+    let t = robot.tracker.as_ref()?;
+    let c = robot.cfg.calibration;
+    Some(t.config().lane_spacing(
+        c.chi,
+        c.standoff_m,
+        c.background_cps,
+        robot.cfg.max_speed,
+        robot.cfg.range_m,
+    ))
+}
+
 /// Lanes over `cell`, boustrophedon, starting at the end nearest the robot: half a sensing
 /// range apart for the cell model (whose target a cell reaches only close to a lane); for
 /// the joint model, the widest spacing at which one pass clears empty ground at the detection
 /// limit, at most the sensing range (as a survey planner sets it).
 fn plan_lanes(robot: &Robot, cell: &ConvexPolygon) -> Vec<Point> {
-    let spacing = match robot.tracker.as_ref() {
-        Some(t) => {
-            let c = robot.cfg.calibration;
-            t.config().lane_spacing(
-                c.chi,
-                c.standoff_m,
-                c.background_cps,
-                robot.cfg.max_speed,
-                robot.cfg.range_m,
-            )
-        }
-        None => robot.cfg.range_m / 2.0,
-    };
+    let spacing = joint_lane_spacing(robot).unwrap_or(robot.cfg.range_m / 2.0);
     let (lo, hi) = cell.bounds();
     let mut lanes = Vec::new();
     let mut y = lo.y + spacing / 2.0;
@@ -433,17 +436,9 @@ fn plan_lanes(robot: &Robot, cell: &ConvexPolygon) -> Vec<Point> {
 /// closed loop from its vertex nearest the robot); reversed, to be popped from the back.
 /// Empty for the cell model, or where the inset leaves nothing.
 fn plan_edge_lap(robot: &Robot, cell: &ConvexPolygon) -> Vec<Point> {
-    let Some(t) = robot.tracker.as_ref() else {
+    let Some(spacing) = joint_lane_spacing(robot) else {
         return Vec::new();
     };
-    let c = robot.cfg.calibration;
-    let spacing = t.config().lane_spacing(
-        c.chi,
-        c.standoff_m,
-        c.background_cps,
-        robot.cfg.max_speed,
-        robot.cfg.range_m,
-    );
     let Some(inner) = robot.region.inset(EDGE_LAP_FRACTION * spacing) else {
         return Vec::new();
     };
@@ -604,20 +599,8 @@ pub(crate) fn velocity(robot: &mut Robot, cell: Option<&ConvexPolygon>) -> Vecto
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_support::{config, park};
+    use crate::test_support::{config, park, roster_of};
     use crate::Reading;
-
-    /// A roster of robot 1 alone.
-    fn alone() -> radsurf_proto::trust::SignedRoster {
-        use crate::test_support::{identity, operator};
-        radsurf_proto::trust::Roster {
-            swarm: "test".into(),
-            operator: operator().public(),
-            robots: vec![(1, identity(1).public())],
-        }
-        .sign(&operator())
-        .unwrap()
-    }
 
     /// A surfing robot on the test square (60 m), alone in its swarm or one of four; of the
     /// joint model (detection limit 40 cps) or the cell model.
@@ -636,7 +619,11 @@ mod tests {
         Robot::new(
             crate::RobotConfig {
                 joint,
-                roster: if lone { alone() } else { base.roster.clone() },
+                roster: if lone {
+                    roster_of(1)
+                } else {
+                    base.roster.clone()
+                },
                 ..base
             },
             at,
@@ -651,15 +638,7 @@ mod tests {
 
     /// The edge lap's offset for `r`.
     fn lap_offset(r: &Robot) -> f64 {
-        let c = r.cfg.calibration;
-        EDGE_LAP_FRACTION
-            * r.tracker.as_ref().unwrap().config().lane_spacing(
-                c.chi,
-                c.standoff_m,
-                c.background_cps,
-                r.cfg.max_speed,
-                r.cfg.range_m,
-            )
+        EDGE_LAP_FRACTION * joint_lane_spacing(r).expect("the joint model")
     }
 
     #[test]

@@ -623,10 +623,14 @@ pub(crate) mod test_support {
     }
     /// Swarm `test` with robots 1 to 4.
     pub(crate) fn roster() -> SignedRoster {
+        roster_of(4)
+    }
+    /// The roster of robots `1..=n`.
+    pub(crate) fn roster_of(n: u32) -> SignedRoster {
         Roster {
             swarm: "test".into(),
             operator: operator().public(),
-            robots: (1..=4).map(|i| (i, identity(i).public())).collect(),
+            robots: (1..=n).map(|i| (i, identity(i).public())).collect(),
         }
         .sign(&operator())
         .unwrap()
